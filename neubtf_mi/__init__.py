@@ -1,0 +1,64 @@
+"""neubtf_mi: neural BTF materials for Mitsuba 3, written in Dr.Jit.
+
+Importing the package
+  1. points Dr.Jit at a libLLVM that works with its LLVM backend (see ``_llvm``),
+     unless ``DRJIT_LIBLLVM_PATH`` is already set;
+  2. registers the ``neubtf`` BSDF with Mitsuba for the active variant, and again
+     whenever the variant changes (``mi.set_variant``). The plugin needs a JIT
+     RGB variant (``llvm_ad_rgb`` on the CPU, ``cuda_ad_rgb`` on a GPU).
+
+Typical use::
+
+    import mitsuba as mi
+    mi.set_variant("llvm_ad_rgb")
+    import neubtf_mi                      # registers <bsdf type="neubtf">
+    scene = mi.load_file("scenes/preview.xml")
+"""
+
+from __future__ import annotations
+
+from . import _llvm
+
+LIBLLVM_PATH = _llvm.configure()
+
+import mitsuba as mi  # noqa: E402  (must come after _llvm.configure())
+
+from .variant import (  # noqa: E402
+    DEFAULT_VARIANT,
+    VariantError,
+    require_variant,
+    set_variant,
+)
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "DEFAULT_VARIANT",
+    "LIBLLVM_PATH",
+    "VariantError",
+    "register",
+    "require_variant",
+    "set_variant",
+]
+
+
+def register() -> None:
+    """Register the ``neubtf`` BSDF for the active Mitsuba variant.
+
+    Raises :class:`VariantError` (saying how to set one) when no JIT RGB variant
+    is active.
+    """
+    require_variant()
+    from .render.bsdf import register_plugin
+    register_plugin()
+
+
+def _on_variant_change(old, new) -> None:
+    from .variant import is_supported
+    if new is not None and is_supported(new):
+        register()
+
+
+mi.detail.add_variant_callback(_on_variant_change)
+if mi.variant() is not None:
+    _on_variant_change(None, mi.variant())

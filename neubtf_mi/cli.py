@@ -1,0 +1,79 @@
+"""The ``neubtf`` command line.
+
+Each sub-command lives next to the code it drives and exposes two functions:
+``add_arguments(parser)`` and ``run(args) -> int``. This file only wires them up,
+so the list below reads as the pipeline: data -> model -> training -> rendering.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+#: (command, module, one-line help). Modules are imported only when used, so
+#: ``neubtf --help`` is instant and a broken optional piece cannot break others.
+COMMANDS = (
+    ("generate", "neubtf_mi.data.cli_generate", "render a synthetic BTF dataset with Mitsuba 3"),
+    ("preview", "neubtf_mi.data.cli_preview", "write a contact sheet (PNG) of a dataset"),
+    ("convert-ubo", "neubtf_mi.data.cli_ubo", "convert a UBO2014 .btf file into our dataset format"),
+    ("train", "neubtf_mi.train.cli_train", "train a neural BTF on a dataset"),
+    ("eval", "neubtf_mi.train.cli_eval", "PSNR of a trained material on held-out directions"),
+    ("ablate", "neubtf_mi.train.cli_ablate", "the poster's ablation: configurations 1-4 on a suite"),
+    ("render", "neubtf_mi.render.cli_render", "render a scene that uses neubtf materials"),
+    ("bench", "neubtf_mi.render.cli_bench", "render-speed benchmark: neubtf vs. diffuse"),
+    ("info", "neubtf_mi.model.cli_info", "describe a weights file (configuration, MB)"),
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="neubtf",
+        description="Neural BTF materials for Mitsuba 3 (Dr.Jit). Pipeline: "
+                    "generate data -> train -> eval -> render.",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--threads", type=int, default=None,
+                        help="Dr.Jit worker threads (default: all cores)")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, module, help_text in COMMANDS:
+        p = sub.add_parser(name, help=help_text, description=help_text,
+                           formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+        p.set_defaults(_module=module)
+        try:
+            mod = importlib.import_module(module)
+        except ModuleNotFoundError as exc:
+            if exc.name != module:
+                raise
+            p.set_defaults(_missing=True)
+            continue
+        mod.add_arguments(p)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 0
+    if getattr(args, "_missing", False):
+        print(f"neubtf {args.command}: not available in this build", file=sys.stderr)
+        return 2
+    import neubtf_mi
+    neubtf_mi.set_variant()
+    if args.threads is not None:
+        import drjit as dr
+        dr.set_thread_count(args.threads)
+    try:
+        return importlib.import_module(args._module).run(args) or 0
+    except KeyboardInterrupt:
+        print("\ninterrupted", file=sys.stderr)
+        return 130
+    except (ValueError, FileNotFoundError, FileExistsError, RuntimeError) as exc:
+        # Known failure modes carry messages that name the file/parameter.
+        print(f"neubtf {args.command}: error: {exc}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

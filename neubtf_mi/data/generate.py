@@ -1,0 +1,415 @@
+"""Render a synthetic BTF of a periodic height-field patch with Mitsuba 3.
+
+The patch is the unit square of the local frame (u along +x, v along +y), tiled
+periodically, with the surface ``z = height_scale * (h(u, v) - mean(h))``: the
+reference plane z = 0 (the texel grid) is the mean height, so the offset network
+has to learn the parallax of everything above and below it. Heights are in units of
+the patch width.
+
+A BTF sample for texel (x, y), level k and pair (wi, wo) is the average over
+``spp`` points p = (u, v, 0) jittered in the 2^k x 2^k texel footprint centred on the
+texel centre of the radiance seen along the line through p in direction -wo, lit by
+a directional light from wi of unit irradiance perpendicular to wi (the dataset
+convention, see :mod:`neubtf_mi.data.dataset`).
+
+Effects (each a switch; one that is off is not computed at all):
+
+``parallax``          real geometry along the view ray (parallax and masking). Off:
+                      the surface point straight below p is shaded (a flat plane with
+                      the patch's albedo and normals), no masking.
+``shadows``           a shadow ray towards wi from every shaded point.
+``interreflections``  number of indirect bounces (0 = direct light only).
+``prefilter``         levels k > 0 rendered with their 2^k footprint. Off: level 0 only.
+
+Rays are traced in batches of whole direction pairs (all texels x levels x spp) as
+one Dr.Jit kernel; periodicity is exact: a ray that leaves the unit cell re-enters at
+the opposite side (``_march``), so nothing depends on how many tiles are modelled.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import drjit as dr      # safe: importing this module ran neubtf_mi/__init__ (libLLVM) first
+import mitsuba as mi
+import numpy as np
+
+from .dataset import DatasetWriter
+
+BSDFS = ("diffuse", "roughplastic", "roughconductor")
+DISTRIBUTIONS = ("stratified", "ubo")
+
+#: Bonn BTF sampling (UBO2003; the UBO2014 set is denser): theta in 15 degree steps,
+#: with this many azimuths per ring: 1 + 6 + 12 + 18 + 20 + 24 = 81 directions.
+UBO_RINGS = ((0, 1), (15, 6), (30, 12), (45, 18), (60, 20), (75, 24))
+
+#: Largest polar angle of the stratified random directions (degrees).
+MAX_THETA_DEG = 80.0
+
+#: A ray that crosses more unit cells than this is given up (counted as escaped).
+MAX_SEGMENTS = 24
+
+
+def _require_variant():
+    """Make sure a supported JIT variant is active (default: ``llvm_ad_rgb``)."""
+    import neubtf_mi
+    from neubtf_mi.variant import is_supported
+    if not is_supported(mi.variant()):
+        try:
+            neubtf_mi.set_variant()
+        except ModuleNotFoundError as exc:     # BSDF plugin not built yet: not needed here
+            if not (exc.name or "").startswith("neubtf_mi.render"):
+                raise
+
+
+# ----------------------------------------------------------------------------- directions
+
+def _spherical(theta, phi) -> np.ndarray:
+    st = np.sin(theta)
+    return np.stack([st * np.cos(phi), st * np.sin(phi), np.cos(theta)], -1).astype(np.float32)
+
+
+def ubo_directions() -> np.ndarray:
+    """The 81 directions of the Bonn BTF sampling, [81, 3]."""
+    out = []
+    for theta, n_phi in UBO_RINGS:
+        phi = np.arange(n_phi) * (2 * np.pi / n_phi)
+        out.append(_spherical(np.full(n_phi, np.radians(theta)), phi))
+    return np.concatenate(out)
+
+
+def direction_pairs(n: int | None, distribution: str = "stratified", seed: int = 0,
+                    max_theta_deg: float = MAX_THETA_DEG) -> tuple[np.ndarray, np.ndarray]:
+    """``n`` (wi, wo) pairs, each [n, 3] float32 unit vectors with z > 0.
+
+    ``stratified``: a Latin hypercube over (wi, wo) in 4D, mapped uniformly in solid
+    angle onto the cap theta <= ``max_theta_deg``. ``ubo``: pairs of the fixed Bonn set
+    (81 x 81 = 6561 pairs); ``n`` of them drawn without replacement (all if n is None).
+    """
+    rng = np.random.default_rng(seed)
+    if distribution == "ubo":
+        dirs = ubo_directions()
+        total = len(dirs) ** 2
+        n = total if n is None else n
+        if not 1 <= n <= total:
+            raise ValueError(f"directions: the 'ubo' set has {total} pairs, asked for {n}")
+        pick = np.sort(rng.choice(total, size=n, replace=False))
+        return dirs[pick // len(dirs)], dirs[pick % len(dirs)]
+    if distribution != "stratified":
+        raise ValueError(f"distribution must be one of {DISTRIBUTIONS}, got {distribution!r}")
+    if n is None or n < 1:
+        raise ValueError(f"directions must be >= 1, got {n}")
+    lhs = (np.stack([rng.permutation(n) for _ in range(4)], 1) + rng.random((n, 4))) / n
+    zmin = math.cos(math.radians(max_theta_deg))
+
+    def to_dir(a, b):
+        return _spherical(np.arccos(1 - a * (1 - zmin)), 2 * np.pi * b)
+    return to_dir(lhs[:, 0], lhs[:, 1]), to_dir(lhs[:, 2], lhs[:, 3])
+
+
+# ----------------------------------------------------------------------------- the scene
+
+def _bsdf_dict(bsdf: str, roughness: float, albedo: np.ndarray) -> dict:
+    tex = {"type": "bitmap", "data": mi.TensorXf(np.ascontiguousarray(albedo, np.float32)),
+           "raw": True, "filter_type": "nearest", "wrap_mode": "repeat"}
+    if bsdf == "diffuse":
+        return {"type": "diffuse", "reflectance": tex}
+    if bsdf == "roughplastic":
+        return {"type": "roughplastic", "distribution": "ggx", "alpha": roughness,
+                "diffuse_reflectance": tex}
+    if bsdf == "roughconductor":
+        return {"type": "roughconductor", "distribution": "ggx", "alpha": roughness,
+                "material": "none", "specular_reflectance": tex}
+    raise ValueError(f"bsdf must be one of {BSDFS}, got {bsdf!r}")
+
+
+@dataclass
+class Effects:
+    parallax: bool = True
+    shadows: bool = True
+    interreflections: int = 1
+    prefilter: bool = True
+
+    def as_meta(self) -> dict:
+        return {"parallax": self.parallax, "masking": self.parallax,
+                "shadows": self.shadows, "interreflections": int(self.interreflections),
+                "prefilter": self.prefilter}
+
+
+class PatchRenderer:
+    """A periodic height-field patch as a Mitsuba scene, and the BTF sample kernel."""
+
+    def __init__(self, height: np.ndarray, albedo: np.ndarray, *, height_scale: float,
+                 bsdf: str = "diffuse", roughness: float = 0.3, margin: int = 2):
+        _require_variant()
+        height = np.asarray(height, np.float64)
+        albedo = np.asarray(albedo, np.float32)
+        if height.ndim != 2 or albedo.shape != height.shape + (3,):
+            raise ValueError(f"height [H, W] and albedo [H, W, 3] must match, got "
+                             f"{height.shape} and {albedo.shape}")
+        if height_scale < 0 or not math.isfinite(height_scale):
+            raise ValueError(f"height_scale must be finite and >= 0, got {height_scale}")
+        if not 0 < roughness <= 1:
+            raise ValueError(f"roughness must be in (0, 1], got {roughness}")
+        self.H, self.W = height.shape
+        z = height_scale * (height - height.mean())
+        self.zmin, self.zmax = float(z.min()), float(z.max())
+        self.ztop = self.zmax + 1e-4 + 1e-3 * height_scale   # rays start/escape here
+
+        # Vertices at texel centres, the grid extended periodically by `margin` texels
+        # on every side so that the unit cell [0, 1]^2 is covered with no seam.
+        iy = np.arange(-margin, self.H + margin + 1)
+        ix = np.arange(-margin, self.W + margin + 1)
+        gx, gy = np.meshgrid((ix + 0.5) / self.W, (iy + 0.5) / self.H)
+        gz = z[np.ix_(iy % self.H, ix % self.W)]
+        verts = np.stack([gx, gy, gz], -1).reshape(-1, 3).astype(np.float32)
+        ny, nx = gx.shape
+        idx = np.arange(ny * nx).reshape(ny, nx)
+        a, b = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel()
+        c, d = idx[1:, 1:].ravel(), idx[1:, :-1].ravel()
+        faces = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
+        mesh = mi.Mesh("patch", len(verts), len(faces), has_vertex_normals=True,
+                       has_vertex_texcoords=True)
+        params = mi.traverse(mesh)
+        params["vertex_positions"] = mi.Float(verts.ravel())
+        params["faces"] = mi.UInt32(faces.astype(np.uint32).ravel())
+        params["vertex_texcoords"] = mi.Float(verts[:, :2].ravel())
+        params.update()
+        mesh.recompute_vertex_normals()
+        mesh.set_bsdf(mi.load_dict(_bsdf_dict(bsdf, roughness, albedo)))
+        self.scene = mi.load_dict({"type": "scene", "patch": mesh})
+        self.sampler = mi.load_dict({"type": "independent"})
+
+    # -- periodic ray marching -------------------------------------------------------
+
+    def _march(self, o, d, active):
+        """Follow rays through the periodic tiling, one unit cell at a time.
+
+        Returns (origin, maxt, hit): the ray ``(origin, d)`` restricted to ``maxt``
+        holds the first hit where ``hit`` is set. Cheap ``ray_test`` queries find the
+        cell; the caller runs one ``ray_intersect`` on that segment if it needs the hit.
+        """
+        scene, ztop = self.scene, self.ztop
+        o = mi.Point3f(o.x - dr.floor(o.x), o.y - dr.floor(o.y), o.z)
+        maxt = mi.Float(dr.inf)
+        hit = mi.Bool(False)
+        seg = mi.UInt32(0)
+        active = mi.Bool(active)
+
+        def body(o, maxt, hit, active, seg):
+            tx = dr.select(d.x > 0, (1 - o.x) / d.x, dr.select(d.x < 0, -o.x / d.x, dr.inf))
+            ty = dr.select(d.y > 0, (1 - o.y) / d.y, dr.select(d.y < 0, -o.y / d.y, dr.inf))
+            tside = dr.maximum(dr.minimum(tx, ty), 0)
+            ttop = dr.select(d.z > 0, dr.maximum((ztop - o.z) / d.z, 0), dr.inf)
+            maxt = dr.minimum(tside, ttop)
+            ray = mi.Ray3f(o, d)
+            ray.maxt = maxt
+            h = scene.ray_test(ray, active)
+            hit = hit | (active & h)
+            go = active & ~h & (tside < ttop) & (seg + 1 < MAX_SEGMENTS)
+            p = o + d * tside
+            px = dr.select(tx <= ty, dr.select(d.x > 0, 0.0, 1.0), p.x - dr.floor(p.x))
+            py = dr.select(ty <= tx, dr.select(d.y > 0, 0.0, 1.0), p.y - dr.floor(p.y))
+            o = dr.select(go, mi.Point3f(px, py, p.z), o)
+            return o, maxt, hit, go, seg + 1
+
+        o, maxt, hit, _, _ = dr.while_loop((o, maxt, hit, active, seg),
+                                           lambda o, maxt, hit, active, seg: active, body)
+        return o, maxt, hit
+
+    def _intersect(self, o, d, active):
+        o, maxt, hit = self._march(o, d, active)
+        ray = mi.Ray3f(o, d)
+        ray.maxt = maxt
+        si = self.scene.ray_intersect(ray, hit)
+        return si, hit & si.is_valid()
+
+    def _direct(self, si, wi, active, shadows: bool):
+        """Radiance towards si.wi from the unit-irradiance directional light along wi."""
+        ctx = mi.BSDFContext()
+        bsdf = si.bsdf()
+        value = bsdf.eval(ctx, si, si.to_local(wi), active)      # f * cos(theta_i)
+        lit = mi.Bool(active)
+        if shadows:
+            ray = si.spawn_ray(wi)
+            _, _, blocked = self._march(ray.o, wi, active)
+            lit &= ~blocked
+        return dr.select(lit, value, 0.0)
+
+    # -- the sample kernel ------------------------------------------------------------
+
+    def render(self, wi: np.ndarray, wo: np.ndarray, lods, spp: int, seed: int,
+               effects: Effects) -> np.ndarray:
+        """Images for ``P`` pairs: returns float32 [P, len(lods), H, W, 3]."""
+        wi = np.asarray(wi, np.float32).reshape(-1, 3)
+        wo = np.asarray(wo, np.float32).reshape(-1, 3)
+        P, L, H, W, S = len(wi), len(lods), self.H, self.W, int(spp)
+        n = P * L * H * W * S
+
+        idx = dr.arange(mi.UInt32, n)
+        j = idx % S
+        t = idx // S
+        x = t % W
+        t = t // W
+        y = t % H
+        t = t // H
+        lev = t % L
+        pair = t // L
+
+        def table(a):       # evaluated (opaque) arrays: new values, same kernel
+            a = mi.Float(np.ascontiguousarray(a, np.float32)) if a.ndim == 1 else \
+                mi.Vector3f(*(mi.Float(np.ascontiguousarray(a[:, c])) for c in range(3)))
+            dr.make_opaque(a)
+            return a
+        wi_d = dr.gather(mi.Vector3f, table(wi), pair)
+        wo_d = dr.gather(mi.Vector3f, table(wo), pair)
+        footprint = dr.gather(mi.Float, table(np.exp2(np.asarray(lods, np.float32))), lev)
+
+        sampler = self.sampler
+        sampler.seed(seed, n)
+        # Jitter in the footprint: stratified s x s when spp is a square, else random.
+        s = int(round(math.sqrt(S)))
+        xi = sampler.next_2d()
+        if s * s == S:
+            xi = mi.Point2f((mi.Float(j % s) + xi.x) / s, (mi.Float(j // s) + xi.y) / s)
+        u = (mi.Float(x) + 0.5 + (xi.x - 0.5) * footprint) / W
+        v = (mi.Float(y) + 0.5 + (xi.y - 0.5) * footprint) / H
+
+        if effects.parallax:
+            o = mi.Point3f(u, v, 0) + wo_d * (self.ztop / wo_d.z)
+            si, active = self._intersect(o, -wo_d, True)
+        else:
+            ray = mi.Ray3f(mi.Point3f(u, v, self.ztop), mi.Vector3f(0, 0, -1))
+            si = self.scene.ray_intersect(ray)
+            active = si.is_valid()
+            si.wi = si.to_local(wo_d)
+        radiance = self._direct(si, wi_d, active, effects.shadows)
+
+        throughput = mi.Spectrum(1.0)
+        ctx = mi.BSDFContext()
+        for _ in range(int(effects.interreflections)):
+            bs, weight = si.bsdf().sample(ctx, si, sampler.next_1d(), sampler.next_2d(), active)
+            d = si.to_world(bs.wo)
+            active &= dr.any(weight != 0) & (d.z != 0)
+            throughput *= weight
+            ray = si.spawn_ray(d)
+            si, active = self._intersect(ray.o, d, active)
+            radiance += throughput * self._direct(si, wi_d, active, effects.shadows)
+
+        radiance = dr.block_sum(radiance, S) / S
+        out = np.array(radiance, dtype=np.float32)                # [3, P*L*H*W]
+        return out.T.reshape(P, L, H, W, 3)
+
+
+# ----------------------------------------------------------------------------- generate
+
+def _lod_list(lods, resolution: int, prefilter: bool) -> list[int]:
+    if not prefilter:
+        return [0]
+    levels = list(range(int(lods))) if np.isscalar(lods) else [int(k) for k in lods]
+    if not levels or min(levels) < 0 or len(set(levels)) != len(levels):
+        raise ValueError(f"lods must be a count >= 1 or distinct levels >= 0, got {lods!r}")
+    if 2 ** max(levels) > resolution:
+        raise ValueError(f"lods: level {max(levels)} has a footprint of {2 ** max(levels)} "
+                         f"texels, more than the resolution {resolution}")
+    return levels
+
+
+def _effects(parallax, shadows, interreflections, prefilter) -> Effects:
+    bounces = int(interreflections) if not isinstance(interreflections, bool) else (
+        1 if interreflections else 0)
+    if bounces < 0:
+        raise ValueError(f"interreflections must be >= 0 bounces, got {interreflections}")
+    return Effects(bool(parallax), bool(shadows), bounces, bool(prefilter))
+
+
+def generate(height: np.ndarray, albedo: np.ndarray, out, *, height_scale: float,
+             bsdf: str = "diffuse", roughness: float = 0.3, resolution: int | None = None,
+             directions=256, distribution: str = "stratified", lods=3, spp: int = 8,
+             seed: int = 0, parallax: bool = True, shadows: bool = True,
+             interreflections=True, prefilter: bool = True, dtype: str = "float16",
+             test_fraction: float = 0.1, overwrite: bool = False, progress: bool = True,
+             batch_samples: int = 1 << 20, meta: dict | None = None) -> Path:
+    """Render a BTF dataset of a height-field patch into directory ``out``.
+
+    ``height`` [h, w] in [0, 1] and ``albedo`` [h, w, 3] (linear) are resampled
+    (periodically) to ``resolution`` if given. ``directions`` is a pair count or an
+    explicit ``(wi, wo)`` tuple of [n, 3] arrays. ``interreflections``: number of
+    indirect bounces (True = 1, False = 0). Returns the dataset path.
+    """
+    from tqdm import tqdm
+    from .images import resample_periodic
+
+    if spp < 1:
+        raise ValueError(f"spp must be >= 1, got {spp}")
+    height = np.asarray(height, np.float32)
+    albedo = np.asarray(albedo, np.float32)
+    if resolution is not None:
+        if resolution < 2:
+            raise ValueError(f"resolution must be >= 2, got {resolution}")
+        height = resample_periodic(height, resolution)
+        albedo = resample_periodic(albedo, resolution)
+    effects = _effects(parallax, shadows, interreflections, prefilter)
+    H, W = height.shape
+    levels = _lod_list(lods, min(H, W), effects.prefilter)
+    if isinstance(directions, tuple):
+        wi, wo = (np.asarray(a, np.float32).reshape(-1, 3) for a in directions)
+        distribution = "explicit"
+    else:
+        wi, wo = direction_pairs(int(directions), distribution, seed)
+    P, L = len(wi), len(levels)
+
+    renderer = PatchRenderer(height, albedo, height_scale=height_scale, bsdf=bsdf,
+                             roughness=roughness)
+    per_pair = L * H * W * spp
+    pairs_per_batch = max(1, min(P, batch_samples // per_pair))
+    meta = dict(meta or {})
+    meta.setdefault("producer", {})
+    meta["producer"] = {"name": "neubtf generate", **meta["producer"],
+                        "height_scale": height_scale, "bsdf": bsdf, "roughness": roughness,
+                        "spp": spp, "seed": seed, "distribution": distribution,
+                        "height_units": "patch width; reference plane z = 0 = mean height"}
+    meta["effects"] = effects.as_meta()
+    meta["n_pairs"] = P
+    meta["image_order"] = "image n = pair * n_lods + level index"
+
+    t0 = time.perf_counter()
+    with DatasetWriter(out, P * L, H, W, dtype, meta, test_fraction=test_fraction,
+                       seed=seed, overwrite=overwrite) as writer:
+        np.save(writer.tmp / "source_height.npy", height)
+        np.save(writer.tmp / "source_albedo.npy", albedo)
+        bar = tqdm(total=P, unit="pair", disable=not progress, desc=Path(out).name)
+        for start in range(0, P, pairs_per_batch):
+            sl = slice(start, min(P, start + pairs_per_batch))
+            img = renderer.render(wi[sl], wo[sl], levels, spp, seed * 7919 + start, effects)
+            k = img.shape[0]
+            writer.write(start * L, img.reshape(k * L, H, W, 3),
+                         np.repeat(wi[sl], L, 0), np.repeat(wo[sl], L, 0),
+                         np.tile(np.asarray(levels, np.float32), k))
+            bar.update(k)
+        bar.close()
+        seconds = time.perf_counter() - t0
+        writer.meta["generation"] = {"seconds": round(seconds, 3),
+                                     "samples": P * per_pair,
+                                     "samples_per_second": round(P * per_pair / seconds)}
+        return writer.close()
+
+
+def generate_preset(name: str, out, *, resolution: int = 64, seed: int = 0,
+                    height_scale: float | None = None, bsdf: str | None = None,
+                    roughness: float | None = None, **kwargs) -> Path:
+    """Render a built-in preset (see :mod:`neubtf_mi.data.presets`)."""
+    from .presets import get_preset
+    preset = get_preset(name)
+    height, albedo = preset(resolution, seed)
+    meta = kwargs.pop("meta", None) or {}
+    meta.setdefault("material", name)
+    meta.setdefault("producer", {"preset": name, "description": preset.description})
+    return generate(height, albedo, out,
+                    height_scale=preset.height_scale if height_scale is None else height_scale,
+                    bsdf=bsdf or preset.bsdf,
+                    roughness=preset.roughness if roughness is None else roughness,
+                    seed=seed, meta=meta, **kwargs)

@@ -171,14 +171,15 @@ class PatchRenderer:
         a, b = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel()
         c, d = idx[1:, 1:].ravel(), idx[1:, :-1].ravel()
         faces = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
-        mesh = mi.Mesh("patch", len(verts), len(faces), has_vertex_normals=True,
+        # Face normals: shading follows the true (piecewise-planar) geometry. Smoothed
+        # vertex normals would light the steep sides of coarse height fields wrongly.
+        mesh = mi.Mesh("patch", len(verts), len(faces), has_vertex_normals=False,
                        has_vertex_texcoords=True)
         params = mi.traverse(mesh)
         params["vertex_positions"] = mi.Float(verts.ravel())
         params["faces"] = mi.UInt32(faces.astype(np.uint32).ravel())
         params["vertex_texcoords"] = mi.Float(verts[:, :2].ravel())
         params.update()
-        mesh.recompute_vertex_normals()
         mesh.set_bsdf(mi.load_dict(_bsdf_dict(bsdf, roughness, albedo)))
         self.scene = mi.load_dict({"type": "scene", "patch": mesh})
         self.sampler = mi.load_dict({"type": "independent"})

@@ -186,47 +186,44 @@ class PatchRenderer:
 
     # -- periodic ray marching -------------------------------------------------------
 
-    def _march(self, o, d, active):
+    def _march(self, o, d, active, find_hit: bool):
         """Follow rays through the periodic tiling, one unit cell at a time.
 
-        Returns (origin, maxt, hit): the ray ``(origin, d)`` restricted to ``maxt``
-        holds the first hit where ``hit`` is set. Cheap ``ray_test`` queries find the
-        cell; the caller runs one ``ray_intersect`` on that segment if it needs the hit.
+        A ray that leaves the cell [0, 1]^2 re-enters at the opposite side; one that
+        rises above the patch escapes. ``find_hit=False``: an occlusion query (cheap
+        ``ray_test``), returns the hit mask. ``find_hit=True``: returns the surface
+        interaction of the first hit and its validity mask.
         """
         scene, ztop = self.scene, self.ztop
         o = mi.Point3f(o.x - dr.floor(o.x), o.y - dr.floor(o.y), o.z)
-        maxt = mi.Float(dr.inf)
-        hit = mi.Bool(False)
-        seg = mi.UInt32(0)
-        active = mi.Bool(active)
+        pi = dr.zeros(mi.PreliminaryIntersection3f) if find_hit else mi.Bool(False)
+        state = (o, pi, mi.Bool(active), mi.UInt32(0))
 
-        def body(o, maxt, hit, active, seg):
+        def body(o, pi, active, seg):
             tx = dr.select(d.x > 0, (1 - o.x) / d.x, dr.select(d.x < 0, -o.x / d.x, dr.inf))
             ty = dr.select(d.y > 0, (1 - o.y) / d.y, dr.select(d.y < 0, -o.y / d.y, dr.inf))
             tside = dr.maximum(dr.minimum(tx, ty), 0)
             ttop = dr.select(d.z > 0, dr.maximum((ztop - o.z) / d.z, 0), dr.inf)
-            maxt = dr.minimum(tside, ttop)
             ray = mi.Ray3f(o, d)
-            ray.maxt = maxt
-            h = scene.ray_test(ray, active)
-            hit = hit | (active & h)
-            go = active & ~h & (tside < ttop) & (seg + 1 < MAX_SEGMENTS)
+            ray.maxt = dr.minimum(tside, ttop)
+            if find_hit:
+                pi = scene.ray_intersect_preliminary(ray, active=active)
+                hit = pi.is_valid()
+            else:
+                pi = hit = scene.ray_test(ray, active)
+            go = active & ~hit & (tside < ttop) & (seg + 1 < MAX_SEGMENTS)
             p = o + d * tside
             px = dr.select(tx <= ty, dr.select(d.x > 0, 0.0, 1.0), p.x - dr.floor(p.x))
             py = dr.select(ty <= tx, dr.select(d.y > 0, 0.0, 1.0), p.y - dr.floor(p.y))
             o = dr.select(go, mi.Point3f(px, py, p.z), o)
-            return o, maxt, hit, go, seg + 1
+            return o, pi, go, seg + 1
 
-        o, maxt, hit, _, _ = dr.while_loop((o, maxt, hit, active, seg),
-                                           lambda o, maxt, hit, active, seg: active, body)
-        return o, maxt, hit
-
-    def _intersect(self, o, d, active):
-        o, maxt, hit = self._march(o, d, active)
-        ray = mi.Ray3f(o, d)
-        ray.maxt = maxt
-        si = self.scene.ray_intersect(ray, hit)
-        return si, hit & si.is_valid()
+        o, pi, _, _ = dr.while_loop(state, lambda o, pi, active, seg: active, body)
+        if not find_hit:
+            return pi & active
+        valid = pi.is_valid() & active
+        si = pi.compute_surface_interaction(mi.Ray3f(o, d), mi.RayFlags.All, valid)
+        return si, valid & si.is_valid()
 
     def _direct(self, si, wi, active, shadows: bool):
         """Radiance towards si.wi from the unit-irradiance directional light along wi."""
@@ -236,7 +233,7 @@ class PatchRenderer:
         lit = mi.Bool(active)
         if shadows:
             ray = si.spawn_ray(wi)
-            _, _, blocked = self._march(ray.o, wi, active)
+            blocked = self._march(ray.o, wi, active, find_hit=False)
             lit &= ~blocked
         return dr.select(lit, value, 0.0)
 
@@ -281,7 +278,7 @@ class PatchRenderer:
 
         if effects.parallax:
             o = mi.Point3f(u, v, 0) + wo_d * (self.ztop / wo_d.z)
-            si, active = self._intersect(o, -wo_d, True)
+            si, active = self._march(o, -wo_d, True, find_hit=True)
         else:
             ray = mi.Ray3f(mi.Point3f(u, v, self.ztop), mi.Vector3f(0, 0, -1))
             si = self.scene.ray_intersect(ray)
@@ -297,7 +294,7 @@ class PatchRenderer:
             active &= dr.any(weight != 0) & (d.z != 0)
             throughput *= weight
             ray = si.spawn_ray(d)
-            si, active = self._intersect(ray.o, d, active)
+            si, active = self._march(ray.o, d, active, find_hit=True)
             radiance += throughput * self._direct(si, wi_d, active, effects.shadows)
 
         radiance = dr.block_sum(radiance, S) / S

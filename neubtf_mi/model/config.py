@@ -1,0 +1,170 @@
+"""The structure of a neural BTF, separate from its weights.
+
+A :class:`ModelConfig` says *what* network to build (sizes, sampling mode,
+activation, which effects are modelled); :mod:`neubtf_mi.model.neural_btf`
+allocates it. The four configurations of the poster's Table 1 are presets:
+
+=====  ==========  =========  =======================================
+ no.   name        sine act.  concatenated mip levels (``cat``)
+=====  ==========  =========  =======================================
+  1    ``neumip``      no         no   (NeuMIP baseline, 7 channels)
+  2    ``sin``         yes        no   (7 channels)
+  3    ``cat``         no         yes  (4 channels)
+  4    ``sincat``      yes        yes  (the poster's model, 4 channels)
+=====  ==========  =========  =======================================
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+SAMPLING_MODES = ("interp", "cat")
+ACTIVATIONS = ("relu", "sine")
+
+#: Parallax clamp: ``uv' = uv + d * wo.xy / max(wo.z, Z_MIN)`` (NeuMIP, NeuBTF).
+DEFAULT_Z_MIN = 0.6
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Sizes and switches of a neural BTF.
+
+    resolution
+        texels per side of the finest level of both neural texture pyramids.
+    levels
+        number of pyramid levels; level ``k`` has ``max(1, resolution >> k)``
+        texels per side. ``None`` = down to 1 × 1.
+    channels
+        feature channels per texel (poster: 7 for ``interp``, 4 for ``cat``).
+    sampling
+        ``interp``: trilinear between the two levels around ``lod``;
+        ``cat``: the bilinear samples of every level at or coarser than ``lod``
+        are concatenated.
+    activation
+        ``relu`` or ``sine`` (SIREN, with its initialisation and ``omega0``).
+    hidden, depth
+        width and number of hidden layers of both MLPs (poster: 32, 2).
+    parallax
+        model the offset (parallax) module. ``False`` for data without relief:
+        the offset network is then neither allocated nor evaluated.
+    omega0
+        SIREN frequency of the sine activations.
+    z_min
+        clamp of ``wo.z`` in the parallax formula (avoids huge grazing offsets).
+    offset_scale
+        the offset MLP's output ``d`` is in units of ``offset_scale`` tiles, so an
+        initial network of unit-scale outputs starts with small offsets.
+    seed
+        seed of the weight initialisation.
+    """
+
+    resolution: int = 256
+    levels: int | None = None
+    channels: int = 4
+    sampling: str = "cat"
+    activation: str = "sine"
+    hidden: int = 32
+    depth: int = 2
+    parallax: bool = True
+    omega0: float = 30.0
+    z_min: float = DEFAULT_Z_MIN
+    offset_scale: float = 0.05
+    seed: int = 0
+
+    def __post_init__(self):
+        def bad(name, why):
+            raise ValueError(f"model configuration: {name}={getattr(self, name)!r} {why}")
+        if not isinstance(self.resolution, int) or self.resolution < 1:
+            bad("resolution", "must be a positive integer")
+        if self.levels is None:
+            object.__setattr__(self, "levels", max_levels(self.resolution))
+        if not isinstance(self.levels, int) or not 1 <= self.levels <= max_levels(self.resolution):
+            bad("levels", f"must be in [1, {max_levels(self.resolution)}] for resolution "
+                          f"{self.resolution}")
+        if not isinstance(self.channels, int) or self.channels < 1:
+            bad("channels", "must be a positive integer")
+        if self.sampling not in SAMPLING_MODES:
+            bad("sampling", f"must be one of {SAMPLING_MODES}")
+        if self.activation not in ACTIVATIONS:
+            bad("activation", f"must be one of {ACTIVATIONS}")
+        if not isinstance(self.hidden, int) or self.hidden < 1:
+            bad("hidden", "must be a positive integer")
+        if not isinstance(self.depth, int) or self.depth < 1:
+            bad("depth", "must be a positive integer")
+        if not (math.isfinite(self.omega0) and self.omega0 > 0):
+            bad("omega0", "must be a positive finite number")
+        if not (math.isfinite(self.z_min) and 0 < self.z_min <= 1):
+            bad("z_min", "must be in (0, 1]")
+        if not (math.isfinite(self.offset_scale) and self.offset_scale > 0):
+            bad("offset_scale", "must be a positive finite number")
+
+    # -- derived sizes -------------------------------------------------------
+    def level_sizes(self) -> list[int]:
+        """Texels per side of each pyramid level, finest first."""
+        return [max(1, self.resolution >> k) for k in range(self.levels)]
+
+    @property
+    def features(self) -> int:
+        """Number of texture features the pyramid hands to an MLP."""
+        return self.channels * (self.levels if self.sampling == "cat" else 1)
+
+    @property
+    def decoder_inputs(self) -> int:
+        return self.features + 4     # + wi.xy, wo.xy
+
+    @property
+    def offset_inputs(self) -> int:
+        return self.features + 2     # + wo.xy
+
+    def replace(self, **changes) -> "ModelConfig":
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "ModelConfig":
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(d) - known
+        if unknown:
+            raise ValueError(f"model configuration: unknown keys {sorted(unknown)}")
+        return cls(**d)
+
+
+def max_levels(resolution: int) -> int:
+    """Levels from ``resolution`` down to a 1 × 1 texel."""
+    return int(resolution).bit_length()
+
+
+# The poster's Table 1. Channel counts are the poster's (Sec. 2).
+_POSTER = {
+    1: ("neumip", dict(activation="relu", sampling="interp", channels=7)),
+    2: ("sin", dict(activation="sine", sampling="interp", channels=7)),
+    3: ("cat", dict(activation="relu", sampling="cat", channels=4)),
+    4: ("sincat", dict(activation="sine", sampling="cat", channels=4)),
+}
+CONFIG_NAMES = {name: number for number, (name, _) in _POSTER.items()}
+
+
+def poster_config(which: int | str, **overrides) -> ModelConfig:
+    """One of the poster's configurations 1-4, by number or name (see module doc).
+
+    ``overrides`` replace any field, e.g. ``poster_config(4, resolution=400)``.
+    """
+    key = which
+    if isinstance(which, str):
+        key = int(which) if which.isdigit() else CONFIG_NAMES.get(which.lower())
+    if key not in _POSTER:
+        raise ValueError(
+            f"unknown configuration {which!r}: use 1-4 or one of {sorted(CONFIG_NAMES)}")
+    return ModelConfig(**{**_POSTER[key][1], **overrides})
+
+
+def config_name(cfg: ModelConfig) -> str:
+    """The poster's name for a configuration's activation + sampling pair."""
+    for number, (name, fields) in _POSTER.items():
+        if (cfg.activation, cfg.sampling) == (fields["activation"], fields["sampling"]):
+            return name
+    return "custom"

@@ -1,0 +1,124 @@
+"""The two small MLPs (offset and decoder), as ``drjit.nn`` modules.
+
+Structure and allocation are separate, as in ``drjit.nn``: :func:`mlp_structure`
+declares the layers, :func:`init_layers` draws the initial weights with numpy
+(deterministic for a seed, and exactly the initialisations of the papers), and
+:func:`pack_layers` turns plain ``(W, b)`` arrays into a packed module ready for
+cooperative-vector evaluation and backpropagation. :func:`unpack_layers` is the
+inverse, used when saving weights.
+"""
+
+from __future__ import annotations
+
+import math
+
+import drjit as dr
+import drjit.nn as nn
+import mitsuba as mi
+import numpy as np
+
+TWO_PI = 2.0 * math.pi
+
+
+class Sine(nn.Module):
+    r"""SIREN activation :math:`\sin(\omega_0 x)`, applied per CoopVec entry.
+
+    ``dr.sin`` loses all accuracy beyond |x| ~ 1e5 and returns NaN/Inf for
+    |x| >~ 1e10, so the argument is first reduced to one period:
+    :math:`\sin(2\pi\,\mathrm{frac}(\omega_0 x / 2\pi))`. The reduction is exact
+    in exact arithmetic, has the same derivative (``floor`` is flat), and is
+    finite for every finite input. Non-finite inputs give 0.
+    """
+
+    DRJIT_STRUCT = {"omega0": float}
+
+    def __init__(self, omega0: float = 30.0):
+        self.omega0 = float(omega0)
+
+    def __call__(self, arg):
+        scale = self.omega0 / TWO_PI
+        out = []
+        for x in arg:
+            t = x * scale
+            t = t - dr.floor(t)
+            out.append(dr.select(dr.isfinite(t), dr.sin(TWO_PI * t), 0.0))
+        return nn.CoopVec(*out)
+
+    def __repr__(self):
+        return f"Sine(omega0={self.omega0})"
+
+
+def layer_sizes(n_in: int, hidden: int, depth: int, n_out: int) -> list[tuple[int, int]]:
+    """``(in, out)`` of every Linear layer: ``depth`` hidden layers, one output."""
+    dims = [n_in] + [hidden] * depth + [n_out]
+    return list(zip(dims[:-1], dims[1:]))
+
+
+def parameter_count(n_in: int, hidden: int, depth: int, n_out: int) -> int:
+    return sum(i * o + o for i, o in layer_sizes(n_in, hidden, depth, n_out))
+
+
+def mlp_structure(n_in, hidden, depth, n_out, activation, omega0=30.0) -> nn.Sequential:
+    """The unallocated layer sequence: Linear, act, ..., Linear (no output act)."""
+    layers = []
+    for k, (i, o) in enumerate(layer_sizes(n_in, hidden, depth, n_out)):
+        layers.append(nn.Linear(i, o))
+        if k < depth:
+            layers.append(Sine(omega0) if activation == "sine" else nn.ReLU())
+    return nn.Sequential(*layers)
+
+
+def init_layers(n_in, hidden, depth, n_out, activation, omega0, rng: np.random.Generator):
+    """Initial ``[(W, b), ...]`` as float32 numpy arrays, ``W`` of shape (out, in).
+
+    * ``relu`` (NeuMIP, PyTorch's default): ``W, b ~ U(±1/sqrt(n_in))``.
+    * ``sine`` (SIREN): first layer ``W ~ U(±1/n_in)``, later layers
+      ``W ~ U(±sqrt(6/n_in)/omega0)``, so that ``omega0 * W x`` keeps unit-variance
+      pre-activations through the network; biases ``U(±1/sqrt(n_in))``.
+    """
+    layers = []
+    for k, (i, o) in enumerate(layer_sizes(n_in, hidden, depth, n_out)):
+        if activation == "sine":
+            bound = 1.0 / i if k == 0 else math.sqrt(6.0 / i) / omega0
+        else:
+            bound = 1.0 / math.sqrt(i)
+        w = rng.uniform(-bound, bound, size=(o, i)).astype(np.float32)
+        b = rng.uniform(-1.0 / math.sqrt(i), 1.0 / math.sqrt(i), size=o).astype(np.float32)
+        layers.append((w, b))
+    return layers
+
+
+def pack_layers(structure: nn.Sequential, layers) -> nn.Sequential:
+    """Allocate ``structure`` with the given ``(W, b)`` arrays and pack it.
+
+    The packed module holds all coefficients in one differentiable buffer,
+    ``module['weights']`` (training layout: valid for rendering and for
+    backpropagation alike).
+    """
+    n_in = layers[0][0].shape[1]
+    net = structure.alloc(mi.TensorXf, n_in)
+    linears = [l for l in net.layers if isinstance(l, nn.Linear)]
+    if len(linears) != len(layers):
+        raise ValueError(f"MLP has {len(linears)} layers, got weights for {len(layers)}")
+    for lin, (w, b) in zip(linears, layers):
+        lin.weights = mi.TensorXf(np.ascontiguousarray(w, dtype=np.float32))
+        lin.bias = mi.TensorXf(np.ascontiguousarray(b, dtype=np.float32))
+    return nn.pack(net, layout="training")
+
+
+def unpack_layers(packed: nn.Sequential) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The ``(W, b)`` float32 arrays of a packed module, in layer order."""
+    plain = nn.unpack(packed)
+    if isinstance(plain, tuple):
+        plain = plain[0]
+    out = []
+    for lin in plain.layers:
+        if isinstance(lin, nn.Linear):
+            out.append((np.array(mi.TensorXf(lin.weights).numpy(), dtype=np.float32),
+                        np.array(mi.TensorXf(lin.bias).numpy(), dtype=np.float32)))
+    return out
+
+
+def evaluate(packed: nn.Sequential, inputs: list) -> list:
+    """Run the MLP on a list of Dr.Jit Float arrays; returns a list of Floats."""
+    return list(packed(nn.CoopVec(*inputs)))

@@ -1,0 +1,183 @@
+"""The neural BTF: offset module (parallax) + decoder module.
+
+A query is ``(uv, wi, wo, lod)``: surface position (tiles periodically), light
+direction ``wi`` and view direction ``wo`` (unit, local frame, z up), and level
+of detail ``lod >= 0``.
+
+1. Offset module: ``d = MLP_off(P_off(uv, lod), wo.xy)`` and the parallax shift
+   ``uv' = uv + offset_scale * d * wo.xy / max(wo.z, z_min)``.
+2. Decoder module: ``rho = MLP_dec(P_dec(uv', lod), wi.xy, wo.xy)``.
+3. The BTF value is ``rho * cos(theta_i)``.
+
+Why the explicit ``cos(theta_i)``: the stored BTF (see docs/radiometry.md)
+includes the light's foreshortening, so it must vanish at the horizon. Having
+the network learn ``rho = BTF / cos(theta_i)`` and multiplying analytically makes
+the value exactly 0 at grazing light, and makes Mitsuba's sample weight
+``eval / pdf = rho * cos / (cos / pi) = pi * rho`` bounded however grazing the
+sampled direction is. The training loss is still on the BTF value itself.
+
+:meth:`NeuralBTF.query` is the raw, differentiable function that training fits;
+:meth:`NeuralBTF.eval` is the same function behind input sanitation and the
+physical constraints (non-negative, zero below the horizon, never NaN), used by
+the BSDF and by evaluation.
+"""
+
+from __future__ import annotations
+
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+
+from . import mlp
+from .config import ModelConfig
+from .pyramid import NeuralPyramid
+
+BYTES_PER_FLOAT = 4
+
+
+class Module:
+    """A neural texture pyramid feeding a small MLP (NeuMIP's building block)."""
+
+    def __init__(self, cfg: ModelConfig, n_extra: int, n_out: int):
+        self.cfg = cfg
+        self.n_in = cfg.features + n_extra
+        self.n_out = n_out
+        self.pyramid = NeuralPyramid(cfg.level_sizes(), cfg.channels, cfg.sampling)
+        self.structure = mlp.mlp_structure(self.n_in, cfg.hidden, cfg.depth, n_out,
+                                           cfg.activation, cfg.omega0)
+        self.net = None
+
+    def alloc(self, rng: np.random.Generator) -> "Module":
+        self.pyramid.alloc(rng)
+        self.set_layers(mlp.init_layers(self.n_in, self.cfg.hidden, self.cfg.depth,
+                                        self.n_out, self.cfg.activation, self.cfg.omega0, rng))
+        return self
+
+    def set_layers(self, layers):
+        self.net = mlp.pack_layers(self.structure, layers)
+
+    def layers(self):
+        return mlp.unpack_layers(self.net)
+
+    @property
+    def float_count(self) -> int:
+        return self.pyramid.float_count + mlp.parameter_count(
+            self.n_in, self.cfg.hidden, self.cfg.depth, self.n_out)
+
+    def __call__(self, uv, lod, extra: list, active=True) -> list:
+        features = self.pyramid.sample(uv, lod, active)
+        return mlp.evaluate(self.net, features + extra)
+
+
+class NeuralBTF:
+    """A neural BTF of a given :class:`ModelConfig`.
+
+    ``NeuralBTF(cfg)`` declares the structure; ``NeuralBTF.create(cfg)``
+    allocates freshly initialised weights; :func:`neubtf_mi.model.weights.load`
+    restores trained ones.
+    """
+
+    def __init__(self, cfg: ModelConfig):
+        self.cfg = cfg
+        self.offset = Module(cfg, n_extra=2, n_out=1) if cfg.parallax else None
+        self.decoder = Module(cfg, n_extra=4, n_out=3)
+
+    @classmethod
+    def create(cls, cfg: ModelConfig) -> "NeuralBTF":
+        model = cls(cfg)
+        rng = np.random.default_rng(cfg.seed)
+        model.decoder.alloc(rng)
+        if model.offset is not None:
+            model.offset.alloc(rng)
+        return model
+
+    def modules(self) -> dict[str, Module]:
+        mods = {"decoder": self.decoder}
+        if self.offset is not None:
+            mods["offset"] = self.offset
+        return mods
+
+    # -- parameters (for optimisers and Mitsuba's traverse) -------------------
+    def params(self) -> dict:
+        """Every trainable buffer, by name: ``<module>.pyramid`` and ``<module>.mlp``."""
+        out = {}
+        for name, m in self.modules().items():
+            out[f"{name}.pyramid"] = m.pyramid.buffer
+            out[f"{name}.mlp"] = m.net["weights"]
+        return out
+
+    def set_params(self, values) -> None:
+        """Point the model at new parameter values (e.g. an optimiser's)."""
+        for name, m in self.modules().items():
+            key = f"{name}.pyramid"
+            if key in values:
+                m.pyramid.buffer = values[key]
+            key = f"{name}.mlp"
+            if key in values:
+                # In-place: the packed layers hold views into this buffer.
+                m.net["weights"] = values[key]
+
+    # -- memory --------------------------------------------------------------
+    @property
+    def float_count(self) -> int:
+        """Floats the renderer needs: pyramids and MLP coefficients, nothing else."""
+        return sum(m.float_count for m in self.modules().values())
+
+    @property
+    def megabytes(self) -> float:
+        """Size in MB (10^6 bytes) at 32-bit floats."""
+        return self.float_count * BYTES_PER_FLOAT / 1e6
+
+    # -- evaluation ----------------------------------------------------------
+    def query(self, uv, wi, wo, lod=0.0, active=True) -> mi.Color3f:
+        """The raw differentiable model (``rho * cos(theta_i)``, unconstrained).
+
+        Expects unit upper-hemisphere directions; training calls this.
+        """
+        rho = self._rho(uv, wi, wo, lod, active)
+        return mi.Color3f(rho) * wi.z
+
+    def eval(self, uv, wi, wo, lod=0.0, active=True) -> mi.Color3f:
+        """Robust BTF value: never NaN/Inf, never negative, 0 below the horizon."""
+        rho, cos_i = self.reflectance(uv, wi, wo, lod, active)
+        return rho * cos_i
+
+    def reflectance(self, uv, wi, wo, lod=0.0, active=True):
+        """``(rho, cos_theta_i)`` with the constraints of :meth:`eval` applied.
+
+        ``rho >= 0`` is the BTF divided by ``cos(theta_i)``; it is 0 wherever
+        :meth:`eval` is 0 for a reason other than ``cos_theta_i`` = 0.
+        """
+        wi, ok_i = _unit(wi)
+        wo, ok_o = _unit(wo)
+        ok = mi.Bool(active) & ok_i & ok_o & (wi.z > 0) & (wo.z > 0)
+        uv = mi.Point2f(uv)   # non-finite uv and lod are handled by the pyramid
+        rho = mi.Color3f(self._rho(uv, wi, wo, lod, ok))
+        rho = dr.select(ok & dr.isfinite(rho), dr.maximum(rho, 0.0), 0.0)
+        cos_i = dr.select(ok, wi.z, 0.0)
+        return rho, cos_i
+
+    def _rho(self, uv, wi, wo, lod, active) -> list:
+        if self.offset is not None:
+            d = self.offset(uv, lod, [wo.x, wo.y], active)[0]
+            # Parallax: a point at depth d below the reference plane, seen from
+            # wo, appears shifted by d * tan(theta_o) along wo.xy; clamping wo.z
+            # keeps the shift bounded at grazing view.
+            s = self.cfg.offset_scale * d / dr.maximum(wo.z, self.cfg.z_min)
+            uv = mi.Point2f(dr.fma(s, wo.x, uv.x), dr.fma(s, wo.y, uv.y))
+        return self.decoder(uv, lod, [wi.x, wi.y, wo.x, wo.y], active)
+
+    def __repr__(self) -> str:
+        from .config import config_name
+        return (f"NeuralBTF[{config_name(self.cfg)}: {self.cfg.sampling}/{self.cfg.activation}, "
+                f"{self.cfg.levels} levels of {self.cfg.channels} ch from {self.cfg.resolution}², "
+                f"MLP {self.cfg.depth}×{self.cfg.hidden}, parallax={self.cfg.parallax}, "
+                f"{self.megabytes:.3f} MB]")
+
+
+def _unit(w):
+    """Normalise ``w``; the mask is False for zero-length or non-finite vectors."""
+    w = mi.Vector3f(w)
+    n2 = dr.squared_norm(w)
+    ok = dr.isfinite(n2) & (n2 > 1e-30)
+    return w * dr.rsqrt(dr.select(ok, n2, 1.0)), ok

@@ -1,0 +1,199 @@
+"""Neural texture pyramids: learned feature mipmaps sampled at ``(uv, lod)``.
+
+Storage is one flat differentiable ``Float`` buffer per pyramid: level ``k`` is a
+``size_k × size_k × C`` block (row-major, channels innermost) starting at
+``offset_k``. A flat buffer (rather than one ``dr.Texture`` per level) lets a
+query pick its level at run time: ``offset`` and ``size`` are then gathered
+from small tables, and one kernel serves every level.
+
+Sampling is bilinear and periodic (the material tiles). Two modes combine
+levels (``lod`` = log2 of the footprint in finest-level texels):
+
+``interp`` (NeuMIP)
+    ``l = clip(lod, 0, L-1)``; the result is the linear blend of the bilinear
+    samples of levels ``floor(l)`` and ``floor(l)+1`` (trilinear filtering).
+``cat`` (the poster; Instant-NGP style)
+    the bilinear samples of all levels are concatenated (``C × L`` features),
+    level ``k`` scaled by ``w_k = clip(k + 1 - l, 0, 1)``: levels at or coarser
+    than the query get weight 1, finer ones 0, and the one level just finer
+    than ``l`` fades out linearly, so the features are continuous in ``lod``.
+
+When ``lod`` is a Python number (a scene that does not use level of detail),
+weights and level choices are resolved while tracing: levels of weight 0 are
+not sampled at all, and no per-query level arithmetic is emitted.
+"""
+
+from __future__ import annotations
+
+import math
+from numbers import Real
+
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+
+
+def level_offsets(sizes: list[int], channels: int) -> list[int]:
+    """Start of each level in the flat buffer (and the total as last entry)."""
+    offsets = [0]
+    for s in sizes:
+        offsets.append(offsets[-1] + s * s * channels)
+    return offsets
+
+
+def wrap_unit(x):
+    """``x mod 1`` in ``[0, 1]``; non-finite values map to 0.
+
+    Taking the fractional part *before* scaling by the level size keeps full
+    precision for uv far outside [0, 1] (e.g. uv = 1e6 would otherwise lose
+    all sub-texel bits in ``uv * size``).
+    """
+    f = x - dr.floor(x)
+    return dr.select(dr.isfinite(f), f, 0.0)
+
+
+def _wrap_index(i, size):
+    """Periodic texel index for ``i`` in ``[-1, size]``."""
+    i = dr.select(i < 0, i + size, i)
+    return dr.select(i >= size, i - size, i)
+
+
+def bilinear(buffer, offset, size, channels: int, u, v, active=True) -> list:
+    """Periodic bilinear lookup of one level.
+
+    ``offset`` and ``size`` are Python ints (static level) or ``UInt32`` arrays
+    (per-query level). ``u``, ``v`` must already lie in ``[0, 1]``.
+    """
+    Int = mi.Int32
+    size_f = size if isinstance(size, int) else mi.Float(size)
+    size_i = size if isinstance(size, int) else Int(size)
+    x = u * size_f - 0.5
+    y = v * size_f - 0.5
+    x0 = dr.floor(x)
+    y0 = dr.floor(y)
+    fx = x - x0
+    fy = y - y0
+    ix0 = _wrap_index(Int(x0), size_i)
+    iy0 = _wrap_index(Int(y0), size_i)
+    ix1 = _wrap_index(ix0 + 1, size_i)
+    iy1 = _wrap_index(iy0 + 1, size_i)
+    base = Int(offset) if not isinstance(offset, int) else offset
+    corners = []
+    for iy in (iy0, iy1):
+        for ix in (ix0, ix1):
+            corners.append(mi.UInt32((iy * size_i + ix) * channels + base))
+    w00 = (1 - fx) * (1 - fy)
+    w01 = fx * (1 - fy)
+    w10 = (1 - fx) * fy
+    w11 = fx * fy
+    out = []
+    for c in range(channels):
+        g = [dr.gather(mi.Float, buffer, idx + c, active) for idx in corners]
+        out.append(dr.fma(g[0], w00, dr.fma(g[1], w01, dr.fma(g[2], w10, g[3] * w11))))
+    return out
+
+
+class NeuralPyramid:
+    """A learned ``levels × size_k² × channels`` feature mipmap.
+
+    ``NeuralPyramid(sizes, channels, sampling)`` declares the structure;
+    ``buffer`` holds the data (set by :meth:`alloc` or from a weights file).
+    """
+
+    def __init__(self, sizes: list[int], channels: int, sampling: str, buffer=None):
+        self.sizes = list(sizes)
+        self.channels = int(channels)
+        self.sampling = sampling
+        self.offsets = level_offsets(self.sizes, self.channels)
+        self.buffer = buffer
+        # Per-level tables for per-query level selection (interp mode).
+        self._offset_table = mi.UInt32(self.offsets[:-1])
+        self._size_table = mi.UInt32(self.sizes)
+
+    @property
+    def levels(self) -> int:
+        return len(self.sizes)
+
+    @property
+    def float_count(self) -> int:
+        return self.offsets[-1]
+
+    @property
+    def features(self) -> int:
+        return self.channels * (self.levels if self.sampling == "cat" else 1)
+
+    def alloc(self, rng: np.random.Generator, scale: float = 0.1) -> "NeuralPyramid":
+        """Fill with ``U(±scale)`` features (small, so the MLP starts near-linear)."""
+        data = rng.uniform(-scale, scale, self.float_count).astype(np.float32)
+        self.buffer = mi.Float(data)
+        return self
+
+    # -- numpy views, for saving and inspection ------------------------------
+    def to_numpy(self) -> list[np.ndarray]:
+        flat = np.asarray(self.buffer.numpy(), dtype=np.float32)
+        return [flat[a:b].reshape(s, s, self.channels)
+                for a, b, s in zip(self.offsets[:-1], self.offsets[1:], self.sizes)]
+
+    def from_numpy(self, levels: list[np.ndarray]) -> "NeuralPyramid":
+        self.buffer = mi.Float(np.concatenate([np.ravel(l) for l in levels]).astype(np.float32))
+        return self
+
+    # -- sampling ------------------------------------------------------------
+    def sample(self, uv, lod, active=True) -> list:
+        """Features at ``uv`` (any real values: tiles) and level of detail ``lod``.
+
+        ``lod`` is a Python number or a ``Float`` array; it is clamped to
+        ``[0, levels-1]`` (NaN counts as 0).
+        """
+        u, v = wrap_unit(uv.x), wrap_unit(uv.y)
+        last = self.levels - 1
+        if isinstance(lod, Real):
+            lod = 0.0 if math.isnan(lod) else min(max(float(lod), 0.0), float(last))
+            return self._sample_static(u, v, lod, active)
+        lod = dr.clip(dr.select(dr.isnan(lod), 0.0, lod), 0.0, float(last))
+        return self._sample_dynamic(u, v, lod, active)
+
+    def _level(self, k, u, v, active):
+        return bilinear(self.buffer, self.offsets[k], self.sizes[k], self.channels, u, v, active)
+
+    def _sample_static(self, u, v, lod: float, active) -> list:
+        C = self.channels
+        if self.sampling == "cat":
+            out = []
+            for k in range(self.levels):
+                w = min(max(k + 1.0 - lod, 0.0), 1.0)
+                if w == 0.0:
+                    out.extend([mi.Float(0.0)] * C)   # literal zeros: no lookups
+                else:
+                    f = self._level(k, u, v, active)
+                    out.extend(f if w == 1.0 else [x * w for x in f])
+            return out
+        k0 = int(math.floor(lod))
+        t = lod - k0
+        f0 = self._level(k0, u, v, active)
+        if t == 0.0:
+            return f0
+        f1 = self._level(k0 + 1, u, v, active)
+        return [dr.lerp(a, b, t) for a, b in zip(f0, f1)]
+
+    def _sample_dynamic(self, u, v, lod, active) -> list:
+        C = self.channels
+        if self.sampling == "cat":
+            out = []
+            for k in range(self.levels):
+                w = dr.clip(k + 1.0 - lod, 0.0, 1.0)
+                f = self._level(k, u, v, active & (w > 0))
+                out.extend([x * w for x in f])
+            return out
+        k0 = mi.UInt32(dr.floor(lod))
+        k1 = dr.minimum(k0 + 1, self.levels - 1)
+        t = lod - mi.Float(k0)
+        out = []
+        samples = []
+        for k in (k0, k1):
+            off = dr.gather(mi.UInt32, self._offset_table, k)
+            size = dr.gather(mi.UInt32, self._size_table, k)
+            samples.append(bilinear(self.buffer, off, size, C, u, v, active))
+        for a, b in zip(*samples):
+            out.append(dr.lerp(a, b, t))
+        return out

@@ -1,0 +1,158 @@
+"""The weights file: a trained neural BTF as plain arrays plus its configuration.
+
+Format ``neubtf-weights`` version 1: one uncompressed ``.npz`` (a zip of
+``.npy`` files, readable with ``numpy.load(path, allow_pickle=False)``):
+
+``header``
+    a UTF-8 JSON document stored as a ``uint8`` array::
+
+        {"format": "neubtf-weights", "version": 1,
+         "config": {...ModelConfig fields...},
+         "info": {...free-form: data it was trained on, steps, PSNR...}}
+
+``<module>.pyramid.<k>``
+    level ``k`` of a module's neural texture, ``float32 [size_k, size_k, C]``
+    (``module`` is ``decoder``, and ``offset`` when ``config.parallax``).
+``<module>.mlp.<j>.weight`` / ``<module>.mlp.<j>.bias``
+    Linear layer ``j``: ``float32 [out, in]`` and ``[out]``; ``y = W x + b``.
+
+Loading checks the format and version, every array's presence, dtype and
+shape against the configuration, and that all values are finite. Saving is
+atomic (a temporary file renamed over the target), so an interrupted save
+never leaves a half-written file where a good one was.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+from . import mlp
+from .config import ModelConfig
+from .neural_btf import NeuralBTF
+
+FORMAT_NAME = "neubtf-weights"
+FORMAT_VERSION = 1
+
+
+class WeightsError(ValueError):
+    """A weights file is missing, malformed, or inconsistent with its config."""
+
+
+def to_arrays(model: NeuralBTF) -> dict[str, np.ndarray]:
+    arrays = {}
+    for name, m in model.modules().items():
+        for k, level in enumerate(m.pyramid.to_numpy()):
+            arrays[f"{name}.pyramid.{k}"] = level
+        for j, (w, b) in enumerate(m.layers()):
+            arrays[f"{name}.mlp.{j}.weight"] = w
+            arrays[f"{name}.mlp.{j}.bias"] = b
+    return arrays
+
+
+def expected_shapes(cfg: ModelConfig) -> dict[str, tuple]:
+    model = NeuralBTF(cfg)   # structure only: no allocation
+    shapes = {}
+    for name, m in model.modules().items():
+        for k, s in enumerate(cfg.level_sizes()):
+            shapes[f"{name}.pyramid.{k}"] = (s, s, cfg.channels)
+        for j, (i, o) in enumerate(mlp.layer_sizes(m.n_in, cfg.hidden, cfg.depth, m.n_out)):
+            shapes[f"{name}.mlp.{j}.weight"] = (o, i)
+            shapes[f"{name}.mlp.{j}.bias"] = (o,)
+    return shapes
+
+
+def save(model: NeuralBTF, path, info: dict | None = None) -> Path:
+    """Write ``model`` to ``path`` (``.npz``) atomically; returns the path."""
+    path = Path(path)
+    header = {"format": FORMAT_NAME, "version": FORMAT_VERSION,
+              "config": model.cfg.to_dict(), "info": info or {}}
+    arrays = to_arrays(model)
+    arrays["header"] = np.frombuffer(json.dumps(header, indent=1).encode(), dtype=np.uint8)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            np.savez(f, **arrays)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def read(path) -> tuple[dict, dict[str, np.ndarray]]:
+    """Validated ``(header, arrays)`` of a weights file, without building a model."""
+    path = Path(path)
+    if not path.is_file():
+        raise WeightsError(f"{path}: no such weights file")
+    try:
+        with np.load(path, allow_pickle=False) as npz:
+            arrays = {k: npz[k] for k in npz.files}
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
+        raise WeightsError(f"{path}: not a readable .npz weights file ({exc})") from None
+    if "header" not in arrays:
+        raise WeightsError(f"{path}: no 'header' entry; not a {FORMAT_NAME} file")
+    try:
+        header = json.loads(arrays.pop("header").tobytes().decode())
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise WeightsError(f"{path}: header is not valid JSON ({exc})") from None
+    if not isinstance(header, dict) or header.get("format") != FORMAT_NAME:
+        raise WeightsError(f"{path}: format is {header.get('format')!r}, expected {FORMAT_NAME!r}"
+                           if isinstance(header, dict) else f"{path}: header is not an object")
+    if header.get("version") != FORMAT_VERSION:
+        raise WeightsError(f"{path}: format version {header.get('version')!r} is not supported "
+                           f"(this neubtf_mi reads version {FORMAT_VERSION})")
+    try:
+        cfg = ModelConfig.from_dict(header.get("config", {}))
+    except (TypeError, ValueError) as exc:
+        raise WeightsError(f"{path}: bad configuration: {exc}") from None
+    expected = expected_shapes(cfg)
+    missing = sorted(set(expected) - set(arrays))
+    extra = sorted(set(arrays) - set(expected))
+    if missing:
+        raise WeightsError(f"{path}: missing arrays {missing[:5]}{' ...' if len(missing) > 5 else ''}")
+    if extra:
+        raise WeightsError(f"{path}: unexpected arrays {extra[:5]} for its configuration")
+    for key, shape in expected.items():
+        a = arrays[key]
+        if a.dtype != np.float32:
+            raise WeightsError(f"{path}: array {key!r} has dtype {a.dtype}, expected float32")
+        if a.shape != shape:
+            raise WeightsError(f"{path}: array {key!r} has shape {a.shape}, expected {shape} "
+                               f"for its configuration")
+        if not np.all(np.isfinite(a)):
+            raise WeightsError(f"{path}: array {key!r} contains NaN or Inf values")
+    header["config"] = cfg
+    return header, arrays
+
+
+def load(path) -> NeuralBTF:
+    """Build the neural BTF stored in ``path`` (see module doc). Needs a JIT variant."""
+    header, arrays = read(path)
+    cfg = header["config"]
+    model = NeuralBTF(cfg)
+    for name, m in model.modules().items():
+        m.pyramid.from_numpy([arrays[f"{name}.pyramid.{k}"] for k in range(cfg.levels)])
+        n_layers = cfg.depth + 1
+        m.set_layers([(arrays[f"{name}.mlp.{j}.weight"], arrays[f"{name}.mlp.{j}.bias"])
+                      for j in range(n_layers)])
+    model.info = header.get("info", {})
+    return model
+
+
+def info(path) -> dict:
+    """Header (config as a dict) of a weights file plus its size in MB."""
+    header, arrays = read(path)
+    cfg = header["config"]
+    floats = sum(a.size for a in arrays.values())
+    return {"path": str(path), "config": cfg.to_dict(), "info": header.get("info", {}),
+            "floats": int(floats), "mb": floats * 4 / 1e6}

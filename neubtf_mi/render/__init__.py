@@ -1,0 +1,1 @@
+"""Rendering: the ``neubtf`` BSDF and helpers to render scenes that use it."""

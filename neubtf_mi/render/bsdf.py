@@ -1,0 +1,184 @@
+"""The ``neubtf`` BSDF: a trained neural BTF as a Mitsuba 3 material.
+
+.. pluginparameters::
+
+ * - weights
+   - |string|
+   - Path of the weights file (``.npz``, see ``neubtf_mi.model.weights``),
+     resolved like every Mitsuba file path: relative to the scene file's folder,
+     then Mitsuba's file resolver. Mitsuba 3's XML accepts no custom
+     attributes, so this is a ``<string>`` child, not ``<bsdf weights=...>``.
+     (Required unless a model object is passed from Python.)
+ * - lod
+   - |float|
+   - Level of detail of every lookup: log2 of the pixel footprint in texels of
+     the finest pyramid level (default: 0, the finest; clamped to the pyramid).
+     A constant is resolved at trace time: no per-query level arithmetic is
+     emitted and, in ``cat`` mode, levels finer than ``lod`` are never read.
+ * - to_uv
+   - |transform|
+   - Transform applied to the surface's uv before the lookup, as for Mitsuba's
+     ``bitmap`` texture (e.g. ``<transform name="to_uv"><scale x="4" y="4"/>
+     </transform>`` tiles the material 4 × 4 times). Default: identity.
+ * - model
+   - Python object
+   - Only through ``mi.load_dict``: an in-memory ``NeuralBTF`` instead of
+     ``weights``.
+
+Radiometry: a BTF sample is the radiance leaving toward the viewer when lit by
+a distant light of unit irradiance perpendicular to the light direction, so it
+already contains ``cos(theta_light)``. Mitsuba's ``BSDF.eval`` also returns
+``f * cos(theta)`` of the light side, so ``eval`` returns the BTF value as it is.
+
+Directions: Mitsuba's ``si.wi`` points to the *camera* (the BTF's view
+direction ``wo``), and the ``wo`` argument of ``eval``/``pdf``/``sample`` is the
+*light* side (the BTF's ``wi``). :func:`btf_directions` is the one place where
+this swap happens.
+
+Sampling is cosine-weighted on the upper hemisphere (as NeuMIP and the poster);
+``sample`` returns the weight ``eval / pdf = pi * rho`` computed without the
+division, so it stays bounded at grazing angles. Both directions must be above
+the surface; use Mitsuba's ``twosided`` adapter for two-sided materials.
+
+``traverse`` exposes ``decoder.pyramid``, ``decoder.mlp`` (and ``offset.*`` when
+the material has parallax) as differentiable parameters.
+
+.. code-block:: xml
+
+    <bsdf type="neubtf">
+        <string name="weights" value="materials/bumps.npz"/>
+        <float name="lod" value="0"/>
+        <transform name="to_uv"><scale x="4" y="4"/></transform>
+    </bsdf>
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import drjit as dr
+import mitsuba as mi
+
+INV_PI = 1.0 / math.pi
+PLUGIN_NAME = "neubtf"
+
+
+def btf_directions(si, wo):
+    """Mitsuba's ``(si.wi, wo)`` -> the BTF's ``(light wi, view wo)``, local frame."""
+    return wo, si.wi
+
+
+def resolve_weights(path: str) -> Path:
+    resolved = Path(str(mi.Thread.thread().file_resolver().resolve(path)))
+    if not resolved.is_file():
+        raise FileNotFoundError(
+            f"neubtf: weights file {path!r} not found (looked for {resolved}); the path is "
+            "resolved relative to the scene file and Mitsuba's file resolver")
+    return resolved
+
+
+def _uv_transform(props):
+    if not props.has_property("to_uv"):
+        return None
+    m = mi.ScalarTransform4f(props.get("to_uv")).matrix
+    coeffs = (float(m[0, 0]), float(m[0, 1]), float(m[0, 3]),
+              float(m[1, 0]), float(m[1, 1]), float(m[1, 3]))
+    return None if coeffs == (1.0, 0.0, 0.0, 0.0, 1.0, 0.0) else coeffs
+
+
+class NeuBTF(mi.BSDF):
+    """Mitsuba BSDF backed by a :class:`neubtf_mi.model.NeuralBTF` (see module doc)."""
+
+    def __init__(self, props: mi.Properties):
+        super().__init__(props)
+        from ..model import weights as weights_io
+        if props.has_property("model"):
+            self.model = props.get("model")
+            self.weights_path = None
+        elif props.has_property("weights"):
+            self.weights_path = resolve_weights(props.get("weights"))
+            self.model = weights_io.load(self.weights_path)
+        else:
+            raise ValueError("neubtf: the 'weights' parameter (path of a .npz weights file) "
+                             "is required: <string name=\"weights\" value=\"material.npz\"/>")
+        lod = float(props.get("lod", 0.0))
+        if not math.isfinite(lod) or lod < 0:
+            raise ValueError(f"neubtf: 'lod' must be a finite number >= 0, got {lod}")
+        self.lod = lod
+        self.to_uv = _uv_transform(props)
+        flags = (mi.BSDFFlags.DiffuseReflection | mi.BSDFFlags.FrontSide
+                 | mi.BSDFFlags.SpatiallyVarying)
+        self.m_components = [flags]
+        self.m_flags = flags
+
+    # -- the model query, shared by every method -----------------------------
+    def _uv(self, si):
+        if self.to_uv is None:
+            return si.uv
+        a, b, c, d, e, f = self.to_uv
+        return mi.Point2f(dr.fma(a, si.uv.x, dr.fma(b, si.uv.y, c)),
+                          dr.fma(d, si.uv.x, dr.fma(e, si.uv.y, f)))
+
+    def _enabled(self, ctx, active):
+        return active & ctx.is_enabled(mi.BSDFFlags.DiffuseReflection, 0)
+
+    def _reflectance(self, ctx, si, wo, active):
+        light, view = btf_directions(si, wo)
+        return self.model.reflectance(self._uv(si), light, view, self.lod,
+                                      self._enabled(ctx, active))
+
+    # -- BSDF interface ------------------------------------------------------
+    def eval(self, ctx, si, wo, active=True):
+        rho, cos_light = self._reflectance(ctx, si, wo, active)
+        return rho * cos_light
+
+    def pdf(self, ctx, si, wo, active=True):
+        light, view = btf_directions(si, wo)
+        ok = self._enabled(ctx, active) & (mi.Frame3f.cos_theta(view) > 0)
+        pdf = mi.warp.square_to_cosine_hemisphere_pdf(light)
+        return dr.select(ok & (pdf > 0), pdf, 0.0)
+
+    def eval_pdf(self, ctx, si, wo, active=True):
+        return self.eval(ctx, si, wo, active), self.pdf(ctx, si, wo, active)
+
+    def sample(self, ctx, si, sample1, sample2, active=True):
+        wo = mi.warp.square_to_cosine_hemisphere(sample2)
+        pdf = self.pdf(ctx, si, wo, active)
+        bs = dr.zeros(mi.BSDFSample3f)
+        bs.wo = wo
+        bs.pdf = pdf
+        bs.eta = 1.0
+        bs.sampled_type = mi.UInt32(+mi.BSDFFlags.DiffuseReflection)
+        bs.sampled_component = mi.UInt32(0)
+        rho, _ = self._reflectance(ctx, si, wo, active & (pdf > 0))
+        # eval / pdf = rho cos / (cos / pi) = pi rho, without dividing by ~0.
+        return bs, dr.select(pdf > 0, rho * math.pi, 0.0)
+
+    # -- parameters ----------------------------------------------------------
+    def traverse(self, callback):
+        for name, value in self.model.params().items():
+            callback.put(name, value, mi.ParamFlags.Differentiable)
+
+    def parameters_changed(self, keys=[]):
+        # mi.traverse writes new values into the buffers we handed out; point
+        # the model at them (the packed MLP views are updated in place).
+        params = self.model.params()
+        self.model.set_params(params)
+
+    def to_string(self):
+        src = str(self.weights_path) if self.weights_path else "<in-memory model>"
+        return (f"NeuBTF[\n  weights = {src},\n  model = {self.model!r},\n"
+                f"  lod = {self.lod},\n  to_uv = {self.to_uv}\n]")
+
+
+_registered = set()
+
+
+def register_plugin() -> None:
+    """Register ``neubtf`` for the active variant (idempotent per variant)."""
+    variant = mi.variant()
+    if variant in _registered:
+        return
+    mi.register_bsdf(PLUGIN_NAME, lambda props: NeuBTF(props))
+    _registered.add(variant)

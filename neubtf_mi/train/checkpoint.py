@@ -1,0 +1,121 @@
+"""Training checkpoints: weights + exact Adam state + step + seed, as a pickle-free ``.npz``.
+
+Layout (``numpy.load(path, allow_pickle=False)`` reads it):
+
+``header``
+    UTF-8 JSON as ``uint8``: ``{"format": "neubtf-checkpoint", "version": 1,
+    "step": k, "config": {...}, "run": {...training options, seed...},
+    "history": {...}, "elapsed": seconds}``.
+``param.<key>``
+    the optimiser's current value of each parameter (``decoder.pyramid``,
+    ``decoder.mlp``, ...), float32, flat.
+``adam.<key>.t`` / ``.m`` / ``.v``
+    :class:`drjit.opt.Adam`'s per-parameter state: the step counter ``t``
+    (uint32) and the first/second moment EMAs (float32, flat). Dr.Jit keeps
+    them in ``opt.state[key] = (value, promoted, lr, (t, m, v, v_max))``.
+
+The random state is the seed: batch ``k`` is a function of ``(seed, k)`` only,
+so restoring ``step`` restores the sampler exactly. Writing is atomic
+(temporary file + ``os.replace``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import zipfile
+from pathlib import Path
+
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+
+FORMAT_NAME = "neubtf-checkpoint"
+FORMAT_VERSION = 1
+
+
+class CheckpointError(ValueError):
+    """A checkpoint is unreadable or does not belong to this run."""
+
+
+def checkpoint_path(output) -> Path:
+    """Where the checkpoint of a run writing ``output`` lives: ``<stem>.ckpt.npz``."""
+    output = Path(output)
+    return output.with_name(output.stem + ".ckpt.npz")
+
+
+def atomic_savez(path, arrays: dict) -> Path:
+    """``np.savez`` to ``path`` via a temporary file in the same directory."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            np.savez(f, **arrays)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def _adam_entry(opt, key):
+    value, promoted, lr, extra = opt.state[key]
+    t, m, v, v_max = extra
+    if v_max is not None or promoted or lr is not None:
+        raise CheckpointError("checkpoint: only plain Adam (no AMSGrad, fp16 promotion or "
+                              "per-parameter learning rates) can be saved")
+    return value, t, m, v
+
+
+def save_checkpoint(path, opt, step: int, header: dict) -> Path:
+    """Write the optimiser's parameters and Adam moments at ``step`` (atomic)."""
+    arrays = {}
+    for key in opt.keys():
+        value, t, m, v = _adam_entry(opt, key)
+        arrays[f"param.{key}"] = np.asarray(dr.detach(value).numpy(), np.float32)
+        arrays[f"adam.{key}.t"] = np.asarray(np.asarray(t.numpy()).reshape(-1)[:1], np.uint32)
+        arrays[f"adam.{key}.m"] = np.asarray(m.numpy(), np.float32)
+        arrays[f"adam.{key}.v"] = np.asarray(v.numpy(), np.float32)
+    head = {"format": FORMAT_NAME, "version": FORMAT_VERSION, **header, "step": int(step)}
+    arrays["header"] = np.frombuffer(json.dumps(head).encode(), dtype=np.uint8)
+    return atomic_savez(path, arrays)
+
+
+def read_checkpoint(path) -> tuple[dict, dict]:
+    """``(header, arrays)`` of a checkpoint file; raises :class:`CheckpointError`."""
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as npz:
+            arrays = {k: npz[k] for k in npz.files}
+        header = json.loads(arrays.pop("header").tobytes().decode())
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile, EOFError) as exc:
+        raise CheckpointError(f"{path}: not a readable checkpoint ({exc}); delete it or "
+                              "pass --restart to start over") from None
+    if header.get("format") != FORMAT_NAME or header.get("version") != FORMAT_VERSION:
+        raise CheckpointError(f"{path}: not a {FORMAT_NAME} v{FORMAT_VERSION} file")
+    return header, arrays
+
+
+def restore_optimizer(path, opt, arrays: dict) -> None:
+    """Load parameters and Adam moments from ``arrays`` into ``opt`` (same keys/sizes)."""
+    for key in list(opt.keys()):
+        value = opt.state[key][0]
+        try:
+            p, t = arrays[f"param.{key}"], arrays[f"adam.{key}.t"]
+            m, v = arrays[f"adam.{key}.m"], arrays[f"adam.{key}.v"]
+        except KeyError as exc:
+            raise CheckpointError(f"{path}: missing array {exc}") from None
+        if p.shape != (dr.width(value),) or m.shape != p.shape or v.shape != p.shape:
+            raise CheckpointError(f"{path}: {key} has {p.shape[0]} values, the model "
+                                  f"{dr.width(value)}: the checkpoint is for another model")
+        opt[key] = type(value)(p)
+        Float = type(opt.state[key][0].array)
+        UInt = dr.uint32_array_t(dr.leaf_t(Float))
+        new = opt.state[key][0]
+        opt.state[key] = (new, False, None, (UInt(int(t[0])), Float(m), Float(v), None))
+    dr.eval(opt.state)

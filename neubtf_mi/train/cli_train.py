@@ -1,0 +1,113 @@
+"""``neubtf train DATA --config 4 --steps N -o material.npz``."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+from .trainer import SCHEDULES, TrainOptions
+
+CUSTOM = (("resolution", int, "neural texture texels per side (default: the dataset's)"),
+          ("levels", int, "pyramid levels (default: down to 1x1)"),
+          ("channels", int, "feature channels per texel (default: 7 interp, 4 cat)"),
+          ("hidden", int, "MLP hidden width (default: 32)"),
+          ("depth", int, "MLP hidden layers (default: 2)"))
+
+
+def add_model_arguments(parser) -> None:
+    """--config plus the custom-size options (shared with ``neubtf ablate``)."""
+    g = parser.add_argument_group("model (a poster configuration, optionally resized)")
+    g.add_argument("--config", default="4",
+                   help="poster configuration: 1/neumip, 2/sin, 3/cat, 4/sincat")
+    for name, tp, text in CUSTOM:
+        g.add_argument(f"--{name}", type=tp, default=None, help=text)
+    g.add_argument("--activation", choices=("relu", "sine"), default=None,
+                   help="override the configuration's activation")
+    g.add_argument("--sampling", choices=("interp", "cat"), default=None,
+                   help="override the configuration's pyramid sampling")
+    g.add_argument("--parallax", choices=("auto", "on", "off"), default="auto",
+                   help="offset (parallax) module: auto = on iff the data has parallax")
+
+
+def model_overrides(args) -> dict:
+    out = {name: getattr(args, name) for name, _, _ in CUSTOM if getattr(args, name) is not None}
+    for name in ("activation", "sampling"):
+        if getattr(args, name) is not None:
+            out[name] = getattr(args, name)
+    if args.parallax != "auto":
+        out["parallax"] = args.parallax == "on"
+    return out
+
+
+def add_budget_arguments(parser) -> None:
+    d = TrainOptions()
+    g = parser.add_argument_group("budget and optimiser")
+    g.add_argument("--steps", type=int, default=None, help=f"Adam steps (default {d.steps}; "
+                   f"--full: {TrainOptions.full().steps})")
+    g.add_argument("--batch", type=int, default=None, help=f"queries per step (default "
+                   f"{d.batch_size}; --full: {TrainOptions.full().batch_size})")
+    g.add_argument("--lr", type=float, default=None, help=f"peak learning rate (default {d.lr})")
+    g.add_argument("--schedule", choices=SCHEDULES, default=None,
+                   help=f"learning-rate schedule (default {d.schedule})")
+    g.add_argument("--lr-final", type=float, default=None,
+                   help=f"final lr as a fraction of --lr for cosine/step (default {d.lr_final})")
+    g.add_argument("--seed", type=int, default=0, help="seed of the initial weights and batches")
+    g.add_argument("--uv", choices=("centre", "jitter"), default="centre",
+                   help="uv of a sample: texel centre (how the data was rendered) or jittered")
+    g.add_argument("--full", action="store_true",
+                   help="the poster's budget: 15,000 steps of 4 x 512^2 queries (hours on a CPU)")
+
+
+def options_from_args(args) -> TrainOptions:
+    base = TrainOptions.full() if args.full else TrainOptions()
+    changes = {k: v for k, v in (("steps", args.steps), ("batch_size", args.batch),
+                                 ("lr", args.lr), ("schedule", args.schedule),
+                                 ("lr_final", args.lr_final)) if v is not None}
+    import dataclasses
+    return dataclasses.replace(base, seed=args.seed, uv_mode=args.uv, **changes)
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("data", help="dataset directory (neubtf generate / convert-ubo)")
+    parser.add_argument("-o", "--output", required=True, help="weights file to write (.npz)")
+    add_model_arguments(parser)
+    add_budget_arguments(parser)
+    g = parser.add_argument_group("checkpoints and progress")
+    r = g.add_mutually_exclusive_group()
+    r.add_argument("--resume", action="store_true",
+                   help="require the output's checkpoint (<stem>.ckpt.npz) and continue it "
+                        "(default: continue it automatically if it exists)")
+    r.add_argument("--restart", action="store_true", help="ignore an existing checkpoint")
+    g.add_argument("--checkpoint-every", type=int, default=100, help="steps between checkpoints")
+    g.add_argument("--eval-every", type=int, default=100,
+                   help="steps between held-out PSNR measurements")
+    g.add_argument("--no-progress", action="store_true", help="no progress bar")
+    g.add_argument("--json", action="store_true", help="print the result's info as JSON")
+
+
+def run(args) -> int:
+    from ..data import load_dataset
+    from ..model import config_name
+    from .trainer import dataset_config, train
+
+    if not args.output.endswith(".npz"):
+        raise ValueError(f"--output {args.output}: weights files end in .npz")
+    dataset = load_dataset(args.data)
+    cfg = dataset_config(dataset, args.config, **model_overrides(args))
+    opts = options_from_args(args)
+    resume = True if args.resume else False if args.restart else "auto"
+    print(f"training {config_name(cfg)} ({cfg.sampling}/{cfg.activation}, {cfg.channels} ch x "
+          f"{cfg.levels} levels from {cfg.resolution}^2, MLP {cfg.depth}x{cfg.hidden}, "
+          f"parallax={cfg.parallax}) on {dataset.path}: {opts.steps} steps of "
+          f"{opts.batch_size} queries", file=sys.stderr)
+    result = train(dataset, cfg, options=opts, output=args.output, resume=resume,
+                   eval_every=args.eval_every, checkpoint_every=args.checkpoint_every,
+                   progress=not args.no_progress)
+    info = result.info
+    if args.json:
+        print(json.dumps(info, indent=1))
+    else:
+        print(f"{args.output}: PSNR {info['psnr_linear']:.2f} dB linear, "
+              f"{info['psnr_srgb']:.2f} dB sRGB ({info['eval_split']} split), "
+              f"{result.model.megabytes:.3f} MB, {info['seconds']:.1f} s")
+    return 0

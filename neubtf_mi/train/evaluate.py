@@ -1,0 +1,105 @@
+"""Quality and speed of a trained neural BTF on a dataset.
+
+PSNR is reported two ways (see docs/training.md, "Which PSNR"):
+
+``psnr_linear``
+    on linear RGB radiance as stored, unclamped, peak 1:
+    ``10 log10(1 / MSE)``. This is the quantity the loss optimises.
+``psnr_srgb``
+    on displayable colours: both images clamped to [0, 1] and sRGB-encoded
+    (IEC 61966-2-1 curve), peak 1. This is what an image-comparison PSNR of
+    rendered/tonemapped BTF images measures.
+
+Queries are texel centres (see :mod:`neubtf_mi.train.sampler`), evaluated with
+the robust :meth:`NeuralBTF.eval` (clamped >= 0, as the renderer sees it).
+"""
+
+from __future__ import annotations
+
+import time
+
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+
+from .sampler import single_lod, texel_queries
+
+CHUNK = 1 << 20
+
+
+def srgb_encode(x: np.ndarray) -> np.ndarray:
+    """Linear -> sRGB-encoded, after clamping to [0, 1]."""
+    x = np.clip(x, 0.0, 1.0)
+    return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
+
+
+def psnr(mse: float) -> float:
+    """PSNR in dB for peak 1 (``inf`` for a perfect match)."""
+    return float("inf") if mse <= 0 else float(-10.0 * np.log10(mse))
+
+
+def psnr_pair(pred: np.ndarray, ref: np.ndarray) -> dict:
+    """``{"psnr_linear", "psnr_srgb"}`` of two ``[..., 3]`` linear-RGB arrays."""
+    pred, ref = np.asarray(pred, np.float64), np.asarray(ref, np.float64)
+    return {"psnr_linear": psnr(float(np.mean((pred - ref) ** 2))),
+            "psnr_srgb": psnr(float(np.mean((srgb_encode(pred) - srgb_encode(ref)) ** 2)))}
+
+
+def predict(model, uv, wi, wo, lod, fixed_lod: float | None = None) -> np.ndarray:
+    """``model.eval`` on numpy queries (in chunks); returns ``[N, 3]`` float32."""
+    out = []
+    for a in range(0, len(uv), CHUNK):
+        b = slice(a, a + CHUNK)
+        q_lod = fixed_lod if fixed_lod is not None else mi.Float(np.asarray(lod[b], np.float32))
+        rgb = model.eval(mi.Point2f(*np.asarray(uv[b], np.float32).T),
+                         mi.Vector3f(*np.asarray(wi[b], np.float32).T),
+                         mi.Vector3f(*np.asarray(wo[b], np.float32).T), q_lod)
+        out.append(np.asarray(rgb.numpy(), np.float32).T)    # Color3f.numpy() is [3, N]
+    return np.concatenate(out) if out else np.zeros((0, 3), np.float32)
+
+
+def evaluate(model, dataset, split: str = "test") -> dict:
+    """PSNR of ``model`` on every texel of a split's images, overall and per level.
+
+    Returns ``{"split", "images", "samples", "psnr_linear", "psnr_srgb",
+    "per_lod": {"0": {...}, ...}}``.
+    """
+    if split not in ("test", "train"):
+        raise ValueError(f"split={split!r}: must be 'test' or 'train'")
+    idx = dataset.test_indices if split == "test" else dataset.train_indices
+    if len(idx) == 0:
+        raise ValueError(f"{dataset.path}: the {split} split is empty; nothing to evaluate")
+    uv, wi, wo, lod, ref = texel_queries(dataset, idx)
+    pred = predict(model, uv, wi, wo, lod, single_lod(dataset))
+    out = {"split": split, "images": int(len(idx)), "samples": int(len(ref)),
+           **psnr_pair(pred, ref), "per_lod": {}}
+    for level in np.unique(lod):
+        m = lod == level
+        out["per_lod"][f"{float(level):g}"] = {"samples": int(m.sum()), **psnr_pair(pred[m], ref[m])}
+    return out
+
+
+def inference_speed(model, n: int = 512 * 512, repeats: int = 5, lod=0.0, seed: int = 0) -> dict:
+    """Queries per second of ``model.eval`` on ``n`` random queries (default 512²).
+
+    One warm-up evaluation (kernel compilation) is excluded; each timed repeat
+    evaluates the full batch and waits for it (``dr.sync_thread``); the median
+    repeat is reported. ``it/s`` is
+    batches of ``n`` per second, the poster's unit.
+    """
+    rng = mi.PCG32(n, seed)
+    uv = mi.Point2f(rng.next_float32(), rng.next_float32())
+    wi = mi.warp.square_to_uniform_hemisphere(mi.Point2f(rng.next_float32(), rng.next_float32()))
+    wo = mi.warp.square_to_uniform_hemisphere(mi.Point2f(rng.next_float32(), rng.next_float32()))
+    dr.eval(uv, wi, wo)
+    dr.sync_thread()
+    times = []
+    for r in range(repeats + 1):
+        t0 = time.perf_counter()
+        out = model.eval(uv, wi, wo, lod)
+        dr.eval(out)
+        dr.sync_thread()
+        if r:
+            times.append(time.perf_counter() - t0)
+    t = float(np.median(times))
+    return {"queries": n, "seconds": t, "it_per_s": 1.0 / t, "queries_per_s": n / t}

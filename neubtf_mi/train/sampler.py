@@ -1,0 +1,129 @@
+"""Training batches and held-out samples drawn from a :class:`BTFDataset`.
+
+A *sample* is one texel ``(x, y)`` of one image ``n`` of the dataset: the query
+``(uv, wi[n], wo[n], lod[n])`` and the target ``rgb[n, y, x]``.
+
+Where in the texel? The generator renders texel ``(x, y)`` at level ``k`` as
+the box average over the ``2^k x 2^k``-texel footprint *centred on the texel
+centre* ``((x + 0.5) / W, (y + 0.5) / H)`` (docs/generator.md). So the value
+belongs to the texel centre, and that is the default (``uv_mode="centre"``):
+with a neural texture of the dataset's resolution, bilinear sampling at a
+texel centre reads exactly one neural texel, so every neural texel is fitted to
+its own data texel. ``uv_mode="jitter"`` draws uv uniformly inside the texel
+instead; it asks the (bilinear) texture to reproduce the texel's value at every
+sub-texel position, which blurs it (lower PSNR at the centres) but is an
+option for data whose texels are point samples at random positions.
+
+:class:`DatasetSampler` has the ``sampler(step) -> Batch`` shape of
+:class:`~neubtf_mi.train.fit.ArraySampler`: batch ``k`` depends only on
+``(seed, k)`` (a PCG32 stream per step, :func:`~neubtf_mi.train.fit.step_seed`),
+so a resumed run draws exactly the batches an uninterrupted one would.
+"""
+
+from __future__ import annotations
+
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+
+from .fit import Batch, step_seed
+
+UV_MODES = ("centre", "jitter")
+
+#: Train images larger than this stay on the host (memory-mapped) and batches
+#: are gathered with numpy from the same random indices.
+DEVICE_BYTES_LIMIT = 1 << 30
+
+
+def single_lod(dataset) -> float | None:
+    """The dataset's only level of detail as a Python float, or None if it has several.
+
+    Passing a Python float to the model resolves the level while tracing, so a
+    single-level dataset pays nothing for level of detail.
+    """
+    lods = dataset.lods
+    return float(lods[0]) if len(lods) == 1 else None
+
+
+class DatasetSampler:
+    """Random ``(image, texel)`` batches from the train (or any) split of a dataset."""
+
+    def __init__(self, dataset, batch_size: int = 65536, seed: int = 0,
+                 uv_mode: str = "centre", indices=None):
+        if uv_mode not in UV_MODES:
+            raise ValueError(f"uv_mode={uv_mode!r}: must be one of {UV_MODES}")
+        if int(batch_size) < 1:
+            raise ValueError(f"batch_size={batch_size}: must be a positive integer")
+        idx = np.asarray(dataset.train_indices if indices is None else indices, np.int64)
+        if idx.size == 0:
+            raise ValueError(f"{dataset.path}: the split to train on is empty "
+                             "(meta.json 'split' lists no images)")
+        self.batch_size, self.seed, self.uv_mode = int(batch_size), int(seed), uv_mode
+        self.h, self.w = dataset.resolution
+        self.n = int(idx.size)
+        self.lod = single_lod(dataset)
+        self.wi = mi.Vector3f(*dataset.wi[idx].T.astype(np.float32))
+        self.wo = mi.Vector3f(*dataset.wo[idx].T.astype(np.float32))
+        self.lods = mi.Float(dataset.lod[idx].astype(np.float32))
+        nbytes = self.n * self.h * self.w * 12
+        if nbytes <= DEVICE_BYTES_LIMIT:
+            rgb = np.asarray(dataset.rgb[idx], dtype=np.float32).reshape(-1, 3)
+            self.rgb, self.host_rgb = mi.Color3f(*rgb.T), None
+        else:
+            self.rgb, self.host_rgb, self.host_idx = None, dataset.rgb, idx
+
+    def __call__(self, step: int) -> Batch:
+        state, seq = step_seed(self.seed, step)
+        # Opaque seeds: one compiled kernel serves every step (literals would be
+        # baked in and force a recompilation per step).
+        rng = mi.PCG32(self.batch_size, dr.opaque(mi.UInt64, state),
+                       dr.opaque(mi.UInt64, seq) + dr.arange(mi.UInt64, self.batch_size))
+        img = rng.next_uint32_bounded(self.n)
+        x = rng.next_uint32_bounded(self.w)
+        y = rng.next_uint32_bounded(self.h)
+        if self.uv_mode == "centre":
+            jx = jy = 0.5
+        else:
+            jx, jy = rng.next_float32(), rng.next_float32()
+        uv = mi.Point2f((mi.Float(x) + jx) / self.w, (mi.Float(y) + jy) / self.h)
+        lod = self.lod if self.lod is not None else dr.gather(mi.Float, self.lods, img)
+        if self.rgb is not None:
+            rgb = dr.gather(mi.Color3f, self.rgb, (img * self.h + y) * self.w + x)
+        else:
+            n = self.host_idx[img.numpy()]
+            rgb = mi.Color3f(*np.asarray(self.host_rgb[n, y.numpy(), x.numpy()], np.float32).T)
+        return Batch(uv, dr.gather(mi.Vector3f, self.wi, img),
+                     dr.gather(mi.Vector3f, self.wo, img), lod, rgb)
+
+
+def texel_queries(dataset, images, texels=None):
+    """Texel-centre queries of ``images`` (all texels, or the flat texel ids ``texels``
+    paired one-to-one with ``images``). Returns numpy ``(uv, wi, wo, lod, rgb)``."""
+    h, w = dataset.resolution
+    images = np.asarray(images, np.int64)
+    if texels is None:
+        texels = np.tile(np.arange(h * w), len(images))
+        images = np.repeat(images, h * w)
+    y, x = np.divmod(np.asarray(texels, np.int64), w)
+    uv = np.stack([(x + 0.5) / w, (y + 0.5) / h], 1).astype(np.float32)
+    rgb = np.asarray(dataset.rgb[images, y, x], np.float32)
+    return uv, dataset.wi[images], dataset.wo[images], dataset.lod[images], rgb
+
+
+def heldout_subset(dataset, n_samples: int = 32768, seed: int = 1234):
+    """A fixed random subset of test-split texels (the progress bar's PSNR).
+
+    Falls back to the train split, with a note, when the dataset has no test split.
+    Returns ``(uv, wi, wo, lod, rgb, split_name)`` as numpy arrays.
+    """
+    idx, split = dataset.test_indices, "test"
+    if len(idx) == 0:
+        idx, split = dataset.train_indices, "train (no test split)"
+    h, w = dataset.resolution
+    rng = np.random.default_rng(seed)
+    total = len(idx) * h * w
+    if total <= n_samples:
+        return (*texel_queries(dataset, idx), split)
+    pick = np.sort(rng.choice(total, size=n_samples, replace=False))
+    img, tex = np.divmod(pick, h * w)
+    return (*texel_queries(dataset, idx[img], tex), split)

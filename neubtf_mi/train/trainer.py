@@ -1,0 +1,266 @@
+"""The trainer: a neural BTF fitted to a dataset, with checkpoints and exact resumption.
+
+    from neubtf_mi.data import load_dataset
+    from neubtf_mi.train.trainer import train, dataset_config
+    ds = load_dataset("data/bricks")
+    result = train(ds, 4, steps=1500, output="bricks.npz")   # config 1-4, a name, or a ModelConfig
+    result.model, result.info["psnr_linear"]
+
+Each step is :func:`neubtf_mi.train.fit.train_step` (Dr.Jit autodiff + Adam over
+both pyramids and both MLPs, loss ``MAE + 10 MSE``) on a batch from
+:class:`~neubtf_mi.train.sampler.DatasetSampler`. Batch ``k`` and the learning
+rate at step ``k`` are functions of ``(seed, k)`` and the options only, and a
+checkpoint stores the parameters and Adam's moments bit for bit, so a run that
+is interrupted (Ctrl-C, a kill, a crash) and resumed ends with the same weights
+as one that was not.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import signal
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+
+from ..model import ModelConfig, NeuralBTF, config_name, poster_config
+from ..model import weights as weights_io
+from .checkpoint import checkpoint_path, read_checkpoint, restore_optimizer, save_checkpoint
+from .evaluate import evaluate, predict, psnr_pair
+from .fit import make_optimizer, train_step
+from .sampler import DatasetSampler, heldout_subset, single_lod
+
+SCHEDULES = ("constant", "cosine", "step")
+
+
+@dataclass(frozen=True)
+class TrainOptions:
+    """How to train (everything that, with the dataset and config, fixes the result).
+
+    Defaults are the *quick* budget for a 2-core CPU (docs/training.md, "Budgets");
+    :meth:`full` is the poster's schedule.
+    """
+    steps: int = 1500
+    batch_size: int = 1 << 15
+    lr: float = 3e-3
+    schedule: str = "cosine"
+    lr_final: float = 0.05        # cosine/step: final lr as a fraction of lr
+    seed: int = 0
+    uv_mode: str = "centre"
+
+    def __post_init__(self):
+        def bad(name, why):
+            raise ValueError(f"training option {name}={getattr(self, name)!r}: {why}")
+        if not isinstance(self.steps, int) or self.steps < 1:
+            bad("steps", "must be a positive integer")
+        if not isinstance(self.batch_size, int) or self.batch_size < 1:
+            bad("batch_size", "must be a positive integer")
+        if not (math.isfinite(self.lr) and self.lr > 0):
+            bad("lr", "must be a positive number")
+        if self.schedule not in SCHEDULES:
+            bad("schedule", f"must be one of {SCHEDULES}")
+        if not 0 < self.lr_final <= 1:
+            bad("lr_final", "must be in (0, 1]")
+
+    @classmethod
+    def full(cls, **changes) -> "TrainOptions":
+        """The poster's budget: 15,000 steps of 4 x 512^2 queries."""
+        return cls(**{"steps": 15000, "batch_size": 4 * 512 * 512, "lr": 1e-3, **changes})
+
+    def learning_rate(self, step: int) -> float:
+        """Learning rate of step ``step`` (0-based)."""
+        if self.schedule == "constant" or self.steps <= 1:
+            return self.lr
+        t = step / (self.steps - 1)
+        if self.schedule == "cosine":
+            f = self.lr_final + (1 - self.lr_final) * 0.5 * (1 + math.cos(math.pi * t))
+        else:   # step decay: full lr, then /sqrt(1/lr_final) at 50 %, lr_final at 75 %
+            f = 1.0 if t < 0.5 else math.sqrt(self.lr_final) if t < 0.75 else self.lr_final
+        return self.lr * f
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+@dataclass
+class TrainResult:
+    model: NeuralBTF
+    info: dict
+    history: dict = field(default_factory=dict)
+    output: Path | None = None
+
+
+def dataset_config(dataset, which=4, **overrides) -> ModelConfig:
+    """A poster configuration (1-4 or name) sized for ``dataset``.
+
+    The neural texture resolution defaults to the dataset's texel resolution,
+    and the offset (parallax) module is dropped when the data has no parallax.
+    """
+    h, w = dataset.resolution
+    base = {"resolution": max(h, w), "parallax": bool(dataset.effects.get("parallax", True))}
+    if isinstance(which, ModelConfig):
+        return which.replace(**overrides) if overrides else which
+    return poster_config(which, **{**base, **overrides})
+
+
+def _describe_dataset(dataset) -> dict:
+    meta = dataset.meta
+    return {"path": str(Path(dataset.path).resolve()), "material": meta.get("material"),
+            "producer": meta.get("producer"), "effects": dataset.effects,
+            "resolution": list(dataset.resolution), "lods": dataset.lods,
+            "images": len(dataset), "train_images": int(len(dataset.train_indices)),
+            "test_images": int(len(dataset.test_indices))}
+
+
+class _DeferredInterrupt:
+    """Turns Ctrl-C into a flag checked between steps (so a checkpoint is consistent)."""
+
+    def __init__(self):
+        self.hit = False
+        self.previous = None
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            self.previous = signal.signal(signal.SIGINT, self._handler)
+        return self
+
+    def _handler(self, signum, frame):
+        if self.hit:          # second Ctrl-C: give up at once
+            raise KeyboardInterrupt
+        self.hit = True
+
+    def __exit__(self, *exc):
+        if self.previous is not None:
+            signal.signal(signal.SIGINT, self.previous)
+
+
+def train(dataset, config=4, steps: int | None = None, *, options: TrainOptions | None = None,
+          output=None, resume="auto", eval_every: int = 100, checkpoint_every: int = 100,
+          eval_samples: int = 32768, progress: bool = False, callback=None,
+          **option_changes) -> TrainResult:
+    """Train a neural BTF on ``dataset`` (a :class:`BTFDataset` or a path).
+
+    config
+        1-4, a poster name (``neumip``, ``sin``, ``cat``, ``sincat``) or a
+        :class:`ModelConfig`; see :func:`dataset_config`.
+    steps, option_changes
+        override fields of ``options`` (:class:`TrainOptions`), e.g. ``lr=1e-3``.
+    output
+        weights file to write at the end; its checkpoint ``<stem>.ckpt.npz`` is
+        written every ``checkpoint_every`` steps (and on Ctrl-C) and removed when
+        the run completes.
+    resume
+        ``"auto"``: continue from the output's checkpoint if there is one;
+        ``True``: require one; ``False``: start over (discarding it).
+    callback
+        ``callback(step, record)`` after every completed step ``step`` (1-based);
+        ``record`` is a dict with the step's lr (and loss/psnr when measured).
+    """
+    if not hasattr(dataset, "rgb"):
+        from ..data import load_dataset
+        dataset = load_dataset(dataset)
+    opts = options or TrainOptions()
+    if steps is not None:
+        option_changes["steps"] = int(steps)
+    if option_changes:
+        opts = dataclasses.replace(opts, **option_changes)
+    cfg = dataset_config(dataset, config)
+    for name, k in (("eval_every", eval_every), ("checkpoint_every", checkpoint_every)):
+        if not isinstance(k, int) or k < 1:
+            raise ValueError(f"training option {name}={k!r}: must be a positive integer")
+
+    model = NeuralBTF.create(cfg)
+    opt = make_optimizer(model, opts.lr)
+    sampler = DatasetSampler(dataset, opts.batch_size, opts.seed, opts.uv_mode)
+    held = heldout_subset(dataset, eval_samples)
+    fixed_lod = single_lod(dataset)
+    run = {"options": opts.to_dict(), "dataset": str(Path(dataset.path).resolve())}
+    history = {"loss": [], "psnr": []}
+    start, elapsed = 0, 0.0
+
+    ckpt = checkpoint_path(output) if output is not None else None
+    if resume is True and (ckpt is None or not ckpt.exists()):
+        raise FileNotFoundError(f"{ckpt or 'resume'}: no checkpoint to resume from"
+                                + ("" if ckpt else " (resuming needs an output path)"))
+    if ckpt is not None and ckpt.exists() and resume:
+        header, arrays = read_checkpoint(ckpt)
+        mine = {"config": cfg.to_dict(), "run": run}
+        theirs = {"config": header.get("config"), "run": header.get("run")}
+        if mine != theirs:
+            diff = [k for k in ("config", "run") if mine[k] != theirs[k]]
+            raise ValueError(f"{ckpt}: checkpoint of a different run (its {' and '.join(diff)} "
+                             "differ from this one's); use the same settings, or --restart "
+                             "(resume=False) to discard it")
+        restore_optimizer(ckpt, opt, arrays)
+        start, elapsed = int(header["step"]), float(header.get("elapsed", 0.0))
+        history = header.get("history", history)
+
+    def checkpoint(step):
+        save_checkpoint(ckpt, opt, step, {"config": cfg.to_dict(), "run": run,
+                                          "history": history, "elapsed": elapsed})
+
+    def heldout_psnr():
+        model.set_params(opt)
+        return psnr_pair(predict(model, *held[:4], fixed_lod), held[4])["psnr_linear"]
+
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=opts.steps, initial=start, unit="it", dynamic_ncols=True,
+                   desc=f"train {config_name(cfg)}")
+    log_every = max(1, min(10, eval_every))
+    t0 = time.perf_counter()
+    step = start
+    try:
+        with _DeferredInterrupt() as interrupt:
+            for step in range(start, opts.steps):
+                lr = opts.learning_rate(step)
+                opt.set_learning_rate(lr)
+                loss = train_step(model, opt, sampler(step))
+                done = step + 1
+                record = {"lr": lr}
+                if done % log_every == 0 or done == opts.steps:
+                    record["loss"] = float(loss[0])
+                    history["loss"].append([done, record["loss"]])
+                if done % eval_every == 0 or done == opts.steps:
+                    record["psnr"] = heldout_psnr()
+                    history["psnr"].append([done, record["psnr"]])
+                if bar is not None:
+                    post = {"loss": f"{history['loss'][-1][1]:.4g}" if history["loss"] else "-",
+                            "psnr": f"{history['psnr'][-1][1]:.2f}" if history["psnr"] else "-"}
+                    bar.set_postfix(post, refresh=False)
+                    bar.update(1)
+                if ckpt is not None and (done % checkpoint_every == 0 or interrupt.hit):
+                    elapsed += time.perf_counter() - t0
+                    t0 = time.perf_counter()
+                    checkpoint(done)
+                if interrupt.hit:
+                    raise KeyboardInterrupt(f"interrupted at step {done}; checkpoint {ckpt}")
+                if callback is not None:
+                    callback(done, record)
+    finally:
+        if bar is not None:
+            bar.close()
+    elapsed += time.perf_counter() - t0
+    model.set_params(opt)
+
+    final = evaluate(model, dataset, "test" if len(dataset.test_indices) else "train")
+    info = {"trained_by": "neubtf train", "config_name": config_name(cfg),
+            "dataset": _describe_dataset(dataset), "training": opts.to_dict(),
+            "seconds": round(elapsed, 3),
+            "steps_per_s": round(opts.steps / max(elapsed, 1e-9), 3),
+            "psnr_linear": final["psnr_linear"], "psnr_srgb": final["psnr_srgb"],
+            "eval_split": final["split"], "per_lod": final["per_lod"],
+            "resumed_from": start or None}
+    if output is not None:
+        weights_io.save(model, output, info=info)
+        if ckpt.exists():
+            ckpt.unlink()
+    return TrainResult(model=model, info=info, history=history,
+                       output=Path(output) if output is not None else None)

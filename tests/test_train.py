@@ -1,0 +1,175 @@
+"""The trainer: the loss goes down, runs are deterministic, a killed run resumes exactly.
+
+Tiny synthetic datasets (16 x 16 texels, a dozen direction pairs) keep every
+test to a few seconds on two cores.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+
+import numpy as np
+import pytest
+
+import neubtf_mi
+
+neubtf_mi.set_variant()
+
+from neubtf_mi.data import write_dataset  # noqa: E402
+from neubtf_mi.model import weights  # noqa: E402
+from neubtf_mi.train.checkpoint import checkpoint_path  # noqa: E402
+from neubtf_mi.train.trainer import TrainOptions, train  # noqa: E402
+
+RES = 16
+
+
+def make_dataset(path, n_pairs=12, lods=(0.0, 1.0), seed=0):
+    """A smooth, direction-dependent synthetic BTF (albedo x cos_i x a view lobe)."""
+    rng = np.random.default_rng(seed)
+    t = (np.arange(RES) + 0.5) / RES
+    u, v = np.meshgrid(t, t)
+    albedo = np.stack([0.5 + 0.3 * np.sin(2 * np.pi * u), 0.4 + 0.3 * np.cos(2 * np.pi * v),
+                       0.3 + 0.2 * np.sin(2 * np.pi * (u + v))], -1)
+
+    def hemi(n):
+        z = rng.uniform(0.3, 1.0, n)
+        phi = rng.uniform(0, 2 * np.pi, n)
+        r = np.sqrt(1 - z * z)
+        return np.stack([r * np.cos(phi), r * np.sin(phi), z], 1).astype(np.float32)
+
+    wi_p, wo_p = hemi(n_pairs), hemi(n_pairs)
+    rgb, wi, wo, lod = [], [], [], []
+    for p in range(n_pairs):
+        lobe = 1 + 0.5 * (wi_p[p] @ wo_p[p])
+        for k in lods:
+            rgb.append(albedo * wi_p[p, 2] * lobe / np.pi * (1 - 0.1 * k))
+            wi.append(wi_p[p]), wo.append(wo_p[p]), lod.append(k)
+    meta = {"material": "synthetic", "effects": {"parallax": False, "prefilter": len(lods) > 1}}
+    return write_dataset(path, np.array(rgb, np.float32), np.array(wi), np.array(wo),
+                         np.array(lod, np.float32), meta=meta, test_fraction=0.25)
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    return make_dataset(tmp_path_factory.mktemp("train") / "ds")
+
+
+OPTS = dict(batch_size=2048, lr=3e-3, seed=3)
+
+
+@pytest.fixture
+def one_thread():
+    """Bit-exact comparisons need one thread: with several, the backward pass's
+    floating-point atomics (scatter-add into the pyramids) sum in varying order,
+    so even two uninterrupted runs differ in the last bits."""
+    import drjit as dr
+    n = dr.thread_count()
+    dr.set_thread_count(1)
+    yield 0.0
+    dr.set_thread_count(n)
+
+
+def arrays(path):
+    return weights.read(path)[1]
+
+
+def test_loss_goes_down(data, tmp_path):
+    r = train(data, 3, steps=40, eval_every=5, **{**OPTS, "lr": 1e-2})
+    loss = [v for _, v in r.history["loss"]]
+    psnr = [v for _, v in r.history["psnr"]]
+    assert loss[-1] < 0.5 * loss[0], loss
+    assert psnr[-1] > psnr[0] + 3, psnr
+    assert r.info["psnr_linear"] > 25
+    assert set(r.info["per_lod"]) == {"0", "1"}
+
+
+def test_deterministic_for_a_seed(data, tmp_path, one_thread):
+    a, b, c = tmp_path / "a.npz", tmp_path / "b.npz", tmp_path / "c.npz"
+    train(data, 4, steps=8, output=a, **OPTS)
+    train(data, 4, steps=8, output=b, **OPTS)
+    train(data, 4, steps=8, output=c, **{**OPTS, "seed": 4})
+    wa, wb, wc = arrays(a), arrays(b), arrays(c)
+    for k in wa:
+        np.testing.assert_array_equal(wa[k], wb[k], err_msg=k)
+    assert any(not np.array_equal(wa[k], wc[k]) for k in wa)
+    info = weights.info(a)["info"]
+    assert info["training"]["steps"] == 8 and info["training"]["seed"] == 3
+    assert info["dataset"]["path"].endswith("ds") and "effects" in info["dataset"]
+    assert not checkpoint_path(a).exists()          # removed once the run completed
+
+
+class Killed(Exception):
+    """Stands for SIGKILL: nothing after the last periodic checkpoint survives."""
+
+
+def _assert_same(a, b, tol):
+    wa, wb = arrays(a), arrays(b)
+    for k in wa:
+        if tol == 0:
+            np.testing.assert_array_equal(wa[k], wb[k], err_msg=k)
+        else:
+            np.testing.assert_allclose(wa[k], wb[k], rtol=0, atol=tol, err_msg=k)
+
+
+@pytest.fixture(params=["1 thread, bit-exact", "all threads, 1e-6"])
+def tolerance(request):
+    if request.param.startswith("1 thread"):
+        yield from one_thread.__wrapped__()
+    else:
+        yield 1e-6
+
+
+@pytest.mark.parametrize("config", [4, 1])
+def test_resume_after_kill_matches_straight_run(data, tmp_path, config, tolerance):
+    straight, resumed = tmp_path / "straight.npz", tmp_path / "resumed.npz"
+    train(data, config, steps=16, output=straight, **OPTS)
+
+    def kill(step, record):
+        if step == 11:
+            raise Killed
+    with pytest.raises(Killed):
+        train(data, config, steps=16, output=resumed, checkpoint_every=4, callback=kill, **OPTS)
+    assert not resumed.exists() and checkpoint_path(resumed).exists()   # checkpoint at step 8
+    r = train(data, config, steps=16, output=resumed, checkpoint_every=4, **OPTS)
+    assert r.info["resumed_from"] == 8
+    _assert_same(straight, resumed, tolerance)
+
+
+def test_ctrl_c_checkpoints_and_resumes(data, tmp_path, one_thread):
+    straight, resumed = tmp_path / "straight.npz", tmp_path / "resumed.npz"
+    train(data, 4, steps=12, output=straight, **OPTS)
+
+    def ctrl_c(step, record):
+        if step == 5:
+            os.kill(os.getpid(), signal.SIGINT)
+    with pytest.raises(KeyboardInterrupt):
+        train(data, 4, steps=12, output=resumed, checkpoint_every=100, callback=ctrl_c, **OPTS)
+    r = train(data, 4, steps=12, output=resumed, resume=True, **OPTS)
+    assert r.info["resumed_from"] in (5, 6)        # the step the signal landed in completes
+    _assert_same(straight, resumed, 0.0)
+
+
+def test_checkpoint_of_another_run_is_refused(data, tmp_path):
+    out = tmp_path / "m.npz"
+    with pytest.raises(Killed):
+        train(data, 4, steps=6, output=out, checkpoint_every=2,
+              callback=lambda s, r: (_ for _ in ()).throw(Killed) if s == 3 else None, **OPTS)
+    with pytest.raises(ValueError, match="different run"):
+        train(data, 4, steps=6, output=out, **{**OPTS, "lr": 1e-2})
+    r = train(data, 4, steps=6, output=out, resume=False, **{**OPTS, "lr": 1e-2})
+    assert r.info["resumed_from"] is None
+    with pytest.raises(FileNotFoundError, match="no checkpoint"):
+        train(data, 4, steps=6, output=tmp_path / "none.npz", resume=True, **OPTS)
+
+
+def test_schedules():
+    o = TrainOptions(steps=101, lr=1.0, schedule="cosine", lr_final=0.1)
+    assert o.learning_rate(0) == 1.0 and abs(o.learning_rate(100) - 0.1) < 1e-12
+    assert abs(o.learning_rate(50) - 0.55) < 1e-12
+    s = TrainOptions(steps=101, lr=1.0, schedule="step", lr_final=0.01)
+    assert [s.learning_rate(k) for k in (0, 60, 90)] == pytest.approx([1.0, 0.1, 0.01])
+    with pytest.raises(ValueError, match="schedule"):
+        TrainOptions(schedule="linear")
+    with pytest.raises(ValueError, match="batch_size"):
+        TrainOptions(batch_size=0)

@@ -115,7 +115,7 @@ def unpack_layers(packed: nn.Sequential) -> list[tuple[np.ndarray, np.ndarray]]:
     for lin in plain.layers:
         if isinstance(lin, nn.Linear):
             out.append((np.array(mi.TensorXf(lin.weights).numpy(), dtype=np.float32),
-                        np.array(mi.TensorXf(lin.bias).numpy(), dtype=np.float32)))
+                        np.array(mi.TensorXf(lin.bias).numpy(), dtype=np.float32).reshape(-1)))
     return out
 
 

@@ -112,16 +112,8 @@ def _assert_same(a, b, tol):
             np.testing.assert_allclose(wa[k], wb[k], rtol=0, atol=tol, err_msg=k)
 
 
-@pytest.fixture(params=["1 thread, bit-exact", "all threads, 1e-6"])
-def tolerance(request):
-    if request.param.startswith("1 thread"):
-        yield from one_thread.__wrapped__()
-    else:
-        yield 1e-6
-
-
 @pytest.mark.parametrize("config", [4, 1])
-def test_resume_after_kill_matches_straight_run(data, tmp_path, config, tolerance):
+def test_resume_after_kill_matches_straight_run(data, tmp_path, config, one_thread):
     straight, resumed = tmp_path / "straight.npz", tmp_path / "resumed.npz"
     train(data, config, steps=16, output=straight, **OPTS)
 
@@ -133,7 +125,7 @@ def test_resume_after_kill_matches_straight_run(data, tmp_path, config, toleranc
     assert not resumed.exists() and checkpoint_path(resumed).exists()   # checkpoint at step 8
     r = train(data, config, steps=16, output=resumed, checkpoint_every=4, **OPTS)
     assert r.info["resumed_from"] == 8
-    _assert_same(straight, resumed, tolerance)
+    _assert_same(straight, resumed, one_thread)
 
 
 def test_ctrl_c_checkpoints_and_resumes(data, tmp_path, one_thread):

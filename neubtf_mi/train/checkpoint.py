@@ -22,14 +22,14 @@ so restoring ``step`` restores the sampler exactly. Writing is atomic
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 import zipfile
 from pathlib import Path
 
 import drjit as dr
 import mitsuba as mi
 import numpy as np
+
+from ._atomic import atomic_savez
 
 FORMAT_NAME = "neubtf-checkpoint"
 FORMAT_VERSION = 1
@@ -43,24 +43,6 @@ def checkpoint_path(output) -> Path:
     """Where the checkpoint of a run writing ``output`` lives: ``<stem>.ckpt.npz``."""
     output = Path(output)
     return output.with_name(output.stem + ".ckpt.npz")
-
-
-def atomic_savez(path, arrays: dict) -> Path:
-    """``np.savez`` to ``path`` via a temporary file in the same directory."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, **arrays)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
 
 
 def _adam_entry(opt, key):

@@ -82,6 +82,10 @@ def evaluate(model, dataset, split: str = "test") -> dict:
 def inference_speed(model, n: int = 512 * 512, repeats: int = 5, lod=0.0, seed: int = 0) -> dict:
     """Queries per second of ``model.eval`` on ``n`` random queries (default 512²).
 
+    ``lod``: a Python float (one level for all queries, resolved while tracing),
+    or ``("uniform", a, b)`` for a per-query level drawn uniformly in ``[a, b]``
+    (a multi-scale scene: the poster's queries vary "UV, light, view and
+    distance per pixel").
     One warm-up evaluation (kernel compilation) is excluded; each timed repeat
     evaluates the full batch and waits for it (``dr.sync_thread``); the median
     repeat is reported. ``it/s`` is
@@ -91,7 +95,9 @@ def inference_speed(model, n: int = 512 * 512, repeats: int = 5, lod=0.0, seed: 
     uv = mi.Point2f(rng.next_float32(), rng.next_float32())
     wi = mi.warp.square_to_uniform_hemisphere(mi.Point2f(rng.next_float32(), rng.next_float32()))
     wo = mi.warp.square_to_uniform_hemisphere(mi.Point2f(rng.next_float32(), rng.next_float32()))
-    dr.eval(uv, wi, wo)
+    if isinstance(lod, tuple):
+        lod = lod[1] + (lod[2] - lod[1]) * rng.next_float32()
+    dr.eval(uv, wi, wo, lod)
     dr.sync_thread()
     times = []
     for r in range(repeats + 1):

@@ -216,7 +216,7 @@ def train(dataset, config=4, steps: int | None = None, *, options: TrainOptions 
                    desc=f"train {config_name(cfg)}")
     log_every = max(1, min(10, eval_every))
     t0 = time.perf_counter()
-    step = start
+    t_warm = None          # after the first step of this session (kernels compiled)
     try:
         with _DeferredInterrupt() as interrupt:
             for step in range(start, opts.steps):
@@ -244,10 +244,15 @@ def train(dataset, config=4, steps: int | None = None, *, options: TrainOptions 
                     raise KeyboardInterrupt(f"interrupted at step {done}; checkpoint {ckpt}")
                 if callback is not None:
                     callback(done, record)
+                if t_warm is None:
+                    t_warm = time.perf_counter()
     finally:
         if bar is not None:
             bar.close()
-    elapsed += time.perf_counter() - t0
+    dr.sync_thread()
+    t_end = time.perf_counter()
+    elapsed += t_end - t0
+    warm = opts.steps - start - 1
     model.set_params(opt)
 
     final = evaluate(model, dataset, "test" if len(dataset.test_indices) else "train")
@@ -255,6 +260,7 @@ def train(dataset, config=4, steps: int | None = None, *, options: TrainOptions 
             "dataset": _describe_dataset(dataset), "training": opts.to_dict(),
             "seconds": round(elapsed, 3),
             "steps_per_s": round(opts.steps / max(elapsed, 1e-9), 3),
+            "steps_per_s_warm": round(warm / (t_end - t_warm), 3) if warm > 0 else None,
             "psnr_linear": final["psnr_linear"], "psnr_srgb": final["psnr_srgb"],
             "eval_split": final["split"], "per_lod": final["per_lod"],
             "resumed_from": start or None}

@@ -30,7 +30,7 @@ import numpy as np
 
 from . import mlp
 from .config import ModelConfig
-from .pyramid import NeuralPyramid
+from .pyramid import NeuralPyramid, wrap_unit
 
 BYTES_PER_FLOAT = 4
 
@@ -159,6 +159,9 @@ class NeuralBTF:
 
     def _rho(self, uv, wi, wo, lod, active) -> list:
         if self.offset is not None:
+            # Reduce uv to the unit tile first: uv + shift at uv ~ 1e5 would
+            # lose the shift's low bits in float32.
+            uv = mi.Point2f(wrap_unit(uv.x), wrap_unit(uv.y))
             d = self.offset(uv, lod, [wo.x, wo.y], active)[0]
             # Parallax: a point at depth d below the reference plane, seen from
             # wo, appears shifted by d * tan(theta_o) along wo.xy; clamping wo.z

@@ -20,10 +20,11 @@
    - Transform applied to the surface's uv before the lookup, as for Mitsuba's
      ``bitmap`` texture (e.g. ``<transform name="to_uv"><scale x="4" y="4"/>
      </transform>`` tiles the material 4 × 4 times). Default: identity.
- * - model
-   - Python object
-   - Only through ``mi.load_dict``: an in-memory ``NeuralBTF`` instead of
-     ``weights``.
+ * - weights = ``memory:<n>``
+   - |string|
+   - An in-memory ``NeuralBTF`` (e.g. one being trained): ``weights`` set to the
+     name returned by :func:`in_memory` (Mitsuba properties cannot hold Python
+     objects). ``mi.load_dict({"type": "neubtf", "weights": in_memory(model)})``.
 
 Radiometry: a BTF sample is the radiance leaving toward the viewer when lit by
 a distant light of unit irradiance perpendicular to the light direction, so it
@@ -64,13 +65,24 @@ INV_PI = 1.0 / math.pi
 PLUGIN_NAME = "neubtf"
 
 
+MEMORY_PREFIX = "memory:"
+_IN_MEMORY: dict = {}
+
+
+def in_memory(model) -> str:
+    """A ``weights`` value that makes ``neubtf`` use ``model`` directly."""
+    name = f"{MEMORY_PREFIX}{id(model)}"
+    _IN_MEMORY[name] = model
+    return name
+
+
 def btf_directions(si, wo):
     """Mitsuba's ``(si.wi, wo)`` -> the BTF's ``(light wi, view wo)``, local frame."""
     return wo, si.wi
 
 
 def resolve_weights(path: str) -> Path:
-    resolved = Path(str(mi.Thread.thread().file_resolver().resolve(path)))
+    resolved = Path(str(mi.file_resolver().resolve(path)))
     if not resolved.is_file():
         raise FileNotFoundError(
             f"neubtf: weights file {path!r} not found (looked for {resolved}); the path is "
@@ -79,9 +91,9 @@ def resolve_weights(path: str) -> Path:
 
 
 def _uv_transform(props):
-    if not props.has_property("to_uv"):
+    if not "to_uv" in props:
         return None
-    m = mi.ScalarTransform4f(props.get("to_uv")).matrix
+    m = props.get("to_uv").matrix
     coeffs = (float(m[0, 0]), float(m[0, 1]), float(m[0, 3]),
               float(m[1, 0]), float(m[1, 1]), float(m[1, 3]))
     return None if coeffs == (1.0, 0.0, 0.0, 0.0, 1.0, 0.0) else coeffs
@@ -93,15 +105,17 @@ class NeuBTF(mi.BSDF):
     def __init__(self, props: mi.Properties):
         super().__init__(props)
         from ..model import weights as weights_io
-        if props.has_property("model"):
-            self.model = props.get("model")
-            self.weights_path = None
-        elif props.has_property("weights"):
-            self.weights_path = resolve_weights(props.get("weights"))
-            self.model = weights_io.load(self.weights_path)
-        else:
+        if not "weights" in props:
             raise ValueError("neubtf: the 'weights' parameter (path of a .npz weights file) "
                              "is required: <string name=\"weights\" value=\"material.npz\"/>")
+        source = props.get("weights")
+        if source.startswith(MEMORY_PREFIX):
+            if source not in _IN_MEMORY:
+                raise ValueError(f"neubtf: no in-memory model named {source!r}")
+            self.model, self.weights_path = _IN_MEMORY[source], None
+        else:
+            self.weights_path = resolve_weights(source)
+            self.model = weights_io.load(self.weights_path)
         lod = float(props.get("lod", 0.0))
         if not math.isfinite(lod) or lod < 0:
             raise ValueError(f"neubtf: 'lod' must be a finite number >= 0, got {lod}")

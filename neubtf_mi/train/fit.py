@@ -81,8 +81,14 @@ class ArraySampler:
         idx = rng.next_uint32_bounded(self.n)
         g = lambda T, a: dr.gather(T, a, idx)
         lod = self.lod if isinstance(self.lod, float) else g(mi.Float, self.lod)
-        return Batch(g(mi.Point2f, self.uv), g(mi.Vector3f, self.wi), g(mi.Vector3f, self.wo),
-                     lod, g(mi.Color3f, self.rgb))
+        batch = Batch(g(mi.Point2f, self.uv), g(mi.Vector3f, self.wi), g(mi.Vector3f, self.wo),
+                      lod, g(mi.Color3f, self.rgb))
+        # Materialise the batch in its own small kernel. Left lazy, the gathers
+        # from the (large) sample arrays are fused into the training kernels,
+        # which then cost time proportional to the *source* size (measured:
+        # 1.3 s instead of 0.06 s per step with 2.3 M samples).
+        dr.eval(batch.uv, batch.wi, batch.wo, batch.lod, batch.rgb)
+        return batch
 
 
 def fit(model, sampler, steps: int, lr: float = 1e-3, *, opt=None, start: int = 0,

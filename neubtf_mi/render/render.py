@@ -1,0 +1,111 @@
+"""Render a scene that uses ``neubtf`` materials and write PNG/EXR atomically.
+
+Execution mode. A Python BSDF is traced into Mitsuba's kernels; how Dr.Jit runs
+the integrator's loop and the BSDF's virtual call decides the speed:
+
+``symbolic`` (Dr.Jit's default)
+    one megakernel; the path loop and the BSDF call are recorded symbolically.
+    Low memory, but the network inside a symbolic loop/call is slow on LLVM.
+``wavefront``
+    ``SymbolicLoops`` and ``SymbolicCalls`` off: each bounce is evaluated as
+    its own set of kernels over all paths, so the network runs as straight-line
+    vectorised code. Much faster, but memory grows with pixels × spp, so
+    :func:`render` splits the samples into passes of at most ``max_paths``
+    paths (different seeds) and averages them: the estimate is the same.
+
+``benchmarks/bench_render.py`` measures both (and a third, weights baked into
+the kernel as literals); ``wavefront`` is the default of ``neubtf render``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import drjit as dr
+import mitsuba as mi
+
+MODES = ("wavefront", "symbolic")
+#: Paths (pixels × spp) per wavefront pass: ~0.5 GB of working memory at 1 M.
+DEFAULT_MAX_PATHS = 1 << 20
+
+
+@contextlib.contextmanager
+def execution_mode(mode: str):
+    """Context manager selecting ``wavefront`` or ``symbolic`` evaluation."""
+    if mode not in MODES:
+        raise ValueError(f"render mode must be one of {MODES}, got {mode!r}")
+    if mode == "symbolic":
+        yield
+        return
+    with dr.scoped_set_flag(dr.JitFlag.SymbolicLoops, False), \
+            dr.scoped_set_flag(dr.JitFlag.SymbolicCalls, False):
+        yield
+
+
+def _pixels(scene) -> int:
+    size = scene.sensors()[0].film().crop_size()
+    return int(size[0]) * int(size[1])
+
+
+def render(scene, spp: int | None = None, mode: str = "wavefront", seed: int = 0,
+           max_paths: int = DEFAULT_MAX_PATHS):
+    """Render ``scene``; returns ``(image TensorXf, seconds)``.
+
+    ``spp`` defaults to the scene's sampler. In ``wavefront`` mode the samples
+    are split into passes of at most ``max_paths`` paths.
+    """
+    if spp is None:
+        spp = scene.sensors()[0].sampler().sample_count()
+    if spp < 1:
+        raise ValueError(f"spp must be >= 1, got {spp}")
+    passes = [spp]
+    if mode == "wavefront":
+        per_pass = max(1, max_paths // max(1, _pixels(scene)))
+        passes = [per_pass] * (spp // per_pass) + ([spp % per_pass] if spp % per_pass else [])
+    t0 = time.perf_counter()
+    total = None
+    with execution_mode(mode):
+        for i, n in enumerate(passes):
+            img = mi.render(scene, spp=n, seed=seed + i * 7919)
+            img = img * (n / spp)
+            total = img if total is None else total + img
+            dr.eval(total)
+    dr.sync_thread()
+    return total, time.perf_counter() - t0
+
+
+def _atomic_write(bitmap: "mi.Bitmap", path: Path) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=path.stem + ".", suffix=path.suffix, dir=path.parent)
+    os.close(fd)
+    try:
+        bitmap.write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def write_image(image, path) -> list[Path]:
+    """Write ``image`` (linear RGB tensor) to ``path``.
+
+    ``.png`` (sRGB, 8 bit) or ``.exr`` (linear, float32); any other or no suffix
+    writes both ``<path>.png`` and ``<path>.exr``. Returns the files written.
+    """
+    path = Path(path)
+    targets = [path] if path.suffix.lower() in (".png", ".exr") else \
+        [path.with_suffix(".png"), path.with_suffix(".exr")]
+    bitmap = mi.Bitmap(image)
+    for target in targets:
+        if target.suffix.lower() == ".png":
+            out = bitmap.convert(mi.Bitmap.PixelFormat.RGB, mi.Struct.Type.UInt8, srgb_gamma=True)
+        else:
+            out = bitmap.convert(mi.Bitmap.PixelFormat.RGB, mi.Struct.Type.Float32,
+                                 srgb_gamma=False)
+        _atomic_write(out, target)
+    return targets

@@ -1,0 +1,161 @@
+"""What accuracy costs in time: PSNR against training time and inference cost.
+
+Trains the poster's four configurations at several step budgets, plus a sweep
+of sizes (channels, levels, hidden width) of configuration 4, on the given
+materials; writes ``<out>/accuracy_vs_time.json`` and a two-panel PNG with the
+Pareto fronts marked. Finished runs are reused (weights under ``<out>/weights``).
+
+    python benchmarks/accuracy_vs_time.py --suite out/ablation/data \\
+        --materials bricks,leather --out docs/results --threads 1
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+from pathlib import Path
+
+import neubtf_mi
+
+neubtf_mi.set_variant()
+
+import drjit as dr  # noqa: E402
+import numpy as np  # noqa: E402
+
+from neubtf_mi.data import load_dataset  # noqa: E402
+from neubtf_mi.model import config_name  # noqa: E402
+from neubtf_mi.model import weights as weights_io  # noqa: E402
+from neubtf_mi.train._atomic import atomic_target, atomic_write_text  # noqa: E402
+from neubtf_mi.train.ablation import ABLATION_OPTIONS, _run_matches, find_suite  # noqa: E402
+from neubtf_mi.train.evaluate import inference_speed  # noqa: E402
+from neubtf_mi.train.trainer import dataset_config, train  # noqa: E402
+
+
+def variants(steps_list, size_steps):
+    """(label, config, overrides, steps): configs 1-4 x budgets, then config-4 sizes."""
+    out = [(f"{config_name(dataset_config_stub(c))}", c, {}, s)
+           for c in (1, 2, 3, 4) for s in steps_list]
+    for k, v in (("channels", 2), ("channels", 8), ("levels", 3), ("hidden", 16),
+                 ("hidden", 64), ("depth", 1)):
+        out.append((f"sincat {k}={v}", 4, {k: v}, size_steps))
+    return out
+
+
+def dataset_config_stub(c):
+    from neubtf_mi.model import poster_config
+    return poster_config(c)
+
+
+def pareto(points):
+    """Indices of the points no other point beats in both cost (lower) and PSNR (higher)."""
+    front = []
+    for i, (c, q) in enumerate(points):
+        if not any((c2 <= c and q2 >= q) and (c2 < c or q2 > q) for c2, q2 in points):
+            front.append(i)
+    return sorted(front, key=lambda i: points[i][0])
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--suite", required=True)
+    ap.add_argument("--materials", default="bricks,leather")
+    ap.add_argument("--steps", default="100,300,1000", help="budgets for configs 1-4")
+    ap.add_argument("--size-steps", type=int, default=300, help="budget of the size sweep")
+    ap.add_argument("--batch", type=int, default=ABLATION_OPTIONS.batch_size)
+    ap.add_argument("--out", default="docs/results")
+    ap.add_argument("--cache", default="out/accuracy_vs_time", help="weights of the runs")
+    ap.add_argument("--reuse", default="out/ablation/weights",
+                    help="weights of `neubtf ablate` runs to reuse where the settings match")
+    ap.add_argument("--threads", type=int, default=None)
+    args = ap.parse_args(argv)
+    if args.threads:
+        dr.set_thread_count(args.threads)
+    suite = find_suite(args.suite, args.materials.split(","))
+    steps_list = [int(s) for s in args.steps.split(",")]
+    records = []
+    for label, which, over, steps in variants(steps_list, args.size_steps):
+        opts = dataclasses.replace(ABLATION_OPTIONS, steps=steps, batch_size=args.batch)
+        rec = {"label": label, "config": which, "overrides": over, "steps": steps,
+               "batch": args.batch, "psnr": {}, "seconds": {}}
+        for material, path in suite.items():
+            ds = load_dataset(path)
+            cfg = dataset_config(ds, which, **over)
+            target = Path(args.cache) / f"{material}-{which}-{steps}-" \
+                f"{'-'.join(f'{k}{v}' for k, v in over.items()) or 'base'}.npz"
+            ablated = Path(args.reuse) / f"{material}-{which}.npz"
+            if not over and _run_matches(ablated, opts, cfg):
+                target = ablated
+            if _run_matches(target, opts, cfg):
+                model, info = weights_io.load(target), weights_io.info(target)["info"]
+            else:
+                r = train(ds, cfg, options=opts, output=target, eval_every=max(1, steps // 2),
+                          checkpoint_every=max(1, steps // 2))
+                model, info = r.model, r.info
+            rec["psnr"][material] = info["psnr_linear"]
+            # Training time without the one-off kernel compilation.
+            rec["seconds"][material] = steps / (info.get("steps_per_s_warm") or info["steps_per_s"])
+        rec["mb"] = model.megabytes
+        sp = inference_speed(model, lod=("uniform", 0.0, float(max(ds.lods))))
+        rec["ns_per_query"] = 1e9 / sp["queries_per_s"]
+        rec["mean_psnr"] = float(np.mean(list(rec["psnr"].values())))
+        rec["mean_seconds"] = float(np.mean(list(rec["seconds"].values())))
+        records.append(rec)
+        print(f"{label:>18} {steps:5d} steps: {rec['mean_psnr']:.2f} dB, "
+              f"{rec['mean_seconds']:.1f} s, {rec['ns_per_query']:.0f} ns/query, "
+              f"{rec['mb']:.3f} MB", file=sys.stderr, flush=True)
+    front_t = pareto([(r["mean_seconds"], r["mean_psnr"]) for r in records])
+    front_q = pareto([(r["ns_per_query"], r["mean_psnr"]) for r in records])
+    out = Path(args.out)
+    result = {"materials": list(suite), "threads": dr.thread_count(), "records": records,
+              "pareto_training_time": [records[i]["label"] + f" @{records[i]['steps']}"
+                                       for i in front_t],
+              "pareto_inference": [records[i]["label"] + f" @{records[i]['steps']}"
+                                   for i in front_q]}
+    atomic_write_text(out / "accuracy_vs_time.json", json.dumps(result, indent=1))
+    plot(records, front_t, front_q, out / "accuracy_vs_time.png", list(suite))
+    return 0
+
+
+COLORS = {"neumip": "tab:gray", "sin": "tab:blue", "cat": "tab:orange", "sincat": "tab:red"}
+
+
+def plot(records, front_t, front_q, path, materials):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(1, 2, figsize=(12, 5))
+    for ax, key, front, xlabel in (
+            (axes[0], "mean_seconds", front_t, "training time (s, 1 CPU thread, log)"),
+            (axes[1], "ns_per_query", front_q, "inference cost (ns per query, 1 thread)")):
+        for r in records:
+            base = r["label"].split()[0]
+            sized = " " in r["label"]
+            ax.scatter(r[key], r["mean_psnr"], color=COLORS[base], marker="s" if sized else "o",
+                       s=30 + 20 * np.log2(max(r["steps"], 100) / 100), alpha=0.85)
+            tag = (r["label"].split(" ", 1)[1] if sized else f"{base} {r['steps']}")
+            ax.annotate(tag, (r[key], r["mean_psnr"]), fontsize=6.5, xytext=(3, 3),
+                        textcoords="offset points")
+        fx = [records[i][key] for i in front]
+        fy = [records[i]["mean_psnr"] for i in front]
+        ax.step(fx, fy, where="post", color="black", lw=1.2, ls="--", label="Pareto front")
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel(f"held-out PSNR, linear (dB), mean of {', '.join(materials)}")
+        ax.grid(alpha=0.3)
+        if key == "mean_seconds":
+            ax.set_xscale("log")
+    handles = [plt.Line2D([], [], marker="o", ls="", color=c, label=n) for n, c in COLORS.items()]
+    handles += [plt.Line2D([], [], marker="s", ls="", color="tab:red", label="sincat resized"),
+                plt.Line2D([], [], ls="--", color="black", label="Pareto front")]
+    axes[0].legend(handles=handles, fontsize=8, loc="lower right")
+    axes[0].set_title("PSNR vs training time (circle size = steps)")
+    axes[1].set_title("PSNR vs inference cost per query")
+    fig.tight_layout()
+    with atomic_target(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

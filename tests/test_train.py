@@ -165,3 +165,24 @@ def test_schedules():
         TrainOptions(schedule="linear")
     with pytest.raises(ValueError, match="batch_size"):
         TrainOptions(batch_size=0)
+
+
+def test_sampler_targets_match_their_queries(data):
+    """Each sample's target is the texel its uv (texel centre) and directions name."""
+    from neubtf_mi.data import load_dataset
+    from neubtf_mi.train.sampler import DatasetSampler
+    ds = load_dataset(data)
+    b = DatasetSampler(ds, batch_size=256, seed=5)(7)
+    uv, rgb = np.array(b.uv.numpy()).T, np.array(b.rgb.numpy()).T
+    wi, lod = np.array(b.wi.numpy()).T, np.array(b.lod.numpy())
+    x, y = (uv * RES - 0.5).round().astype(int).T
+    assert np.allclose(uv * RES - 0.5, np.stack([x, y], 1), atol=1e-5)   # texel centres
+    train_set = set(ds.train_indices.tolist())
+    for k in range(0, 256, 17):
+        n = [i for i in train_set if np.allclose(ds.wi[i], wi[k]) and ds.lod[i] == lod[k]]
+        assert len(n) == 1, "batch wi/lod must come from one training image"
+        np.testing.assert_allclose(rgb[k], ds.rgb[n[0], y[k], x[k]], rtol=1e-3)
+    b2 = DatasetSampler(ds, batch_size=256, seed=5)(7)
+    assert np.array_equal(np.array(b2.rgb.numpy()), np.array(b.rgb.numpy()))
+    assert not np.array_equal(np.array(DatasetSampler(ds, 256, seed=5)(8).uv.numpy()),
+                              np.array(b.uv.numpy()))

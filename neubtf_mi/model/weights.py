@@ -81,6 +81,7 @@ def save(model: NeuralBTF, path, info: dict | None = None) -> Path:
             np.savez(f, **arrays)
             f.flush()
             os.fsync(f.fileno())
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp creates 0600 files
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
@@ -156,3 +157,9 @@ def info(path) -> dict:
     floats = sum(a.size for a in arrays.values())
     return {"path": str(path), "config": cfg.to_dict(), "info": header.get("info", {}),
             "floats": int(floats), "mb": floats * 4 / 1e6}
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask

@@ -82,13 +82,23 @@ def _atomic_write(bitmap: "mi.Bitmap", path: Path) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=path.stem + ".", suffix=path.suffix, dir=path.parent)
     os.close(fd)
+    threads = dr.thread_count()
     try:
+        # Bitmap.write hands work to Dr.Jit's thread pool and waits for it: with
+        # a pool of one thread (neubtf --threads 1) that deadlocks. Measured on
+        # mitsuba 3.9.1 / drjit 1.5.0.
+        if threads < 2:
+            dr.set_thread_count(2)
         bitmap.write(tmp)
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp creates 0600 files
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+    finally:
+        if threads < 2:
+            dr.set_thread_count(threads)
 
 
 def write_image(image, path) -> list[Path]:
@@ -109,3 +119,9 @@ def write_image(image, path) -> list[Path]:
                                  srgb_gamma=False)
         _atomic_write(out, target)
     return targets
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask

@@ -1,0 +1,31 @@
+"""``neubtf info``: what a weights file holds (configuration, size, provenance)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("weights", type=Path, help="weights file (.npz)")
+    p.add_argument("--json", action="store_true", help="print JSON")
+
+
+def run(args) -> int:
+    from .config import ModelConfig, config_name
+    from .weights import info
+
+    d = info(args.weights)
+    cfg = ModelConfig.from_dict(d["config"])
+    d["name"] = config_name(cfg)
+    if args.json:
+        print(json.dumps(d, indent=1))
+        return 0
+    print(f"{d['path']}: {d['name']} ({cfg.activation} + {cfg.sampling}), {d['mb']:.3f} MB "
+          f"({d['floats']:,} floats)")
+    print(f"  pyramid: {cfg.levels} levels of {cfg.channels} channels from {cfg.resolution}²;"
+          f" MLPs: {cfg.depth} × {cfg.hidden}; parallax: {cfg.parallax}")
+    for key, value in d["info"].items():
+        print(f"  {key}: {json.dumps(value)[:200]}")
+    return 0

@@ -1,0 +1,60 @@
+"""``neubtf render``: render a Mitsuba scene (XML) that uses ``neubtf`` materials.
+
+    neubtf render scenes/preview.xml -o preview          # preview.png + preview.exr
+    neubtf render scenes/preview.xml -o out.png --spp 16 -D res=256
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from .render import DEFAULT_MAX_PATHS, MODES
+
+
+def _define(text: str):
+    if "=" not in text:
+        raise argparse.ArgumentTypeError(f"-D takes NAME=VALUE, got {text!r}")
+    name, value = text.split("=", 1)
+    return name.strip(), value
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scene", type=Path, help="Mitsuba 3 scene file (.xml)")
+    p.add_argument("-o", "--output", type=Path, default=None,
+                   help="output image: .png (sRGB 8 bit), .exr (linear float), or a name "
+                        "without suffix for both (default: the scene's name, both formats)")
+    p.add_argument("--spp", type=int, default=None,
+                   help="samples per pixel (default: the scene's sampler)")
+    p.add_argument("-D", dest="defines", type=_define, action="append", default=[],
+                   metavar="NAME=VALUE",
+                   help="set a scene parameter declared with <default name=...> "
+                        "(e.g. -D res=256 -D material=materials/rocks.npz)")
+    p.add_argument("--mode", choices=MODES, default="wavefront",
+                   help="Dr.Jit execution mode: 'wavefront' runs the network as "
+                        "straight-line kernels (fast; memory bounded by --max-paths), "
+                        "'symbolic' records one megakernel (low memory, slower)")
+    p.add_argument("--max-paths", type=int, default=DEFAULT_MAX_PATHS,
+                   help="wavefront mode: paths (pixels x spp) per pass; lower it to save memory")
+    p.add_argument("--seed", type=int, default=0, help="sampler seed")
+
+
+def run(args) -> int:
+    import mitsuba as mi
+
+    from .render import render, write_image
+
+    if not args.scene.is_file():
+        raise FileNotFoundError(f"scene file {args.scene} not found")
+    if args.spp is not None and args.spp < 1:
+        raise ValueError(f"--spp must be >= 1, got {args.spp}")
+    if args.max_paths < 1:
+        raise ValueError(f"--max-paths must be >= 1, got {args.max_paths}")
+    scene = mi.load_file(str(args.scene), **dict(args.defines))
+    image, seconds = render(scene, spp=args.spp, mode=args.mode, seed=args.seed,
+                            max_paths=args.max_paths)
+    output = args.output or Path(args.scene.stem)
+    files = write_image(image, output)
+    print(f"rendered {args.scene} in {seconds:.2f} s ({args.mode}) -> "
+          + ", ".join(str(f) for f in files))
+    return 0

@@ -39,9 +39,9 @@ def fitted(tmp_path_factory):
     model = NeuralBTF.create(poster_config(4, resolution=16, parallax=False, seed=1))
     opt = make_optimizer(model, lr=3e-3)
     sampler = ArraySampler(uv, wi, wo, 0.0, rgb, batch_size=8192, seed=0)
-    fit(model, sampler, 300, opt=opt)
+    first = fit(model, sampler, 300, opt=opt)
     opt.set_learning_rate(5e-4)
-    history = fit(model, sampler, 400, opt=opt, start=300)
+    history = first["loss"] + fit(model, sampler, 400, opt=opt, start=300)["loss"]
     path = weights.save(model, tmp_path_factory.mktemp("ka") / "lambert.npz")
     return path, history
 
@@ -70,7 +70,7 @@ def _render(bsdf):
 
 def test_fit_converges(fitted):
     _, history = fitted
-    losses = [l for _, l in history["loss"]]
+    losses = [l for _, l in history]
     # MAE + 10 MSE of values ~0.1: 1e-3 is an error of ~1 %
     assert losses[-1] < 1e-3 and losses[-1] < losses[0] / 2
 

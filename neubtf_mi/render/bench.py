@@ -108,17 +108,20 @@ def bench_render(scene_path, spp: int = 16, repeats: int = 3, modes=("wavefront"
     scene = load_scene(scene_path, **params)
     scene_diffuse = load_scene(scene_path, diffuse=True, **params)
     results = {"scene": str(scene_path), "spp": spp, "params": params, "modes": {}}
+    # Count the network queries once, in wavefront mode, where every BSDF call
+    # sees the real (not symbolic) array width. Symbolic mode evaluates the
+    # same number of active queries.
+    with QueryCounter() as counter:
+        render(scene, spp=spp, mode="wavefront")
+    per_model = {}
+    for bsdf, width in counter.widths:
+        per_model.setdefault(id(bsdf.model), [bsdf.model, 0])[1] += width
+    queries = [(m, n) for m, n in per_model.values()]
+    n_queries = sum(n for _, n in queries)
     for mode in modes:
         t_diffuse = _median_time(lambda: render(scene_diffuse, spp=spp, mode=mode), repeats)
-        with QueryCounter() as counter:
-            render(scene, spp=spp, mode=mode)            # records the query counts
-        per_model = {}
-        for bsdf, width in counter.widths:
-            per_model.setdefault(id(bsdf.model), [bsdf.model, 0])[1] += width
-        queries = [(m, n) for m, n in per_model.values()]
         t_neubtf = _median_time(lambda: render(scene, spp=spp, mode=mode), repeats)
         t_net = _median_time(network_alone(queries, mode), repeats)
-        n_queries = sum(n for _, n in queries)
         results["modes"][mode] = {
             "neubtf_s": t_neubtf, "diffuse_s": t_diffuse, "network_alone_s": t_net,
             "queries": n_queries,

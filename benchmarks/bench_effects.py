@@ -1,0 +1,100 @@
+"""A switched-off effect costs nothing: timings of the model with and without them.
+
+    python benchmarks/bench_effects.py [--queries 262144] [--config 4]
+
+All numbers are ratios to a baseline measured in the same run (the machine is
+shared): the *decoder alone* -- bilinear lookups of every pyramid level at one
+fixed level of detail plus the decoder MLP, hand-wired from the building blocks
+with no parallax and no level-of-detail code at all.
+
+* ``parallax off``: ``NeuralBTF.eval`` of a material trained without parallax;
+  the offset network is neither allocated nor traced. Expect ~1.0.
+* ``parallax on``: the same with the offset module, for comparison.
+* ``lod constant``: a scene-wide constant ``lod`` (as the BSDF's ``lod``
+  parameter): resolved while tracing; no per-query level code. Expect ~1.0.
+* ``lod per query``: a ``Float`` level of detail per query, for comparison.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--queries", type=int, default=512 * 512)
+    p.add_argument("--config", default="4", help="poster configuration 1-4")
+    p.add_argument("--resolution", type=int, default=256)
+    p.add_argument("--repeats", type=int, default=7)
+    args = p.parse_args(argv)
+
+    import neubtf_mi
+    neubtf_mi.set_variant()
+    import drjit as dr
+    import mitsuba as mi
+    from neubtf_mi.model import NeuralBTF, poster_config
+    from neubtf_mi.model import mlp
+    from neubtf_mi.model.pyramid import bilinear
+
+    n = args.queries
+    rng = dr.rng(seed=1)
+    uv = mi.Point2f(rng.random(mi.Float, n), rng.random(mi.Float, n))
+    sq = lambda: mi.Point2f(rng.random(mi.Float, n), rng.random(mi.Float, n))
+    wi = mi.warp.square_to_cosine_hemisphere(sq())
+    wo = mi.warp.square_to_cosine_hemisphere(sq())
+    lod = rng.random(mi.Float, n) * 3
+    dr.eval(uv, wi, wo, lod)
+
+    cfg = poster_config(args.config, resolution=args.resolution)
+    flat = NeuralBTF.create(cfg.replace(parallax=False))
+    relief = NeuralBTF.create(cfg.replace(parallax=True))
+
+    def decoder_alone():
+        pyr = flat.decoder.pyramid
+        levels = range(pyr.levels) if pyr.sampling == "cat" else [0]
+        feats = []
+        for k in levels:
+            feats += bilinear(pyr.buffer, pyr.offsets[k], pyr.sizes[k], pyr.channels,
+                              uv.x, uv.y)
+        return mlp.evaluate(flat.decoder.net, feats + [wi.x, wi.y, wo.x, wo.y])
+
+    cases = {
+        "decoder alone (baseline)": decoder_alone,
+        "parallax off, lod constant": lambda: flat.eval(uv, wi, wo, 0.0),
+        "parallax on, lod constant": lambda: relief.eval(uv, wi, wo, 0.0),
+        "parallax off, lod per query": lambda: flat.eval(uv, wi, wo, lod),
+        "parallax on, lod per query": lambda: relief.eval(uv, wi, wo, lod),
+    }
+
+    def timed(fn):
+        dr.eval(fn())
+        dr.sync_thread()
+        ts = []
+        for _ in range(args.repeats):
+            t0 = time.perf_counter()
+            dr.eval(fn())
+            dr.sync_thread()
+            ts.append(time.perf_counter() - t0)
+        return statistics.median(ts)
+
+    # interleave the cases over rounds so that machine noise hits all alike
+    times = {k: [] for k in cases}
+    for _ in range(3):
+        for k, fn in cases.items():
+            times[k].append(timed(fn))
+    base = statistics.median(times["decoder alone (baseline)"])
+    print(f"configuration {args.config} ({cfg.sampling}/{cfg.activation}), {n:,} queries, "
+          f"{cfg.levels} levels from {cfg.resolution}²")
+    print("| case | ms | × baseline | M queries/s |")
+    print("|---|---|---|---|")
+    for k in cases:
+        t = statistics.median(times[k])
+        print(f"| {k} | {t * 1e3:.1f} | {t / base:.2f} | {n / t / 1e6:.1f} |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,69 @@
+"""``neubtf render`` / ``info`` / ``bench`` end to end on the shipped material."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import mitsuba as mi
+import numpy as np
+import pytest
+
+from neubtf_mi.cli import main
+from neubtf_mi.render.bench import bench_render, load_scene
+from neubtf_mi.render.render import render, write_image
+
+ROOT = Path(__file__).resolve().parents[1]
+PREVIEW = ROOT / "scenes" / "preview.xml"
+
+
+def test_render_writes_png_and_exr(tmp_path, capsys):
+    out = tmp_path / "prev"
+    assert main(["render", str(PREVIEW), "-o", str(out), "--spp", "2", "-D", "res=24"]) == 0
+    png, exr = mi.Bitmap(str(out) + ".png"), mi.Bitmap(str(out) + ".exr")
+    assert list(png.size()) == list(exr.size()) == [24, 24]
+    img = np.array(exr)
+    assert np.all(np.isfinite(img)) and img.mean() > 0.01
+    assert "rendered" in capsys.readouterr().out
+
+
+def test_wavefront_passes_and_symbolic_agree():
+    scene = mi.load_file(str(PREVIEW), res="16")
+    a, _ = render(scene, spp=64, mode="wavefront", max_paths=16 * 16 * 8)   # 8 passes
+    b, _ = render(scene, spp=64, mode="symbolic")
+    a, b = np.array(a), np.array(b)
+    assert np.all(np.isfinite(a)) and np.all(np.isfinite(b))
+    # independent estimates of the same image: means agree within MC noise
+    assert abs(a.mean() - b.mean()) < 0.05 * b.mean()
+
+
+def test_bad_render_input_is_named(tmp_path, capsys):
+    assert main(["render", str(tmp_path / "none.xml")]) == 1
+    assert "none.xml" in capsys.readouterr().err
+    assert main(["render", str(PREVIEW), "--spp", "0"]) == 1
+    assert "--spp" in capsys.readouterr().err
+
+
+def test_info_describes_the_shipped_material(capsys):
+    assert main(["info", str(ROOT / "scenes/materials/bumps.npz"), "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["config"]["sampling"] in ("cat", "interp") and d["mb"] > 0
+
+
+def test_diffuse_substitute_scene_has_no_neural_bsdf():
+    scene = load_scene(PREVIEW, diffuse=True, res="8")
+    assert all(type(s.bsdf()).__name__ != "NeuBTF" for s in scene.shapes())
+    assert any(type(s.bsdf()).__name__ == "NeuBTF"
+               for s in load_scene(PREVIEW, res="8").shapes())
+
+
+def test_bench_reports_ratios():
+    r = bench_render(PREVIEW, spp=1, repeats=1, modes=("wavefront",), res="8")
+    m = r["modes"]["wavefront"]
+    assert m["queries"] > 0 and m["neubtf_over_diffuse"] > 0
+
+
+def test_help_runs_without_a_variant():
+    out = subprocess.run([sys.executable, "-m", "neubtf_mi.cli", "--help"], capture_output=True,
+                         text=True, timeout=120)
+    assert out.returncode == 0 and "render" in out.stdout and "train" in out.stdout

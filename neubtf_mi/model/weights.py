@@ -25,13 +25,12 @@ never leaves a half-written file where a good one was.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 import zipfile
 from pathlib import Path
 
 import numpy as np
 
+from ..atomic import atomic_savez
 from . import mlp
 from .config import ModelConfig
 from .neural_btf import NeuralBTF
@@ -74,19 +73,7 @@ def save(model: NeuralBTF, path, info: dict | None = None) -> Path:
               "config": model.cfg.to_dict(), "info": info or {}}
     arrays = to_arrays(model)
     arrays["header"] = np.frombuffer(json.dumps(header, indent=1).encode(), dtype=np.uint8)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, **arrays)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp creates 0600 files
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    atomic_savez(path, arrays)
     return path
 
 
@@ -158,8 +145,3 @@ def info(path) -> dict:
     return {"path": str(path), "config": cfg.to_dict(), "info": header.get("info", {}),
             "floats": int(floats), "mb": floats * 4 / 1e6}
 
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask

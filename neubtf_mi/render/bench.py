@@ -39,12 +39,14 @@ def load_scene(path: Path, diffuse: bool = False, **params):
         return f'<bsdf type="diffuse"{ident}><rgb name="reflectance" value="0.5"/></bsdf>'
     text = _NEUBTF_BLOCK.sub(repl, text)
     resolver = mi.file_resolver()
-    resolver.prepend(str(path.parent.resolve()))
+    saved = [resolver[i] for i in range(len(resolver))]
+    resolver.prepend(str(path.parent.resolve()))     # relative paths as for the file
     try:
         return mi.load_string(text, **params)
     finally:
         resolver.clear()
-        resolver.append(".")
+        for p in saved:
+            resolver.append(p)
 
 
 class QueryCounter:

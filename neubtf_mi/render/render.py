@@ -20,13 +20,13 @@ the kernel as literals); ``wavefront`` is the default of ``neubtf render``.
 from __future__ import annotations
 
 import contextlib
-import os
-import tempfile
 import time
 from pathlib import Path
 
 import drjit as dr
 import mitsuba as mi
+
+from ..atomic import atomic_target
 
 MODES = ("wavefront", "symbolic")
 #: Paths (pixels × spp) per wavefront pass: ~0.5 GB of working memory at 1 M.
@@ -78,10 +78,7 @@ def render(scene, spp: int | None = None, mode: str = "wavefront", seed: int = 0
     return total, time.perf_counter() - t0
 
 
-def _atomic_write(bitmap: "mi.Bitmap", path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.stem + ".", suffix=path.suffix, dir=path.parent)
-    os.close(fd)
+def _write_bitmap(bitmap: "mi.Bitmap", path: Path) -> None:
     threads = dr.thread_count()
     try:
         # Bitmap.write hands work to Dr.Jit's thread pool and waits for it: with
@@ -89,13 +86,8 @@ def _atomic_write(bitmap: "mi.Bitmap", path: Path) -> None:
         # mitsuba 3.9.1 / drjit 1.5.0.
         if threads < 2:
             dr.set_thread_count(2)
-        bitmap.write(tmp)
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp creates 0600 files
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+        with atomic_target(path) as tmp:
+            bitmap.write(str(tmp))
     finally:
         if threads < 2:
             dr.set_thread_count(threads)
@@ -117,11 +109,6 @@ def write_image(image, path) -> list[Path]:
         else:
             out = bitmap.convert(mi.Bitmap.PixelFormat.RGB, mi.Struct.Type.Float32,
                                  srgb_gamma=False)
-        _atomic_write(out, target)
+        _write_bitmap(out, target)
     return targets
 
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask

@@ -1,0 +1,58 @@
+"""Atomic outputs: write to a temporary sibling, then ``os.replace`` it over the target.
+
+A finished result is never clobbered by a half-written one: if writing fails or
+is interrupted, the temporary file is removed and the target is untouched.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+@contextlib.contextmanager
+def atomic_target(path):
+    """Yields a temporary path next to ``path``; on success it replaces ``path``.
+
+    The temporary name keeps ``path``'s suffix, so writers that pick the file
+    format from the name (``mi.Bitmap.write``) work unchanged.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=path.stem + ".", suffix=".tmp" + path.suffix,
+                               dir=path.parent)
+    os.close(fd)
+    try:
+        yield Path(tmp)
+        with open(tmp, "rb+") as f:
+            os.fsync(f.fileno())
+        os.chmod(tmp, 0o666 & ~_umask())    # mkstemp creates 0600 files
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def atomic_savez(path, arrays: dict) -> Path:
+    """``np.savez`` (no pickle) to ``path`` atomically."""
+    with atomic_target(path) as tmp:
+        with open(tmp, "wb") as f:
+            np.savez(f, **arrays)
+    return Path(path)
+
+
+def atomic_write_text(path, text: str) -> Path:
+    with atomic_target(path) as tmp:
+        Path(tmp).write_text(text)
+    return Path(path)

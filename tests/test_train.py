@@ -186,3 +186,28 @@ def test_sampler_targets_match_their_queries(data):
     assert np.array_equal(np.array(b2.rgb.numpy()), np.array(b.rgb.numpy()))
     assert not np.array_equal(np.array(DatasetSampler(ds, 256, seed=5)(8).uv.numpy()),
                               np.array(b.uv.numpy()))
+
+
+def test_sigkill_then_rerun_resumes_exactly(data, tmp_path, one_thread):
+    """A real `neubtf train` process killed with SIGKILL after a checkpoint; the same
+    command run again resumes from it and ends bit-identical to a straight run."""
+    import subprocess
+    import sys
+    import time
+    out = tmp_path / "killed.npz"
+    cmd = [sys.executable, "-m", "neubtf_mi.cli", "--threads", "1", "train", str(data),
+           "--steps", "400", "--batch", "1024", "--checkpoint-every", "5", "--eval-every",
+           "1000", "--no-progress", "-o", str(out)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    ckpt = checkpoint_path(out)
+    deadline = time.time() + 60
+    while not ckpt.exists() and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.005)
+    proc.kill()
+    proc.wait()
+    assert ckpt.exists() and not out.exists(), "the run must die after its first checkpoint"
+    assert subprocess.run(cmd, capture_output=True).returncode == 0
+    assert 0 < weights.info(out)["info"]["resumed_from"] < 400
+    straight = tmp_path / "straight.npz"
+    train(data, 4, steps=400, batch_size=1024, seed=0, output=straight)
+    _assert_same(straight, out, 0.0)

@@ -20,6 +20,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import signal
+import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -241,7 +242,10 @@ def train(dataset, config=4, steps: int | None = None, *, options: TrainOptions 
                     t0 = time.perf_counter()
                     checkpoint(done)
                 if interrupt.hit:
-                    raise KeyboardInterrupt(f"interrupted at step {done}; checkpoint {ckpt}")
+                    where = (f"checkpoint {ckpt} written; run the same command again to resume"
+                             if ckpt is not None else "no output path, so no checkpoint")
+                    print(f"\ninterrupted after step {done}: {where}", file=sys.stderr)
+                    raise KeyboardInterrupt(f"interrupted after step {done}")
                 if callback is not None:
                     callback(done, record)
                 if t_warm is None:

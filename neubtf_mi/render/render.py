@@ -29,8 +29,10 @@ import mitsuba as mi
 from ..atomic import atomic_target
 
 MODES = ("wavefront", "symbolic")
-#: Paths (pixels × spp) per wavefront pass: ~0.5 GB of working memory at 1 M.
-DEFAULT_MAX_PATHS = 1 << 20
+#: Paths (pixels × spp) per wavefront pass. Measured on the preview scene at
+#: 256² × 16 spp (2 cores): 2^20 paths/pass 3.8 s, 660 MB peak RSS; 2^18: 2.4 s,
+#: 265 MB; 2^16: 3.6 s, 190 MB. Passes that fit the CPU caches better win.
+DEFAULT_MAX_PATHS = 1 << 18
 
 
 @contextlib.contextmanager

@@ -27,7 +27,7 @@ import numpy as np  # noqa: E402
 from neubtf_mi.data import load_dataset  # noqa: E402
 from neubtf_mi.model import config_name  # noqa: E402
 from neubtf_mi.model import weights as weights_io  # noqa: E402
-from neubtf_mi.train._atomic import atomic_target, atomic_write_text  # noqa: E402
+from neubtf_mi.atomic import atomic_target, atomic_write_text  # noqa: E402
 from neubtf_mi.train.ablation import ABLATION_OPTIONS, _run_matches, find_suite  # noqa: E402
 from neubtf_mi.train.evaluate import inference_speed  # noqa: E402
 from neubtf_mi.train.trainer import dataset_config, train  # noqa: E402

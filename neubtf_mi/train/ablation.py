@@ -17,7 +17,7 @@ from pathlib import Path
 
 from ..model import NeuralBTF, config_name, poster_config
 from ..model import weights as weights_io
-from ._atomic import atomic_write_text
+from ..atomic import atomic_write_text
 from .evaluate import inference_speed
 from .trainer import TrainOptions, dataset_config, train
 

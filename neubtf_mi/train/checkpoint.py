@@ -29,7 +29,7 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
-from ._atomic import atomic_savez
+from ..atomic import atomic_savez
 
 FORMAT_NAME = "neubtf-checkpoint"
 FORMAT_VERSION = 1

@@ -44,7 +44,7 @@ def comparison_image(model, dataset, path, n: int = 4, split="test") -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from ._atomic import atomic_target
+    from ..atomic import atomic_target
     from .evaluate import predict, psnr_pair, srgb_encode
     from .sampler import single_lod, texel_queries
 

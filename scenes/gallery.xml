@@ -20,7 +20,7 @@
     <sensor type="perspective">
         <float name="fov" value="40"/>
         <transform name="to_world">
-            <lookat origin="0, 2.0, 7.8" target="0, 0.75, 0" up="0, 1, 0"/>
+            <lookat origin="0, 2.2, 8.8" target="0, 0.8, 0" up="0, 1, 0"/>
         </transform>
         <sampler type="independent">
             <integer name="sample_count" value="$spp"/>

@@ -64,6 +64,7 @@ def run(args) -> int:
                                progress=not args.no_progress)
     log = lambda text: print(text, file=sys.stderr, flush=True)
     results = run_ablation(suite, out, configs=configs, options=opts,
+                           overrides={"seed": args.seed},
                            speed_queries=args.speed_queries, progress=not args.no_progress,
                            log=log)
     md, js = write_reports(results, out)

@@ -93,7 +93,7 @@ def run(args) -> int:
     if not args.output.endswith(".npz"):
         raise ValueError(f"--output {args.output}: weights files end in .npz")
     dataset = load_dataset(args.data)
-    cfg = dataset_config(dataset, args.config, **model_overrides(args))
+    cfg = dataset_config(dataset, args.config, seed=args.seed, **model_overrides(args))
     opts = options_from_args(args)
     resume = True if args.resume else False if args.restart else "auto"
     print(f"training {config_name(cfg)} ({cfg.sampling}/{cfg.activation}, {cfg.channels} ch x "

@@ -211,3 +211,18 @@ def test_sigkill_then_rerun_resumes_exactly(data, tmp_path, one_thread):
     straight = tmp_path / "straight.npz"
     train(data, 4, steps=400, batch_size=1024, seed=0, output=straight)
     _assert_same(straight, out, 0.0)
+
+
+def test_host_sampler_path_draws_the_same_batches(data, monkeypatch):
+    """Datasets too large for the device are gathered on the host: same batches."""
+    from neubtf_mi.data import load_dataset
+    from neubtf_mi.train import sampler as sampler_mod
+    ds = load_dataset(data)
+    device = sampler_mod.DatasetSampler(ds, 512, seed=2)(3)
+    monkeypatch.setattr(sampler_mod, "DEVICE_BYTES_LIMIT", 0)
+    host_sampler = sampler_mod.DatasetSampler(ds, 512, seed=2)
+    assert host_sampler.rgb is None
+    host = host_sampler(3)
+    for name in ("uv", "wi", "rgb"):
+        np.testing.assert_array_equal(np.array(getattr(host, name).numpy()),
+                                      np.array(getattr(device, name).numpy()), err_msg=name)

@@ -26,7 +26,6 @@ import zipfile
 from pathlib import Path
 
 import drjit as dr
-import mitsuba as mi
 import numpy as np
 
 from ..atomic import atomic_savez

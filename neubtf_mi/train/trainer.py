@@ -27,8 +27,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import drjit as dr
-import mitsuba as mi
-import numpy as np
 
 from ..model import ModelConfig, NeuralBTF, config_name, poster_config
 from ..model import weights as weights_io

@@ -69,6 +69,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("\ninterrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:          # e.g. `neubtf info ... | head`
+        sys.stderr.close()
+        return 0
     except (ValueError, FileNotFoundError, FileExistsError, RuntimeError) as exc:
         # Known failure modes carry messages that name the file/parameter.
         print(f"neubtf {args.command}: error: {exc}", file=sys.stderr)

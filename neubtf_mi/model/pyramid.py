@@ -106,9 +106,13 @@ class NeuralPyramid:
         self.sampling = sampling
         self.offsets = level_offsets(self.sizes, self.channels)
         self.buffer = buffer
-        # Per-level tables for per-query level selection (interp mode).
-        self._offset_table = mi.UInt32(self.offsets[:-1])
-        self._size_table = mi.UInt32(self.sizes)
+        self._tables = None
+
+    def _level_tables(self):
+        """Per-level ``(offset, size)`` arrays for per-query level selection."""
+        if self._tables is None:      # built on first use: needs a JIT variant
+            self._tables = (mi.UInt32(self.offsets[:-1]), mi.UInt32(self.sizes))
+        return self._tables
 
     @property
     def levels(self) -> int:
@@ -190,9 +194,10 @@ class NeuralPyramid:
         t = lod - mi.Float(k0)
         out = []
         samples = []
+        offset_table, size_table = self._level_tables()
         for k in (k0, k1):
-            off = dr.gather(mi.UInt32, self._offset_table, k)
-            size = dr.gather(mi.UInt32, self._size_table, k)
+            off = dr.gather(mi.UInt32, offset_table, k)
+            size = dr.gather(mi.UInt32, size_table, k)
             samples.append(bilinear(self.buffer, off, size, C, u, v, active))
         for a, b in zip(*samples):
             out.append(dr.lerp(a, b, t))

@@ -41,6 +41,7 @@ def train_step(model, opt, batch: Batch):
     model.set_params(opt)
     pred = model.query(batch.uv, batch.wi, batch.wo, batch.lod)
     loss = btf_loss(pred, batch.rgb)
+    dr.schedule(loss)     # computed with the step, not again when it is read back
     dr.backward(loss)
     opt.step()
     return loss
@@ -49,6 +50,17 @@ def train_step(model, opt, batch: Batch):
 def step_seed(seed: int, step: int) -> tuple[int, int]:
     """PCG32 ``(initstate, initseq)`` for a step: independent streams per step."""
     return (int(seed) * 0x9E3779B97F4A7C15 + 0x853C49E6748FEA9B) % 2**64, int(step)
+
+
+def batch_rng(seed: int, step: int, size: int) -> "mi.PCG32":
+    """The random stream of batch ``step``: a function of ``(seed, step)`` only.
+
+    The seeds are opaque (not literals), so one compiled kernel serves every
+    step instead of a recompilation per step.
+    """
+    state, seq = step_seed(seed, step)
+    return mi.PCG32(size, dr.opaque(mi.UInt64, state),
+                    dr.opaque(mi.UInt64, seq) + dr.arange(mi.UInt64, size))
 
 
 class ArraySampler:
@@ -76,9 +88,7 @@ class ArraySampler:
         self.lod = float(lod) if np.ndim(lod) == 0 else mi.Float(np.asarray(lod, np.float32))
 
     def __call__(self, step: int) -> Batch:
-        state, seq = step_seed(self.seed, step)
-        rng = mi.PCG32(self.batch_size, state, seq)
-        idx = rng.next_uint32_bounded(self.n)
+        idx = batch_rng(self.seed, step, self.batch_size).next_uint32_bounded(self.n)
         g = lambda T, a: dr.gather(T, a, idx)
         lod = self.lod if isinstance(self.lod, float) else g(mi.Float, self.lod)
         batch = Batch(g(mi.Point2f, self.uv), g(mi.Vector3f, self.wi), g(mi.Vector3f, self.wo),

@@ -16,7 +16,7 @@ option for data whose texels are point samples at random positions.
 
 :class:`DatasetSampler` has the ``sampler(step) -> Batch`` shape of
 :class:`~neubtf_mi.train.fit.ArraySampler`: batch ``k`` depends only on
-``(seed, k)`` (a PCG32 stream per step, :func:`~neubtf_mi.train.fit.step_seed`),
+``(seed, k)`` (a PCG32 stream per step, :func:`~neubtf_mi.train.fit.batch_rng`),
 so a resumed run draws exactly the batches an uninterrupted one would.
 """
 
@@ -26,7 +26,7 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
-from .fit import Batch, step_seed
+from .fit import Batch, batch_rng
 
 UV_MODES = ("centre", "jitter")
 
@@ -73,11 +73,7 @@ class DatasetSampler:
             self.rgb, self.host_rgb, self.host_idx = None, dataset.rgb, idx
 
     def __call__(self, step: int) -> Batch:
-        state, seq = step_seed(self.seed, step)
-        # Opaque seeds: one compiled kernel serves every step (literals would be
-        # baked in and force a recompilation per step).
-        rng = mi.PCG32(self.batch_size, dr.opaque(mi.UInt64, state),
-                       dr.opaque(mi.UInt64, seq) + dr.arange(mi.UInt64, self.batch_size))
+        rng = batch_rng(self.seed, step, self.batch_size)
         img = rng.next_uint32_bounded(self.n)
         x = rng.next_uint32_bounded(self.w)
         y = rng.next_uint32_bounded(self.h)

@@ -17,7 +17,7 @@ from pathlib import Path
 
 from neubtf_mi.cli import main as neubtf
 
-PRESETS = ("bricks", "leather", "weave", "grooves")
+PRESETS = ("bumps", "bricks", "leather", "weave", "grooves")
 
 
 def main(argv=None) -> int:

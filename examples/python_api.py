@@ -1,0 +1,55 @@
+"""The whole pipeline from Python: generate data, train, evaluate, render.
+
+    python examples/python_api.py [--preset weave] [--steps 600] [--out out/example]
+
+Takes a minute or two on 2 cores at the defaults below (32² texels, 600 steps).
+The shipped materials are made the same way, with larger budgets, by
+``python benchmarks/shipped_materials.py`` (64², ``neubtf train``'s defaults).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import neubtf_mi
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--preset", default="weave")
+    p.add_argument("--steps", type=int, default=600)
+    p.add_argument("--out", type=Path, default=Path("out/example"))
+    args = p.parse_args(argv)
+
+    neubtf_mi.set_variant()                      # llvm_ad_rgb; registers <bsdf type="neubtf">
+    import mitsuba as mi
+    from neubtf_mi.data.generate import generate_preset
+    from neubtf_mi.render.render import render, write_image
+    from neubtf_mi.data import load_dataset
+    from neubtf_mi.train.evaluate import evaluate
+    from neubtf_mi.train.trainer import train
+
+    # 1. data: a Mitsuba-rendered micro-geometry BTF (docs/generator.md)
+    data = args.out / "data" / args.preset
+    if not (data / "meta.json").is_file():
+        generate_preset(args.preset, data, resolution=32, directions=128)
+    # 2. training: configuration 4 (sine + cat), checkpointed, resumable
+    weights = args.out / f"{args.preset}.npz"
+    result = train(data, "sincat", steps=args.steps, output=weights, progress=True)
+    # 3. evaluation on the held-out direction pairs
+    report = evaluate(result.model, load_dataset(data), "test")
+    print(f"{weights}: {report['psnr_linear']:.2f} dB linear PSNR, "
+          f"{result.model.megabytes:.3f} MB")
+    # 4. rendering: the preview scene with this material
+    scene = mi.load_file(str(ROOT / "scenes/preview.xml"), material=str(weights.resolve()),
+                         res="256", spp="32")
+    image, seconds = render(scene)
+    files = write_image(image, args.out / f"{args.preset}_preview")
+    print(f"rendered in {seconds:.1f} s -> {', '.join(map(str, files))}")
+
+
+if __name__ == "__main__":
+    main()

@@ -73,8 +73,11 @@ def main(argv: list[str] | None = None) -> int:
         sys.stderr.close()
         return 0
     except (ValueError, FileNotFoundError, FileExistsError, RuntimeError) as exc:
-        # Known failure modes carry messages that name the file/parameter.
-        print(f"neubtf {args.command}: error: {exc}", file=sys.stderr)
+        # Known failure modes carry messages that name the file/parameter. Mitsuba
+        # wraps a plugin's exception with its Python traceback: keep the message.
+        lines = [l for l in str(exc).splitlines()
+                 if not l.startswith(("Traceback (most recent", "  File "))]
+        print(f"neubtf {args.command}: error: " + "\n".join(lines), file=sys.stderr)
         return 1
 
 

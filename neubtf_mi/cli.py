@@ -75,8 +75,8 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, FileNotFoundError, FileExistsError, RuntimeError) as exc:
         # Known failure modes carry messages that name the file/parameter. Mitsuba
         # wraps a plugin's exception with its Python traceback: keep the message.
-        lines = [l for l in str(exc).splitlines()
-                 if not l.startswith(("Traceback (most recent", "  File "))]
+        text = str(exc).replace(" Traceback (most recent call last):", "")
+        lines = [l for l in text.splitlines() if not l.startswith("  File ")]
         print(f"neubtf {args.command}: error: " + "\n".join(lines), file=sys.stderr)
         return 1
 

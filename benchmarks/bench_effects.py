@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import statistics
 import sys
-import time
 
 
 def main(argv=None):
@@ -34,19 +33,15 @@ def main(argv=None):
     import neubtf_mi
     neubtf_mi.set_variant()
     import drjit as dr
-    import mitsuba as mi
     from neubtf_mi.model import NeuralBTF, poster_config
     from neubtf_mi.model import mlp
     from neubtf_mi.model.pyramid import bilinear
+    from neubtf_mi.timing import median_time, random_queries
 
     n = args.queries
-    rng = dr.rng(seed=1)
-    uv = mi.Point2f(rng.random(mi.Float, n), rng.random(mi.Float, n))
-    sq = lambda: mi.Point2f(rng.random(mi.Float, n), rng.random(mi.Float, n))
-    wi = mi.warp.square_to_cosine_hemisphere(sq())
-    wo = mi.warp.square_to_cosine_hemisphere(sq())
-    lod = rng.random(mi.Float, n) * 3
-    dr.eval(uv, wi, wo, lod)
+    uv, wi, wo, rng = random_queries(n, seed=1)
+    lod = rng.next_float32() * 3
+    dr.eval(lod)
 
     cfg = poster_config(args.config, resolution=args.resolution)
     flat = NeuralBTF.create(cfg.replace(parallax=False))
@@ -69,22 +64,11 @@ def main(argv=None):
         "parallax on, lod per query": lambda: relief.eval(uv, wi, wo, lod),
     }
 
-    def timed(fn):
-        dr.eval(fn())
-        dr.sync_thread()
-        ts = []
-        for _ in range(args.repeats):
-            t0 = time.perf_counter()
-            dr.eval(fn())
-            dr.sync_thread()
-            ts.append(time.perf_counter() - t0)
-        return statistics.median(ts)
-
     # interleave the cases over rounds so that machine noise hits all alike
     times = {k: [] for k in cases}
     for _ in range(3):
         for k, fn in cases.items():
-            times[k].append(timed(fn))
+            times[k].append(median_time(fn, args.repeats))
     base = statistics.median(times["decoder alone (baseline)"])
     print(f"configuration {args.config} ({cfg.sampling}/{cfg.activation}), {n:,} queries, "
           f"{cfg.levels} levels from {cfg.resolution}²")

@@ -64,7 +64,8 @@ def main(argv=None):
 
     import neubtf_mi
     neubtf_mi.set_variant()
-    from neubtf_mi.render.bench import bench_render, format_results, load_scene, _median_time
+    from neubtf_mi.render.bench import bench_render, format_results, load_scene
+    from neubtf_mi.timing import median_time
     from neubtf_mi.render.render import render
 
     r = bench_render(args.scene, spp=args.spp, repeats=args.repeats, res=str(args.res))
@@ -75,7 +76,7 @@ def main(argv=None):
         models = {id(s.bsdf().model): s.bsdf().model for s in scene.shapes()
                   if type(s.bsdf()).__name__ == "NeuBTF"}
         originals = [baked_decoder(m) for m in models.values()]
-        t = _median_time(lambda: render(scene, spp=args.spp, mode="symbolic"), args.repeats)
+        t = median_time(lambda: render(scene, spp=args.spp, mode="symbolic"), args.repeats)
         mlp_mod.evaluate = originals[0]
         sym = r["modes"]["symbolic"]
         print(f"| baked literals (symbolic) | {t:.3f} | {sym['diffuse_s']:.3f} | | | "

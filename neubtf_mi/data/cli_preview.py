@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .images import srgb_encode
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("dataset", type=Path, help="dataset directory")
@@ -18,11 +20,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="multiply radiance by this before sRGB encoding (default: automatic, "
                         "99th percentile -> white)")
     p.add_argument("--tiles", type=int, default=2, help="repeat each image N x N times")
-
-
-def _srgb(x: np.ndarray) -> np.ndarray:
-    x = np.clip(x, 0, 1)
-    return np.where(x <= 0.0031308, 12.92 * x, 1.055 * x ** (1 / 2.4) - 0.055)
 
 
 def pick_pairs(ds, n: int) -> list[np.ndarray]:
@@ -59,7 +56,7 @@ def contact_sheet(path, output, pairs: int = 4, exposure: float | None = None,
             ti, to = np.degrees(np.arccos(np.clip([wi[2], wo[2]], -1, 1)))
             pi_, po = np.degrees(np.arctan2([wi[1], wo[1]], [wi[0], wo[0]]))
             img = np.tile(images[int(i)], (tiles, tiles, 1))
-            axes[r, c].imshow(_srgb(img * exposure), origin="lower",
+            axes[r, c].imshow(srgb_encode(img * exposure), origin="lower",
                               interpolation="nearest")
             axes[r, c].set_title(f"lod {ds.lod[i]:g}\nwi {ti:.0f}°/{pi_:.0f}° "
                                  f"wo {to:.0f}°/{po:.0f}°", fontsize=7)

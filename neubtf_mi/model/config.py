@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 SAMPLING_MODES = ("interp", "cat")
 ACTIVATIONS = ("relu", "sine")

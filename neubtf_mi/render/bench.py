@@ -14,13 +14,12 @@ compiles the kernels; Dr.Jit caches them, so later renders measure execution).
 from __future__ import annotations
 
 import re
-import statistics
-import time
 from pathlib import Path
 
 import drjit as dr
 import mitsuba as mi
 
+from ..timing import median_time, random_queries
 from .render import execution_mode, render
 
 _NEUBTF_BLOCK = re.compile(r'<bsdf type="neubtf"(.*?)</bsdf>', re.S)
@@ -72,35 +71,13 @@ class QueryCounter:
         self.cls._reflectance = self.original
 
 
-def _median_time(fn, repeats: int) -> float:
-    fn()                                  # warm-up: tracing + compilation
-    times = []
-    for _ in range(repeats):
-        dr.sync_thread()
-        t0 = time.perf_counter()
-        fn()
-        dr.sync_thread()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
-
-
 def network_alone(models_and_widths, mode: str):
     """A function evaluating each model on as many random queries as it received."""
-    rng = dr.rng(seed=7)
-    batches = []
-    for model, n in models_and_widths:
-        uv = mi.Point2f(rng.random(mi.Float, n), rng.random(mi.Float, n))
-        wi = mi.warp.square_to_cosine_hemisphere(mi.Point2f(rng.random(mi.Float, n),
-                                                            rng.random(mi.Float, n)))
-        wo = mi.warp.square_to_cosine_hemisphere(mi.Point2f(rng.random(mi.Float, n),
-                                                            rng.random(mi.Float, n)))
-        dr.eval(uv, wi, wo)
-        batches.append((model, uv, wi, wo))
+    batches = [(model, *random_queries(n, seed=7)[:3]) for model, n in models_and_widths]
 
     def run():
         with execution_mode(mode):
-            for model, uv, wi, wo in batches:
-                dr.eval(model.eval(uv, wi, wo, 0.0))
+            return [model.eval(uv, wi, wo, 0.0) for model, uv, wi, wo in batches]
     return run
 
 
@@ -121,9 +98,9 @@ def bench_render(scene_path, spp: int = 16, repeats: int = 3, modes=("wavefront"
     queries = [(m, n) for m, n in per_model.values()]
     n_queries = sum(n for _, n in queries)
     for mode in modes:
-        t_diffuse = _median_time(lambda: render(scene_diffuse, spp=spp, mode=mode), repeats)
-        t_neubtf = _median_time(lambda: render(scene, spp=spp, mode=mode), repeats)
-        t_net = _median_time(network_alone(queries, mode), repeats)
+        t_diffuse = median_time(lambda: render(scene_diffuse, spp=spp, mode=mode), repeats)
+        t_neubtf = median_time(lambda: render(scene, spp=spp, mode=mode), repeats)
+        t_net = median_time(network_alone(queries, mode), repeats)
         results["modes"][mode] = {
             "neubtf_s": t_neubtf, "diffuse_s": t_diffuse, "network_alone_s": t_net,
             "queries": n_queries,

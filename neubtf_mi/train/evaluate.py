@@ -16,21 +16,16 @@ the robust :meth:`NeuralBTF.eval` (clamped >= 0, as the renderer sees it).
 
 from __future__ import annotations
 
-import time
 
 import drjit as dr
 import mitsuba as mi
 import numpy as np
 
+from ..data.images import srgb_encode
+from ..timing import median_time, random_queries
 from .sampler import single_lod, texel_queries
 
 CHUNK = 1 << 20
-
-
-def srgb_encode(x: np.ndarray) -> np.ndarray:
-    """Linear -> sRGB-encoded, after clamping to [0, 1]."""
-    x = np.clip(x, 0.0, 1.0)
-    return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
 
 
 def psnr(mse: float) -> float:
@@ -91,21 +86,9 @@ def inference_speed(model, n: int = 512 * 512, repeats: int = 5, lod=0.0, seed: 
     repeat is reported. ``it/s`` is
     batches of ``n`` per second, the poster's unit.
     """
-    rng = mi.PCG32(n, seed)
-    uv = mi.Point2f(rng.next_float32(), rng.next_float32())
-    wi = mi.warp.square_to_uniform_hemisphere(mi.Point2f(rng.next_float32(), rng.next_float32()))
-    wo = mi.warp.square_to_uniform_hemisphere(mi.Point2f(rng.next_float32(), rng.next_float32()))
+    uv, wi, wo, rng = random_queries(n, seed)
     if isinstance(lod, tuple):
         lod = lod[1] + (lod[2] - lod[1]) * rng.next_float32()
-    dr.eval(uv, wi, wo, lod)
-    dr.sync_thread()
-    times = []
-    for r in range(repeats + 1):
-        t0 = time.perf_counter()
-        out = model.eval(uv, wi, wo, lod)
-        dr.eval(out)
-        dr.sync_thread()
-        if r:
-            times.append(time.perf_counter() - t0)
-    t = float(np.median(times))
+        dr.eval(lod)
+    t = median_time(lambda: model.eval(uv, wi, wo, lod), repeats)
     return {"queries": n, "seconds": t, "it_per_s": 1.0 / t, "queries_per_s": n / t}

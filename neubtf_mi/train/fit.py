@@ -126,7 +126,6 @@ def fit(model, sampler, steps: int, lr: float = 1e-3, *, opt=None, start: int = 
                 bar.set_postfix(loss=f"{value:.4g}")
         if bar:
             bar.update(1)
-    dr.eval(opt.variables if hasattr(opt, "variables") else [])
     model.set_params(opt)
     if bar:
         bar.close()

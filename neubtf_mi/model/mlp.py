@@ -17,6 +17,8 @@ import drjit.nn as nn
 import mitsuba as mi
 import numpy as np
 
+from . import gemm_backward
+
 TWO_PI = 2.0 * math.pi
 
 
@@ -120,5 +122,12 @@ def unpack_layers(packed: nn.Sequential) -> list[tuple[np.ndarray, np.ndarray]]:
 
 
 def evaluate(packed: nn.Sequential, inputs: list) -> list:
-    """Run the MLP on a list of Dr.Jit Float arrays; returns a list of Floats."""
+    """Run the MLP on a list of Dr.Jit Float arrays; returns a list of Floats.
+
+    The value is always ``packed``'s own cooperative-vector evaluation. Inside
+    :func:`neubtf_mi.model.gemm_backward.enabled` (the training step), its
+    gradient is computed with BLAS on the host where that can run.
+    """
+    if gemm_backward.applies():
+        return gemm_backward.evaluate(packed, inputs)
     return list(packed(nn.CoopVec(*inputs)))

@@ -16,6 +16,7 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
+from ..model import gemm_backward
 from .loss import btf_loss
 
 
@@ -39,7 +40,8 @@ def make_optimizer(model, lr: float = 1e-3, **adam_args) -> "dr.opt.Adam":
 def train_step(model, opt, batch: Batch):
     """One Adam step on ``batch``; returns the (lazy) loss."""
     model.set_params(opt)
-    pred = model.query(batch.uv, batch.wi, batch.wo, batch.lod)
+    with gemm_backward.enabled():
+        pred = model.query(batch.uv, batch.wi, batch.wo, batch.lod)
     loss = btf_loss(pred, batch.rgb)
     dr.schedule(loss)     # computed with the step, not again when it is read back
     dr.backward(loss)

@@ -1,0 +1,193 @@
+"""The MLPs' backward pass as whole-batch matrix products (``dr.matmul``).
+
+Why: Dr.Jit's cooperative-vector backward on the LLVM backend accumulates the
+weight gradients query by query, with atomics (``dW += delta x^T`` for every
+query of the batch: ~4,700 scatter-adds per query for a 40-32-32-3 MLP). That
+made a training step cost 14-19x its forward pass. Over a whole batch the same
+sums are a few small matrix products per layer, which Dr.Jit's tensor GEMM
+(``dr.matmul``: a tiled, vectorised GEMM on the CPU, a shared-memory one on
+CUDA) does in milliseconds. docs/training.md ("Training speed") has the numbers.
+
+What stays the same: the *forward* is the MLP's own ``drjit.nn`` layers,
+evaluated by Dr.Jit in the same kernel as before (this module calls the packed
+module's layers one after the other, which is what ``nn.Sequential`` does).
+Only the gradient is computed differently, and only where it can be:
+
+* outside symbolic loops and calls: a GEMM needs its operands evaluated, which
+  cannot happen inside a symbolic loop. ``prb`` differentiates a material
+  inside its loop; there Dr.Jit's own backward serves, unchanged;
+* on the LLVM backend, where the cooperative-vector backward is the
+  bottleneck (measured). On CUDA that backward is Dr.Jit's tuned one and stays;
+* when the caller asks for it with :func:`enabled` (the training step does).
+
+The math, for layer ``k`` with input activations ``a_{k-1}`` (``n_in x B``),
+``z_k = W_k a_{k-1} + b_k`` and ``a_k = sigma(z_k)`` (no activation after the
+last layer), given the output gradient ``delta_L = dL/dz_L``::
+
+    dW_k = delta_k a_{k-1}^T          db_k = sum over the batch of delta_k
+    delta_{k-1} = (W_k^T delta_k) * sigma'(z_{k-1})
+    dL/dx = W_0^T delta_0
+
+The forward kernel also writes ``a_{k-1}`` and ``sigma'(z_k)`` of every layer
+(``dr.concat`` of the lazy rows: one ``rows x B`` buffer per layer, stored as
+the kernel computes them), which the backward reads as tensors.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import contextvars
+import math
+
+import drjit as dr
+import drjit.nn as nn
+import mitsuba as mi
+import numpy as np
+
+_ENABLED = contextvars.ContextVar("neubtf_gemm_backward", default=False)
+
+
+@contextlib.contextmanager
+def enabled(on: bool = True):
+    """Within this context, MLP evaluations that can use the GEMM backward do."""
+    token = _ENABLED.set(bool(on))
+    try:
+        yield
+    finally:
+        _ENABLED.reset(token)
+
+
+def applies() -> bool:
+    """Whether an MLP evaluation here should take the GEMM backward."""
+    return (_ENABLED.get()
+            and dr.backend_v(mi.Float) == dr.JitBackend.LLVM
+            and not dr.flag(dr.JitFlag.SymbolicScope))
+
+
+class _Layer:
+    """One Linear layer of a packed MLP and the activation that follows it."""
+
+    def __init__(self, linear, activation):
+        self.linear = linear
+        self.activation = activation     # None (last layer), nn.ReLU or a Sine
+        w, b = linear.weights, linear.bias
+        self.n_out, self.n_in = (int(s) for s in w.shape)
+        self.w_offset, self.w_stride = int(w.offset), int(w.stride)
+        self.b_offset = int(b.offset)
+
+    def scatter_grad(self, flat: np.ndarray, g: np.ndarray) -> None:
+        """Write ``[dW | db]`` (``n_out x (n_in + 1)``) into a flat packed gradient."""
+        rows = flat[self.w_offset:self.w_offset + self.n_out * self.w_stride]
+        rows.reshape(self.n_out, self.w_stride)[:, :self.n_in] = g[:, :-1]
+        flat[self.b_offset:self.b_offset + self.n_out] = g[:, -1]
+
+
+def layers_of(packed: nn.Sequential) -> list[_Layer]:
+    """The Linear layers of a packed ``Linear, act, ..., Linear`` MLP."""
+    mods = list(packed.layers)
+    out = []
+    for k, mod in enumerate(mods):
+        if isinstance(mod, nn.Linear):
+            nxt = mods[k + 1] if k + 1 < len(mods) else None
+            out.append(_Layer(mod, None if isinstance(nxt, nn.Linear) else nxt))
+    return out
+
+
+def derivative(activation, z: list) -> list:
+    """``sigma'(z)`` for the activations of :mod:`neubtf_mi.model.mlp`.
+
+    ReLU: 1 where ``z > 0``. Sine evaluates ``sin(2 pi frac(z omega0 / 2 pi))``
+    (range-reduced); its derivative is ``omega0 cos(2 pi frac(...))`` where
+    that is finite, else 0 (the module returns the constant 0 there).
+    """
+    if isinstance(activation, nn.ReLU):
+        return [dr.select(x > 0, 1.0, 0.0) for x in z]
+    omega0 = activation.omega0
+    scale = omega0 / (2.0 * math.pi)
+    out = []
+    for x in z:
+        t = x * scale
+        t = t - dr.floor(t)
+        out.append(dr.select(dr.isfinite(t), omega0 * dr.cos(2.0 * math.pi * t), 0.0))
+    return out
+
+
+def _rows(values: list, width: int) -> mi.TensorXf:
+    """A ``len(values) x width`` tensor of lazy Floats (width-1 ones broadcast)."""
+    full = [v if dr.width(v) == width else dr.full(mi.Float, v, width) for v in values]
+    return mi.TensorXf(dr.concat(full), (len(values), width))
+
+
+class _GemmBackwardMLP(dr.CustomOp):
+    """``outputs = MLP(inputs)``; weight gradients as one GEMM per layer."""
+
+    def eval(self, weights, inputs, holder):
+        self.layers = layers_of(holder.packed)
+        self.weights = weights
+        self.width = width = max(dr.width(x) for x in inputs)
+        self.in_widths = [dr.width(x) for x in inputs]
+        # Lazy per-layer inputs a_{k-1} and pre-activations z_k. Nothing is
+        # evaluated here: the backward's kernel computes the forward, the loss
+        # gradient and the backward through the layers, query by query, in one go.
+        self.acts, self.pre = [], []
+        h = [x if dr.width(x) == width else dr.full(mi.Float, x, width) for x in inputs]
+        with dr.suspend_grad():
+            for layer in self.layers:
+                self.acts.append(h)
+                z = list(layer.linear(nn.CoopVec(*h)))
+                self.pre.append(z)
+                h = z if layer.activation is None else list(layer.activation(nn.CoopVec(*z)))
+        # Stored by the first kernel that needs them: later kernels of the
+        # backward read the outputs (e.g. the parallax depth) instead of
+        # recomputing the MLP.
+        dr.schedule(h)
+        return h
+
+    def forward(self):
+        raise RuntimeError("neubtf: the GEMM backward has no forward-mode derivative; "
+                           "use forward mode outside neubtf_mi.model.gemm_backward.enabled()")
+
+    def backward(self):
+        width = self.width
+        grad_out = self.grad_out()      # (not inside suspend_grad: it would read 0)
+        with dr.suspend_grad():
+            delta = [g if dr.width(g) == width else dr.full(mi.Float, g, width)
+                     for g in grad_out]
+            # Backward through the layers, per query (a transposed matvec, as
+            # the forward's): delta_{k-1} = (W_k^T delta_k) * sigma'(z_{k-1}).
+            deltas = [None] * len(self.layers)
+            for k in range(len(self.layers) - 1, -1, -1):
+                deltas[k] = delta
+                layer = self.layers[k]
+                delta = list(nn.matvec(layer.linear.weights, nn.CoopVec(*delta), transpose=True))
+                if k > 0:
+                    slope = derivative(self.layers[k - 1].activation, self.pre[k - 1])
+                    delta = [d * s for d, s in zip(delta, slope)]
+            # One kernel: everything above, plus the rows the GEMMs read.
+            D = [_rows(d, width) for d in deltas]
+            A = [_rows(a + [1.0], width) for a in self.acts]
+            dr.eval(D, A, delta)
+            grad_w = np.zeros(dr.width(self.weights), np.float32)
+            for layer, d, a in zip(self.layers, D, A):
+                # [dW | db] = delta [a; 1]^T: one GEMM over the batch, on the
+                # host (numpy's BLAS; 2x Dr.Jit's dr.matmul at these shapes).
+                layer.scatter_grad(grad_w, d.numpy() @ a.numpy().T)
+            grad_w = mi.Float(grad_w)
+            dx = [row if w == width else dr.sum(row) for row, w in zip(delta, self.in_widths)]
+        self.set_grad_in("weights", grad_w)
+        self.set_grad_in("inputs", dx)
+
+    def name(self):
+        return "GemmBackwardMLP"
+
+
+class _Holder:
+    """Carries the packed module into the op as is (not a PyTree, so not detached)."""
+
+    def __init__(self, packed):
+        self.packed = packed
+
+
+def evaluate(packed: nn.Sequential, inputs: list) -> list:
+    """``packed(inputs)`` as a custom op whose backward is whole-batch GEMMs."""
+    return list(dr.custom(_GemmBackwardMLP, packed["weights"], list(inputs), _Holder(packed)))

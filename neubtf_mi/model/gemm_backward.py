@@ -43,6 +43,7 @@ import drjit as dr
 import drjit.nn as nn
 import mitsuba as mi
 import numpy as np
+import threadpoolctl
 
 _ENABLED = contextvars.ContextVar("neubtf_gemm_backward", default=False)
 
@@ -112,10 +113,25 @@ def derivative(activation, z: list) -> list:
     return out
 
 
-def _rows(values: list, width: int) -> mi.TensorXf:
-    """A ``len(values) x width`` tensor of lazy Floats (width-1 ones broadcast)."""
-    full = [v if dr.width(v) == width else dr.full(mi.Float, v, width) for v in values]
-    return mi.TensorXf(dr.concat(full), (len(values), width))
+_BLAS = None
+
+
+def _one_blas_thread():
+    """numpy's BLAS on one thread.
+
+    OpenBLAS's worker threads spin for a while after each call; left at one
+    per core they starved the Dr.Jit kernels that follow (a 0.6 ms kernel took
+    80-100 ms, measured). One thread is as fast at these thin shapes.
+    """
+    global _BLAS
+    if _BLAS is None:                 # inspecting the loaded libraries takes ~ms
+        _BLAS = threadpoolctl.ThreadpoolController()
+    return _BLAS.limit(limits=1, user_api="blas")
+
+
+def _rows(values: list) -> np.ndarray:
+    """Evaluated Floats as the rows of one numpy matrix (a copy)."""
+    return np.stack([v.numpy() for v in values])
 
 
 class _GemmBackwardMLP(dr.CustomOp):
@@ -126,21 +142,22 @@ class _GemmBackwardMLP(dr.CustomOp):
         self.weights = weights
         self.width = width = max(dr.width(x) for x in inputs)
         self.in_widths = [dr.width(x) for x in inputs]
-        # Lazy per-layer inputs a_{k-1} and pre-activations z_k. Nothing is
-        # evaluated here: the backward's kernel computes the forward, the loss
-        # gradient and the backward through the layers, query by query, in one go.
-        self.acts, self.pre = [], []
+        # Per layer: its input activations a_{k-1} and, for hidden layers,
+        # sigma'(z_k). Scheduled, so the first kernel that runs the forward
+        # (the loss's reduction) writes them out; the backward kernels then
+        # read them instead of computing the forward again.
+        self.acts, self.slopes = [], []
         h = [x if dr.width(x) == width else dr.full(mi.Float, x, width) for x in inputs]
         with dr.suspend_grad():
             for layer in self.layers:
                 self.acts.append(h)
                 z = list(layer.linear(nn.CoopVec(*h)))
-                self.pre.append(z)
-                h = z if layer.activation is None else list(layer.activation(nn.CoopVec(*z)))
-        # Stored by the first kernel that needs them: later kernels of the
-        # backward read the outputs (e.g. the parallax depth) instead of
-        # recomputing the MLP.
-        dr.schedule(h)
+                if layer.activation is None:
+                    h = z
+                else:
+                    self.slopes.append(derivative(layer.activation, z))
+                    h = list(layer.activation(nn.CoopVec(*z)))
+        dr.schedule(self.acts, self.slopes, h)
         return h
 
     def forward(self):
@@ -153,25 +170,23 @@ class _GemmBackwardMLP(dr.CustomOp):
         with dr.suspend_grad():
             delta = [g if dr.width(g) == width else dr.full(mi.Float, g, width)
                      for g in grad_out]
-            # Backward through the layers, per query (a transposed matvec, as
-            # the forward's): delta_{k-1} = (W_k^T delta_k) * sigma'(z_{k-1}).
+            # Backward through the layers, query by query (a transposed matvec,
+            # like the forward's): delta_{k-1} = (W_k^T delta_k) * sigma'(z_{k-1}).
             deltas = [None] * len(self.layers)
             for k in range(len(self.layers) - 1, -1, -1):
                 deltas[k] = delta
-                layer = self.layers[k]
-                delta = list(nn.matvec(layer.linear.weights, nn.CoopVec(*delta), transpose=True))
+                delta = list(nn.matvec(self.layers[k].linear.weights, nn.CoopVec(*delta),
+                                       transpose=True))
                 if k > 0:
-                    slope = derivative(self.layers[k - 1].activation, self.pre[k - 1])
-                    delta = [d * s for d, s in zip(delta, slope)]
-            # One kernel: everything above, plus the rows the GEMMs read.
-            D = [_rows(d, width) for d in deltas]
-            A = [_rows(a + [1.0], width) for a in self.acts]
-            dr.eval(D, A, delta)
+                    delta = [d * s for d, s in zip(delta, self.slopes[k - 1])]
+            dr.eval(deltas, delta)          # one kernel
             grad_w = np.zeros(dr.width(self.weights), np.float32)
-            for layer, d, a in zip(self.layers, D, A):
-                # [dW | db] = delta [a; 1]^T: one GEMM over the batch, on the
-                # host (numpy's BLAS; 2x Dr.Jit's dr.matmul at these shapes).
-                layer.scatter_grad(grad_w, d.numpy() @ a.numpy().T)
+            ones = np.ones((1, width), np.float32)
+            with _one_blas_thread():
+                for layer, d, a in zip(self.layers, deltas, self.acts):
+                    # [dW | db] = delta [a; 1]^T: one GEMM over the batch.
+                    a = np.concatenate([_rows(a), ones])
+                    layer.scatter_grad(grad_w, _rows(d) @ a.T)
             grad_w = mi.Float(grad_w)
             dx = [row if w == width else dr.sum(row) for row, w in zip(delta, self.in_widths)]
         self.set_grad_in("weights", grad_w)

@@ -25,6 +25,7 @@ not sampled at all, and no per-query level arithmetic is emitted.
 
 from __future__ import annotations
 
+import contextlib
 import math
 from numbers import Real
 
@@ -39,6 +40,27 @@ def level_offsets(sizes: list[int], channels: int) -> list[int]:
     for s in sizes:
         offsets.append(offsets[-1] + s * s * channels)
     return offsets
+
+
+@contextlib.contextmanager
+def expanded_scatters(pyramids):
+    """Compile the pyramids' gradient scatters in ``ReduceMode.Expand`` (LLVM).
+
+    The reverse-mode derivative of every texel gather is a scatter-add into the
+    pyramid's gradient. On the CPU, Dr.Jit's default for a buffer above
+    ``dr.expand_threshold()`` (2^20 floats) is one atomic add per value, and
+    x86 has no atomic float add (a compare-and-swap loop). ``Expand`` gives each
+    worker thread its own copy and adds non-atomically: the scatter kernel of a
+    config-1 step went from 36 ms to 14 ms (65,536 queries, 2 threads). Memory:
+    one copy of the buffer per thread, during the backward pass only.
+    """
+    previous = dr.expand_threshold()
+    largest = max((p.float_count for p in pyramids), default=0)
+    dr.set_expand_threshold(max(previous, largest))
+    try:
+        yield
+    finally:
+        dr.set_expand_threshold(previous)
 
 
 def wrap_unit(x):
@@ -77,15 +99,25 @@ def bilinear(buffer, offset, size, channels: int, u, v, active=True) -> list:
     iy0 = _wrap_index(Int(y0), size_i)
     ix1 = _wrap_index(ix0 + 1, size_i)
     iy1 = _wrap_index(iy0 + 1, size_i)
+    w00 = (1 - fx) * (1 - fy)
+    w01 = fx * (1 - fy)
+    w10 = (1 - fx) * fy
+    w11 = fx * fy
+    if channels == 4:
+        # A texel of 4 channels is one aligned 16-byte packet: one packet load
+        # per corner, and, in the backward, one packet scatter-add instead of
+        # four scalar ones (config-4 step: the two scatter kernels went from
+        # 65 + 56 ms to 20 + 7 ms, 65,536 queries, 2 threads).
+        base = Int(offset) // 4 if not isinstance(offset, int) else offset // 4
+        g = [dr.gather(mi.Vector4f, buffer, mi.UInt32(iy * size_i + ix + base), active)
+             for iy in (iy0, iy1) for ix in (ix0, ix1)]
+        return [dr.fma(g[0][c], w00, dr.fma(g[1][c], w01, dr.fma(g[2][c], w10, g[3][c] * w11)))
+                for c in range(4)]
     base = Int(offset) if not isinstance(offset, int) else offset
     corners = []
     for iy in (iy0, iy1):
         for ix in (ix0, ix1):
             corners.append(mi.UInt32((iy * size_i + ix) * channels + base))
-    w00 = (1 - fx) * (1 - fy)
-    w01 = fx * (1 - fy)
-    w10 = (1 - fx) * fy
-    w11 = fx * fy
     out = []
     for c in range(channels):
         g = [dr.gather(mi.Float, buffer, idx + c, active) for idx in corners]

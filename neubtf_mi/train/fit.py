@@ -17,6 +17,7 @@ import mitsuba as mi
 import numpy as np
 
 from ..model import gemm_backward
+from ..model.pyramid import expanded_scatters
 from .loss import btf_loss
 
 
@@ -38,13 +39,22 @@ def make_optimizer(model, lr: float = 1e-3, **adam_args) -> "dr.opt.Adam":
 
 
 def train_step(model, opt, batch: Batch):
-    """One Adam step on ``batch``; returns the (lazy) loss."""
+    """One Adam step on ``batch``; returns the (lazy) loss.
+
+    The function differentiated is ``model.query``, the one the BSDF renders
+    with. Two choices make its backward fast on the CPU (docs/training.md,
+    "Training speed"): the MLPs' weight gradients as one GEMM per layer
+    (:mod:`neubtf_mi.model.gemm_backward`) and non-atomic pyramid scatters
+    (:func:`neubtf_mi.model.pyramid.expanded_scatters`). Both give the same
+    gradients as Dr.Jit's plain autodiff (tests/test_gradients.py).
+    """
     model.set_params(opt)
     with gemm_backward.enabled():
         pred = model.query(batch.uv, batch.wi, batch.wo, batch.lod)
     loss = btf_loss(pred, batch.rgb)
     dr.schedule(loss)     # computed with the step, not again when it is read back
-    dr.backward(loss)
+    with expanded_scatters([m.pyramid for m in model.modules().values()]):
+        dr.backward(loss)
     opt.step()
     return loss
 

@@ -129,6 +129,12 @@ def _one_blas_thread():
     return _BLAS.limit(limits=1, user_api="blas")
 
 
+def _broadcast(x, width: int):
+    """``x`` as a Float of ``width`` entries (width-1 values, e.g. literal 0, repeat)."""
+    x = mi.Float(x)
+    return x if dr.width(x) == width else x + dr.zeros(mi.Float, width)
+
+
 def _rows(values: list) -> np.ndarray:
     """Evaluated Floats as the rows of one numpy matrix (a copy)."""
     return np.stack([v.numpy() for v in values])
@@ -147,7 +153,7 @@ class _GemmBackwardMLP(dr.CustomOp):
         # (the loss's reduction) writes them out; the backward kernels then
         # read them instead of computing the forward again.
         self.acts, self.slopes = [], []
-        h = [x if dr.width(x) == width else dr.full(mi.Float, x, width) for x in inputs]
+        h = [_broadcast(x, width) for x in inputs]
         with dr.suspend_grad():
             for layer in self.layers:
                 self.acts.append(h)
@@ -168,8 +174,7 @@ class _GemmBackwardMLP(dr.CustomOp):
         width = self.width
         grad_out = self.grad_out()      # (not inside suspend_grad: it would read 0)
         with dr.suspend_grad():
-            delta = [g if dr.width(g) == width else dr.full(mi.Float, g, width)
-                     for g in grad_out]
+            delta = [_broadcast(g, width) for g in grad_out]
             # Backward through the layers, query by query (a transposed matvec,
             # like the forward's): delta_{k-1} = (W_k^T delta_k) * sigma'(z_{k-1}).
             deltas = [None] * len(self.layers)

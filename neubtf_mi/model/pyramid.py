@@ -103,25 +103,33 @@ def bilinear(buffer, offset, size, channels: int, u, v, active=True) -> list:
     w01 = fx * (1 - fy)
     w10 = (1 - fx) * fy
     w11 = fx * fy
-    if channels == 4:
-        # A texel of 4 channels is one aligned 16-byte packet: one packet load
-        # per corner, and, in the backward, one packet scatter-add instead of
-        # four scalar ones (config-4 step: the two scatter kernels went from
-        # 65 + 56 ms to 20 + 7 ms, 65,536 queries, 2 threads).
-        base = Int(offset) // 4 if not isinstance(offset, int) else offset // 4
-        g = [dr.gather(mi.Vector4f, buffer, mi.UInt32(iy * size_i + ix + base), active)
-             for iy in (iy0, iy1) for ix in (ix0, ix1)]
-        return [dr.fma(g[0][c], w00, dr.fma(g[1][c], w01, dr.fma(g[2][c], w10, g[3][c] * w11)))
-                for c in range(4)]
-    base = Int(offset) if not isinstance(offset, int) else offset
-    corners = []
-    for iy in (iy0, iy1):
-        for ix in (ix0, ix1):
-            corners.append(mi.UInt32((iy * size_i + ix) * channels + base))
+    texels = [iy * size_i + ix for iy in (iy0, iy1) for ix in (ix0, ix1)]
+    g = _gather_texels(buffer, texels, offset, channels, active)
+    return [dr.fma(g[0][c], w00, dr.fma(g[1][c], w01, dr.fma(g[2][c], w10, g[3][c] * w11)))
+            for c in range(channels)]
+
+
+#: Read 4-channel texels as one packet (see :func:`_gather_texels`). A switch
+#: only so that the tests can compare both ways.
+PACKET_TEXELS = True
+
+
+def _gather_texels(buffer, texels: list, offset, channels: int, active) -> list:
+    """The ``channels`` values of each texel (level-relative index) of a level.
+
+    A texel of 4 channels is one aligned 16-byte packet: one packet load per
+    texel and, in the backward, one packet scatter-add instead of four scalar
+    ones. That took the two scatter kernels of a config-4 training step from
+    65 + 56 ms to 20 + 7 ms (65,536 queries, 2 threads, measured).
+    """
+    if channels == 4 and PACKET_TEXELS:
+        base = offset // 4 if isinstance(offset, int) else mi.Int32(offset) // 4
+        return [dr.gather(mi.Vector4f, buffer, mi.UInt32(t + base), active) for t in texels]
+    base = offset if isinstance(offset, int) else mi.Int32(offset)
     out = []
-    for c in range(channels):
-        g = [dr.gather(mi.Float, buffer, idx + c, active) for idx in corners]
-        out.append(dr.fma(g[0], w00, dr.fma(g[1], w01, dr.fma(g[2], w10, g[3] * w11))))
+    for t in texels:
+        idx = mi.UInt32(t * channels + base)
+        out.append([dr.gather(mi.Float, buffer, idx + c, active) for c in range(channels)])
     return out
 
 

@@ -38,23 +38,35 @@ def make_optimizer(model, lr: float = 1e-3, **adam_args) -> "dr.opt.Adam":
     return opt
 
 
-def train_step(model, opt, batch: Batch):
-    """One Adam step on ``batch``; returns the (lazy) loss.
+def backpropagate(model, batch: Batch, fast: bool = True):
+    """Loss of ``model`` on ``batch``, and its gradient in the parameters' ``.grad``.
 
     The function differentiated is ``model.query``, the one the BSDF renders
-    with. Two choices make its backward fast on the CPU (docs/training.md,
-    "Training speed"): the MLPs' weight gradients as one GEMM per layer
-    (:mod:`neubtf_mi.model.gemm_backward`) and non-atomic pyramid scatters
-    (:func:`neubtf_mi.model.pyramid.expanded_scatters`). Both give the same
-    gradients as Dr.Jit's plain autodiff (tests/test_gradients.py).
+    with. ``fast`` (what training uses) changes how the gradient is computed,
+    not what it is (tests/test_gradients.py checks that it is the same):
+
+    * the MLPs' weight gradients as one GEMM per layer over the batch
+      (:mod:`neubtf_mi.model.gemm_backward`);
+    * the pyramids' gradient scatters without atomics
+      (:func:`neubtf_mi.model.pyramid.expanded_scatters`).
+
+    ``fast=False`` is Dr.Jit's plain autodiff of the same function. Returns the
+    (lazy) loss.
     """
-    model.set_params(opt)
-    with gemm_backward.enabled():
+    with gemm_backward.enabled(fast):
         pred = model.query(batch.uv, batch.wi, batch.wo, batch.lod)
     loss = btf_loss(pred, batch.rgb)
     dr.schedule(loss)     # computed with the step, not again when it is read back
-    with expanded_scatters([m.pyramid for m in model.modules().values()]):
+    pyramids = [m.pyramid for m in model.modules().values()] if fast else []
+    with expanded_scatters(pyramids):
         dr.backward(loss)
+    return loss
+
+
+def train_step(model, opt, batch: Batch):
+    """One Adam step on ``batch`` (docs/training.md, "Training speed"); returns the (lazy) loss."""
+    model.set_params(opt)
+    loss = backpropagate(model, batch)
     opt.step()
     return loss
 

@@ -1,0 +1,123 @@
+"""The training step's fast backward gives Dr.Jit's own gradients.
+
+``fit.backpropagate(fast=True)`` (GEMM weight gradients, non-atomic pyramid
+scatters, packet texel reads) against ``fast=False`` (Dr.Jit's plain autodiff
+of the same ``model.query``), for every parameter buffer of every poster
+configuration, with parallax and a per-query level of detail.
+"""
+
+from __future__ import annotations
+
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+import pytest
+
+from neubtf_mi.model import NeuralBTF, gemm_backward, poster_config
+from neubtf_mi.model import pyramid as pyramid_mod
+from neubtf_mi.train import fit
+from neubtf_mi.timing import random_queries
+
+TOLERANCE = 1e-4     # of the gradient's norm, per buffer (the issue's bound)
+
+
+def make_batch(n=4096, seed=2, lod_max=4.0, lod="per-query"):
+    uv, wi, wo, rng = random_queries(n, seed)
+    lod = rng.next_float32() * lod_max if lod == "per-query" else lod
+    rgb = mi.Color3f(rng.next_float32(), rng.next_float32(), rng.next_float32())
+    dr.eval(lod, rgb)
+    return fit.Batch(uv, wi, wo, lod, rgb)
+
+
+def gradients(model, batch, fast: bool) -> dict[str, np.ndarray]:
+    params = model.params()
+    for value in params.values():
+        dr.enable_grad(value)
+    loss = fit.backpropagate(model, batch, fast=fast)
+    out = {k: np.array(dr.grad(v).numpy(), dtype=np.float64) for k, v in params.items()}
+    out["loss"] = np.array([float(loss[0])])
+    for value in params.values():
+        dr.clear_grad(value)
+        dr.disable_grad(value)
+    return out
+
+
+def relative_errors(model, batch) -> dict[str, float]:
+    ref = gradients(model, batch, fast=False)
+    new = gradients(model, batch, fast=True)
+    assert ref.keys() == new.keys()
+    errs = {}
+    for key in ref:
+        norm = np.linalg.norm(ref[key])
+        assert norm > 0, f"{key}: zero reference gradient (the test would prove nothing)"
+        errs[key] = float(np.linalg.norm(new[key] - ref[key]) / norm)
+    return errs
+
+
+@pytest.mark.parametrize("config", [1, 2, 3, 4])
+def test_fast_backward_matches_autodiff(config):
+    model = NeuralBTF.create(poster_config(config, resolution=32, parallax=True, seed=1))
+    errs = relative_errors(model, make_batch())
+    assert set(errs) == {"decoder.pyramid", "decoder.mlp", "offset.pyramid", "offset.mlp", "loss"}
+    bad = {k: e for k, e in errs.items() if not e <= TOLERANCE}
+    assert not bad, f"config {config}: relative gradient errors above {TOLERANCE}: {bad}"
+
+
+@pytest.mark.parametrize("config,lod", [(4, 1.5), (3, 0.0), (2, 2.25)])
+def test_fast_backward_constant_lod_no_parallax(config, lod):
+    # A constant lod feeds literal zeros (cat) or a fixed level pair (interp)
+    # to the MLP; no parallax means no offset module.
+    model = NeuralBTF.create(poster_config(config, resolution=16, parallax=False, seed=4,
+                                           hidden=16, depth=3))
+    errs = relative_errors(model, make_batch(n=2048, lod=lod))
+    assert set(errs) == {"decoder.pyramid", "decoder.mlp", "loss"}
+    assert max(errs.values()) <= TOLERANCE, errs
+
+
+def test_fast_backward_is_really_used_and_is_deterministic():
+    # The custom op is in the graph (not silently the plain path), and two
+    # identical backward passes agree bit for bit on one thread.
+    model = NeuralBTF.create(poster_config(4, resolution=16, parallax=True, seed=2))
+    batch = make_batch(n=1024)
+    calls = []
+    original = gemm_backward._GemmBackwardMLP.backward
+
+    def spy(self):
+        calls.append(len(self.layers))
+        original(self)
+
+    gemm_backward._GemmBackwardMLP.backward = spy
+    threads = dr.thread_count()
+    try:
+        dr.set_thread_count(1)
+        a = gradients(model, batch, fast=True)
+        b = gradients(model, batch, fast=True)
+    finally:
+        gemm_backward._GemmBackwardMLP.backward = original
+        dr.set_thread_count(threads)
+    assert sorted(calls) == [3, 3, 3, 3]          # decoder + offset, twice
+    for key in a:
+        np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+
+
+def test_packet_texel_reads_match_scalar_reads(monkeypatch):
+    # 4-channel texels are read as one packet; its values and its backward
+    # (a packet scatter-add) must equal the per-channel path's.
+    model = NeuralBTF.create(poster_config(4, resolution=16, parallax=True, seed=6))
+    batch = make_batch(n=2048)
+    packet = gradients(model, batch, fast=False)
+    monkeypatch.setattr(pyramid_mod, "PACKET_TEXELS", False)
+    scalar = gradients(model, batch, fast=False)
+    for key in packet:
+        np.testing.assert_allclose(packet[key], scalar[key], rtol=1e-5,
+                                   atol=1e-6 * np.abs(scalar[key]).max(), err_msg=key)
+
+
+def test_rendering_keeps_the_coop_vector_backward():
+    # Outside the training step (e.g. in a BSDF under prb) the op is not used.
+    assert not gemm_backward.applies()
+    with gemm_backward.enabled():
+        assert gemm_backward.applies()
+        with dr.scoped_set_flag(dr.JitFlag.SymbolicScope, True):
+            assert not gemm_backward.applies()
+    assert not gemm_backward.applies()

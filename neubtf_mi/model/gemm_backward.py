@@ -1,36 +1,38 @@
-"""The MLPs' backward pass as whole-batch matrix products (``dr.matmul``).
+"""The MLPs' backward pass with the weight gradients as one GEMM per layer.
 
 Why: Dr.Jit's cooperative-vector backward on the LLVM backend accumulates the
 weight gradients query by query, with atomics (``dW += delta x^T`` for every
 query of the batch: ~4,700 scatter-adds per query for a 40-32-32-3 MLP). That
 made a training step cost 14-19x its forward pass. Over a whole batch the same
-sums are a few small matrix products per layer, which Dr.Jit's tensor GEMM
-(``dr.matmul``: a tiled, vectorised GEMM on the CPU, a shared-memory one on
-CUDA) does in milliseconds. docs/training.md ("Training speed") has the numbers.
+sums are one small matrix product per layer, which BLAS does in milliseconds.
+docs/training.md ("Training speed") has the numbers.
 
 What stays the same: the *forward* is the MLP's own ``drjit.nn`` layers,
-evaluated by Dr.Jit in the same kernel as before (this module calls the packed
-module's layers one after the other, which is what ``nn.Sequential`` does).
-Only the gradient is computed differently, and only where it can be:
+evaluated by Dr.Jit (this module calls the packed module's layers one after
+the other, which is what ``nn.Sequential`` does). Only the gradient is computed
+differently, and only where that can be:
 
 * outside symbolic loops and calls: a GEMM needs its operands evaluated, which
   cannot happen inside a symbolic loop. ``prb`` differentiates a material
   inside its loop; there Dr.Jit's own backward serves, unchanged;
-* on the LLVM backend, where the cooperative-vector backward is the
-  bottleneck (measured). On CUDA that backward is Dr.Jit's tuned one and stays;
+* on the LLVM backend: the arrays live in host memory, so numpy reads them
+  without a copy. On CUDA the cooperative-vector backward is Dr.Jit's tuned
+  one and stays (``dr.matmul`` would run there, but is untested and 2x slower
+  than numpy's BLAS on the CPU at these shapes, measured);
 * when the caller asks for it with :func:`enabled` (the training step does).
 
 The math, for layer ``k`` with input activations ``a_{k-1}`` (``n_in x B``),
 ``z_k = W_k a_{k-1} + b_k`` and ``a_k = sigma(z_k)`` (no activation after the
 last layer), given the output gradient ``delta_L = dL/dz_L``::
 
-    dW_k = delta_k a_{k-1}^T          db_k = sum over the batch of delta_k
-    delta_{k-1} = (W_k^T delta_k) * sigma'(z_{k-1})
-    dL/dx = W_0^T delta_0
+    delta_{k-1} = (W_k^T delta_k) * sigma'(z_{k-1})     per query, in a Dr.Jit kernel
+    dL/dx = W_0^T delta_0                               (a transposed matvec)
+    [dW_k | db_k] = delta_k [a_{k-1}; 1]^T              one GEMM over the batch
 
-The forward kernel also writes ``a_{k-1}`` and ``sigma'(z_k)`` of every layer
-(``dr.concat`` of the lazy rows: one ``rows x B`` buffer per layer, stored as
-the kernel computes them), which the backward reads as tensors.
+Kernels: the forward writes ``a_{k-1}`` and ``sigma'(z_k)`` of every layer out
+as it computes them (the first kernel that runs it is the loss's reduction);
+the backward through the layers is one more kernel per MLP; numpy then stacks
+the rows and runs the GEMMs.
 """
 
 from __future__ import annotations
@@ -119,9 +121,10 @@ _BLAS = None
 def _one_blas_thread():
     """numpy's BLAS on one thread.
 
-    OpenBLAS's worker threads spin for a while after each call; left at one
-    per core they starved the Dr.Jit kernels that follow (a 0.6 ms kernel took
-    80-100 ms, measured). One thread is as fast at these thin shapes.
+    OpenBLAS's worker threads spin for a while after each call, and starve the
+    Dr.Jit kernels that follow: a config-1 step took 792 ms instead of 316 ms
+    (same run, 2 threads, machine shared). One BLAS thread is as fast at these
+    thin shapes (65,536 x 32 by 65,536 x 33: 3.6 ms on one thread, 3.8 on two).
     """
     global _BLAS
     if _BLAS is None:                 # inspecting the loaded libraries takes ~ms
@@ -136,7 +139,12 @@ def _broadcast(x, width: int):
 
 
 def _rows(values: list) -> np.ndarray:
-    """Evaluated Floats as the rows of one numpy matrix (a copy)."""
+    """Evaluated Floats as the rows of one numpy matrix (a copy).
+
+    Why not ``dr.concat`` in the kernel: on LLVM it writes through a scatter
+    (scalar stores); 64 rows of 65,536 took 4.5 ms that way, against 0.8 ms as
+    separate outputs plus 2.6 ms for this copy (measured).
+    """
     return np.stack([v.numpy() for v in values])
 
 

@@ -37,8 +37,10 @@ the rows and runs the GEMMs.
 
 from __future__ import annotations
 
+import concurrent.futures
 import contextlib
 import contextvars
+import functools
 import math
 
 import drjit as dr
@@ -138,14 +140,40 @@ def _broadcast(x, width: int):
     return x if dr.width(x) == width else x + dr.zeros(mi.Float, width)
 
 
-def _rows(values: list) -> np.ndarray:
-    """Evaluated Floats as the rows of one numpy matrix (a copy).
+#: Queries per block of :func:`weight_gradient` (two 32-row blocks: ~4 MB).
+BLOCK = 16384
 
-    Why not ``dr.concat`` in the kernel: on LLVM it writes through a scatter
-    (scalar stores); 64 rows of 65,536 took 4.5 ms that way, against 0.8 ms as
-    separate outputs plus 2.6 ms for this copy (measured).
+
+def weight_gradient(deltas: list, acts: list) -> np.ndarray:
+    """``[dW | db] = delta [a; 1]^T`` from evaluated rows (lists of Floats).
+
+    The batch is cut into blocks of :data:`BLOCK` queries. For each block the
+    rows are copied into two small matrices, which stay in cache for their
+    GEMM; the blocks run on as many Python threads as Dr.Jit has (idle while
+    this runs; numpy releases the GIL), each with one BLAS thread, and the
+    per-block products are summed in block order, so the result does not
+    depend on the scheduling. Why not one big stack and one GEMM: at 2^20
+    queries the copy alone took 370 ms of a 1.8 s step.
     """
-    return np.stack([v.numpy() for v in values])
+    d_rows = [d.numpy() for d in deltas]
+    a_rows = [a.numpy() for a in acts]
+    width = len(d_rows[0])
+
+    def block(start):
+        sl = slice(start, min(start + BLOCK, width))
+        d = np.stack([r[sl] for r in d_rows])
+        a = np.stack([r[sl] for r in a_rows])
+        return np.concatenate([d @ a.T, d.sum(axis=1, keepdims=True)], axis=1)
+
+    starts = range(0, width, BLOCK)
+    with _one_blas_thread():
+        workers = min(max(1, dr.thread_count()), len(starts))
+        if workers == 1:
+            parts = [block(s) for s in starts]
+        else:
+            with concurrent.futures.ThreadPoolExecutor(workers) as pool:
+                parts = list(pool.map(block, starts))
+    return functools.reduce(np.add, parts)
 
 
 class _GemmBackwardMLP(dr.CustomOp):
@@ -194,12 +222,8 @@ class _GemmBackwardMLP(dr.CustomOp):
                     delta = [d * s for d, s in zip(delta, self.slopes[k - 1])]
             dr.eval(deltas, delta)          # one kernel
             grad_w = np.zeros(dr.width(self.weights), np.float32)
-            ones = np.ones((1, width), np.float32)
-            with _one_blas_thread():
-                for layer, d, a in zip(self.layers, deltas, self.acts):
-                    # [dW | db] = delta [a; 1]^T: one GEMM over the batch.
-                    a = np.concatenate([_rows(a), ones])
-                    layer.scatter_grad(grad_w, _rows(d) @ a.T)
+            for layer, d, a in zip(self.layers, deltas, self.acts):
+                layer.scatter_grad(grad_w, weight_gradient(d, a))
             grad_w = mi.Float(grad_w)
             dx = [row if w == width else dr.sum(row) for row, w in zip(delta, self.in_widths)]
         self.set_grad_in("weights", grad_w)

@@ -121,3 +121,22 @@ def test_rendering_keeps_the_coop_vector_backward():
         with dr.scoped_set_flag(dr.JitFlag.SymbolicScope, True):
             assert not gemm_backward.applies()
     assert not gemm_backward.applies()
+
+
+def test_blocked_weight_gradients_on_several_threads(monkeypatch):
+    # Batches larger than a block are cut into blocks (the last one ragged)
+    # that run on Dr.Jit's thread count: same gradients, and the same bits on
+    # every run (the blocks are summed in order, whatever the scheduling).
+    monkeypatch.setattr(gemm_backward, "BLOCK", 1000)
+    model = NeuralBTF.create(poster_config(1, resolution=16, parallax=True, seed=8))
+    batch = make_batch(n=4500)
+    threads = dr.thread_count()
+    try:
+        dr.set_thread_count(2)
+        errs = relative_errors(model, batch)
+        a = gradients(model, batch, fast=True)["decoder.mlp"]
+        b = gradients(model, batch, fast=True)["decoder.mlp"]
+    finally:
+        dr.set_thread_count(threads)
+    assert max(errs.values()) <= TOLERANCE, errs
+    np.testing.assert_array_equal(a, b)

@@ -3,7 +3,7 @@
     from neubtf_mi.data import load_dataset
     from neubtf_mi.train.trainer import train, dataset_config
     ds = load_dataset("data/bricks")
-    result = train(ds, 4, steps=2000, output="bricks.npz")   # config 1-4, a name, or a ModelConfig
+    result = train(ds, 4, steps=5000, output="bricks.npz")   # config 1-4, a name, or a ModelConfig
     result.model, result.info["psnr_linear"]
 
 Each step is :func:`neubtf_mi.train.fit.train_step` (Dr.Jit autodiff + Adam over
@@ -45,7 +45,7 @@ class TrainOptions:
     Defaults are the *quick* budget for a 2-core CPU (docs/training.md, "Budgets");
     :meth:`full` is the poster's schedule.
     """
-    steps: int = 2000
+    steps: int = 5000
     batch_size: int = 1 << 14
     lr: float = 3e-3
     schedule: str = "cosine"

@@ -135,7 +135,10 @@ def _one_blas_thread():
 
 
 def _broadcast(x, width: int):
-    """``x`` as a Float of ``width`` entries (width-1 values, e.g. literal 0, repeat)."""
+    """``x`` as a Float of ``width`` entries (width-1 values, e.g. literal 0, repeat).
+
+    (``dr.full(mi.Float, x, width)`` refuses a width-1 ``Float`` value.)
+    """
     x = mi.Float(x)
     return x if dr.width(x) == width else x + dr.zeros(mi.Float, width)
 

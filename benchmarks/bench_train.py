@@ -68,7 +68,6 @@ import resource
 import shlex
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
@@ -97,15 +96,8 @@ def _peak_rss_gb() -> float:
 def _min_time(fn, sync, repeats: int, warmup: int) -> float:
     """Minimum wall time of ``fn()`` over ``repeats`` calls after ``warmup`` calls;
     ``sync()`` waits for all outstanding work."""
-    times = []
-    for r in range(warmup + repeats):
-        sync()
-        t0 = time.perf_counter()
-        fn()
-        sync()
-        if r >= warmup:
-            times.append(time.perf_counter() - t0)
-    return min(times)
+    from neubtf_mi.timing import wall_times
+    return min(wall_times(fn, repeats, warmup, sync))
 
 
 def _setup(spec: dict):
@@ -131,7 +123,6 @@ def _cell_ours(spec: dict, plain: bool) -> dict:
     import drjit as dr
     _, model, (uv, wi, wo, lod, rgb) = _setup(spec)
     from neubtf_mi.train import fit
-    from neubtf_mi.train.loss import btf_loss
 
     def sync():
         dr.eval()           # anything still scheduled
@@ -152,9 +143,7 @@ def _cell_ours(spec: dict, plain: bool) -> dict:
 
     def plain_step():       # Dr.Jit's own autodiff of the same function
         model.set_params(opt)
-        loss = btf_loss(model.query(uv, wi, wo, lod), rgb)
-        dr.schedule(loss)
-        dr.backward(loss)
+        fit.backpropagate(model, batch, fast=False)
         opt.step()
 
     out["step_s"] = _min_time(plain_step if plain else step, sync, spec["repeats"],

@@ -14,17 +14,26 @@ import drjit as dr
 import mitsuba as mi
 
 
-def median_time(fn, repeats: int = 5, warmup: int = 1) -> float:
-    """Median wall time of ``fn()`` (its result evaluated and waited for)."""
+def wall_times(fn, repeats: int = 5, warmup: int = 1, sync=dr.sync_thread) -> list[float]:
+    """Wall times of ``repeats`` calls of ``fn()`` after ``warmup`` untimed ones.
+
+    Each call starts and ends with ``sync()`` (Dr.Jit's by default; another
+    framework's for a peer), so queued work is neither charged nor missed.
+    """
     times = []
     for r in range(warmup + repeats):
-        dr.sync_thread()
+        sync()
         t0 = time.perf_counter()
-        dr.eval(fn())
-        dr.sync_thread()
+        fn()
+        sync()
         if r >= warmup:
             times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+    return times
+
+
+def median_time(fn, repeats: int = 5, warmup: int = 1) -> float:
+    """Median wall time of ``fn()`` (its result evaluated and waited for)."""
+    return statistics.median(wall_times(lambda: dr.eval(fn()), repeats, warmup))
 
 
 def random_queries(n: int, seed: int = 0):

@@ -41,7 +41,6 @@ import concurrent.futures
 import contextlib
 import contextvars
 import functools
-import math
 
 import drjit as dr
 import drjit.nn as nn
@@ -101,20 +100,11 @@ def layers_of(packed: nn.Sequential) -> list[_Layer]:
 def derivative(activation, z: list) -> list:
     """``sigma'(z)`` for the activations of :mod:`neubtf_mi.model.mlp`.
 
-    ReLU: 1 where ``z > 0``. Sine evaluates ``sin(2 pi frac(z omega0 / 2 pi))``
-    (range-reduced); its derivative is ``omega0 cos(2 pi frac(...))`` where
-    that is finite, else 0 (the module returns the constant 0 there).
+    ReLU: 1 where ``z > 0``; Sine: its own :meth:`~neubtf_mi.model.mlp.Sine.slope`.
     """
     if isinstance(activation, nn.ReLU):
         return [dr.select(x > 0, 1.0, 0.0) for x in z]
-    omega0 = activation.omega0
-    scale = omega0 / (2.0 * math.pi)
-    out = []
-    for x in z:
-        t = x * scale
-        t = t - dr.floor(t)
-        out.append(dr.select(dr.isfinite(t), omega0 * dr.cos(2.0 * math.pi * t), 0.0))
-    return out
+    return [activation.slope(x) for x in z]
 
 
 _BLAS = None
@@ -174,9 +164,14 @@ def weight_gradient(deltas: list, acts: list) -> np.ndarray:
         if workers == 1:
             parts = [block(s) for s in starts]
         else:
-            with concurrent.futures.ThreadPoolExecutor(workers) as pool:
-                parts = list(pool.map(block, starts))
+            parts = list(_pool(workers).map(block, starts))
     return functools.reduce(np.add, parts)
+
+
+@functools.lru_cache(maxsize=None)
+def _pool(workers: int) -> concurrent.futures.ThreadPoolExecutor:
+    """One pool per worker count, kept (six GEMMs a step; idle threads sleep)."""
+    return concurrent.futures.ThreadPoolExecutor(workers, thread_name_prefix="neubtf-gemm")
 
 
 class _GemmBackwardMLP(dr.CustomOp):

@@ -37,14 +37,23 @@ class Sine(nn.Module):
     def __init__(self, omega0: float = 30.0):
         self.omega0 = float(omega0)
 
+    def _phase(self, x):
+        """``frac(omega0 x / 2 pi)`` and whether it is finite."""
+        t = x * (self.omega0 / TWO_PI)
+        t = t - dr.floor(t)
+        return t, dr.isfinite(t)
+
     def __call__(self, arg):
-        scale = self.omega0 / TWO_PI
         out = []
         for x in arg:
-            t = x * scale
-            t = t - dr.floor(t)
-            out.append(dr.select(dr.isfinite(t), dr.sin(TWO_PI * t), 0.0))
+            t, ok = self._phase(x)
+            out.append(dr.select(ok, dr.sin(TWO_PI * t), 0.0))
         return nn.CoopVec(*out)
+
+    def slope(self, x):
+        """The derivative at ``x`` (a Float): ``omega0 cos(...)``, 0 where the value is 0."""
+        t, ok = self._phase(x)
+        return dr.select(ok, self.omega0 * dr.cos(TWO_PI * t), 0.0)
 
     def __repr__(self):
         return f"Sine(omega0={self.omega0})"

@@ -179,6 +179,9 @@ class TorchBTF(nn.Module):
 
     def __init__(self, cfg):
         super().__init__()
+        if getattr(cfg, "angular", "xy") != "xy":
+            raise ValueError(f"torch peer: only the poster's angular inputs 'xy', "
+                             f"not {cfg.angular!r}")
         self.offset_scale = float(cfg.offset_scale)
         self.z_min = float(cfg.z_min)
         self.offset = Module(cfg, n_extra=2, n_out=1) if cfg.parallax else None

@@ -22,6 +22,13 @@ from dataclasses import dataclass
 
 SAMPLING_MODES = ("interp", "cat")
 ACTIVATIONS = ("relu", "sine")
+#: How the MLPs see the directions (ModelConfig.angular): extra inputs of the
+#: decoder / offset MLP besides the texture features.
+ANGULAR_INPUTS = {
+    "xy": (4, 2),       # the poster: wi.xy, wo.xy / wo.xy
+    "xyz": (6, 3),      # the anchor code: the full vectors wi, wo / wo
+    "half": (6, 2),     # wi.xy, wo.xy and the half vector's h.xy / wo.xy
+}
 
 #: Parallax clamp: ``uv' = uv + d * wo.xy / max(wo.z, Z_MIN)`` (NeuMIP, NeuBTF).
 DEFAULT_Z_MIN = 0.6
@@ -56,6 +63,13 @@ class ModelConfig:
     offset_scale
         the offset MLP's output ``d`` is in units of ``offset_scale`` tiles, so an
         initial network of unit-scale outputs starts with small offsets.
+    angular
+        the directions the MLPs are given (:data:`ANGULAR_INPUTS`): ``xy`` (the
+        poster: ``wi.xy, wo.xy``); ``xyz`` (the full unit vectors, as the
+        anchor code does); ``half`` (``wi.xy, wo.xy`` and ``h.xy`` of the half
+        vector ``h = (wi + wo) / |wi + wo|``: a glossy lobe is a narrow
+        function of ``|h.xy|``, which an MLP of ``wi.xy, wo.xy`` alone has to
+        build from their sum and ``z`` terms).
     seed
         seed of the weight initialisation.
     """
@@ -72,6 +86,7 @@ class ModelConfig:
     z_min: float = DEFAULT_Z_MIN
     offset_scale: float = 0.05
     seed: int = 0
+    angular: str = "xy"
 
     def __post_init__(self):
         def bad(name, why):
@@ -89,6 +104,8 @@ class ModelConfig:
             bad("sampling", f"must be one of {SAMPLING_MODES}")
         if self.activation not in ACTIVATIONS:
             bad("activation", f"must be one of {ACTIVATIONS}")
+        if self.angular not in ANGULAR_INPUTS:
+            bad("angular", f"must be one of {tuple(ANGULAR_INPUTS)}")
         if not isinstance(self.hidden, int) or self.hidden < 1:
             bad("hidden", "must be a positive integer")
         if not isinstance(self.depth, int) or self.depth < 1:
@@ -112,11 +129,11 @@ class ModelConfig:
 
     @property
     def decoder_inputs(self) -> int:
-        return self.features + 4     # + wi.xy, wo.xy
+        return self.features + ANGULAR_INPUTS[self.angular][0]
 
     @property
     def offset_inputs(self) -> int:
-        return self.features + 2     # + wo.xy
+        return self.features + ANGULAR_INPUTS[self.angular][1]
 
     def replace(self, **changes) -> "ModelConfig":
         return dataclasses.replace(self, **changes)

@@ -29,7 +29,7 @@ import mitsuba as mi
 import numpy as np
 
 from . import mlp
-from .config import ModelConfig
+from .config import ANGULAR_INPUTS, ModelConfig
 from .pyramid import NeuralPyramid, wrap_unit
 
 BYTES_PER_FLOAT = 4
@@ -79,8 +79,9 @@ class NeuralBTF:
 
     def __init__(self, cfg: ModelConfig):
         self.cfg = cfg
-        self.offset = Module(cfg, n_extra=2, n_out=1) if cfg.parallax else None
-        self.decoder = Module(cfg, n_extra=4, n_out=3)
+        n_dec, n_off = ANGULAR_INPUTS[cfg.angular]
+        self.offset = Module(cfg, n_extra=n_off, n_out=1) if cfg.parallax else None
+        self.decoder = Module(cfg, n_extra=n_dec, n_out=3)
 
     @classmethod
     def create(cls, cfg: ModelConfig) -> "NeuralBTF":
@@ -162,13 +163,29 @@ class NeuralBTF:
             # Reduce uv to the unit tile first: uv + shift at uv ~ 1e5 would
             # lose the shift's low bits in float32.
             uv = mi.Point2f(wrap_unit(uv.x), wrap_unit(uv.y))
-            d = self.offset(uv, lod, [wo.x, wo.y], active)[0]
+            d = self.offset(uv, lod, self._view_inputs(wo), active)[0]
             # Parallax: a point at depth d below the reference plane, seen from
             # wo, appears shifted by d * tan(theta_o) along wo.xy; clamping wo.z
             # keeps the shift bounded at grazing view.
             s = self.cfg.offset_scale * d / dr.maximum(wo.z, self.cfg.z_min)
             uv = mi.Point2f(dr.fma(s, wo.x, uv.x), dr.fma(s, wo.y, uv.y))
-        return self.decoder(uv, lod, [wi.x, wi.y, wo.x, wo.y], active)
+        return self.decoder(uv, lod, self._pair_inputs(wi, wo), active)
+
+    # -- angular inputs (ModelConfig.angular) ---------------------------------
+    def _view_inputs(self, wo) -> list:
+        """The offset MLP's direction inputs."""
+        return [wo.x, wo.y, wo.z] if self.cfg.angular == "xyz" else [wo.x, wo.y]
+
+    def _pair_inputs(self, wi, wo) -> list:
+        """The decoder MLP's direction inputs."""
+        if self.cfg.angular == "xyz":
+            return [wi.x, wi.y, wi.z, wo.x, wo.y, wo.z]
+        out = [wi.x, wi.y, wo.x, wo.y]
+        if self.cfg.angular == "half":
+            # wi + wo has z > 0 for upper-hemisphere pairs, so the norm is > 0.
+            h = dr.normalize(mi.Vector3f(wi) + mi.Vector3f(wo))
+            out += [h.x, h.y]
+        return out
 
     def __repr__(self) -> str:
         from .config import config_name

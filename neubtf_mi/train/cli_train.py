@@ -27,11 +27,14 @@ def add_model_arguments(parser) -> None:
                    help="override the configuration's pyramid sampling")
     g.add_argument("--parallax", choices=("auto", "on", "off"), default="auto",
                    help="offset (parallax) module: auto = on iff the data has parallax")
+    g.add_argument("--angular", choices=("xy", "xyz", "half"), default=None,
+                   help="directions the MLPs see: xy = wi.xy, wo.xy (the poster, default); "
+                        "xyz = the full vectors; half = xy plus the half vector's h.xy")
 
 
 def model_overrides(args) -> dict:
     out = {name: getattr(args, name) for name, _, _ in CUSTOM if getattr(args, name) is not None}
-    for name in ("activation", "sampling"):
+    for name in ("activation", "sampling", "angular"):
         if getattr(args, name) is not None:
             out[name] = getattr(args, name)
     if args.parallax != "auto":
@@ -54,6 +57,9 @@ def add_budget_arguments(parser) -> None:
     g.add_argument("--seed", type=int, default=0, help="seed of the initial weights and batches")
     g.add_argument("--uv", choices=("centre", "jitter"), default="centre",
                    help="uv of a sample: texel centre (how the data was rendered) or jittered")
+    g.add_argument("--blur-anneal", action="store_true",
+                   help="blur-anneal the neural textures in the first half of training "
+                        "(NeuMIP's trick; docs/training.md)")
     g.add_argument("--full", action="store_true",
                    help="the poster's budget: 15,000 steps of 4 x 512^2 queries (hours on a CPU)")
 
@@ -64,7 +70,8 @@ def options_from_args(args) -> TrainOptions:
                                  ("lr", args.lr), ("schedule", args.schedule),
                                  ("lr_final", args.lr_final)) if v is not None}
     import dataclasses
-    return dataclasses.replace(base, seed=args.seed, uv_mode=args.uv, **changes)
+    return dataclasses.replace(base, seed=args.seed, uv_mode=args.uv,
+                               blur_anneal=args.blur_anneal, **changes)
 
 
 def add_arguments(parser) -> None:

@@ -32,6 +32,7 @@ from ..model import ModelConfig, NeuralBTF, config_name, poster_config
 from ..model import weights as weights_io
 from .checkpoint import checkpoint_path, read_checkpoint, restore_optimizer, save_checkpoint
 from .evaluate import evaluate, predict, psnr_pair
+from . import anneal
 from .fit import make_optimizer, train_step
 from .sampler import DatasetSampler, heldout_subset, single_lod
 
@@ -52,6 +53,7 @@ class TrainOptions:
     lr_final: float = 0.05        # cosine/step: final lr as a fraction of lr
     seed: int = 0
     uv_mode: str = "centre"
+    blur_anneal: bool = False
 
     def __post_init__(self):
         def bad(name, why):
@@ -214,6 +216,7 @@ def train(dataset, config=4, steps: int | None = None, *, options: TrainOptions 
         bar = tqdm(total=opts.steps, initial=start, unit="it", dynamic_ncols=True,
                    desc=f"train {config_name(cfg)}")
     log_every = max(1, min(10, eval_every))
+    blur_steps = anneal.schedule(opts.steps) if opts.blur_anneal else {}
     t0 = time.perf_counter()
     t_warm = None          # after the first step of this session (kernels compiled)
     try:
@@ -223,6 +226,8 @@ def train(dataset, config=4, steps: int | None = None, *, options: TrainOptions 
                 opt.set_learning_rate(lr)
                 loss = train_step(model, opt, sampler(step))
                 done = step + 1
+                if done in blur_steps:
+                    anneal.apply(model, opt, blur_steps[done])
                 record = {"lr": lr}
                 if done % log_every == 0 or done == opts.steps:
                     record["loss"] = float(loss[0])

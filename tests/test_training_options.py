@@ -1,0 +1,140 @@
+"""Model and training options beyond the poster: angular inputs and blur annealing."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import neubtf_mi
+
+neubtf_mi.set_variant("llvm_ad_rgb")
+
+import drjit as dr  # noqa: E402
+import mitsuba as mi  # noqa: E402
+
+from neubtf_mi.model import NeuralBTF, poster_config, weights  # noqa: E402
+from neubtf_mi.model.config import ModelConfig  # noqa: E402
+from neubtf_mi.train import anneal  # noqa: E402
+from neubtf_mi.train.trainer import train  # noqa: E402
+
+from test_gradients import TOLERANCE, make_batch, relative_errors  # noqa: E402
+from test_train import OPTS, arrays, make_dataset  # noqa: E402
+
+
+# -- angular inputs -----------------------------------------------------------
+@pytest.mark.parametrize("angular,dec,off", [("xy", 4, 2), ("xyz", 6, 3), ("half", 6, 2)])
+def test_angular_inputs_size_the_mlps(angular, dec, off):
+    cfg = poster_config(4, resolution=16, angular=angular)
+    model = NeuralBTF(cfg)
+    assert model.decoder.n_in == cfg.features + dec == cfg.decoder_inputs
+    assert model.offset.n_in == cfg.features + off == cfg.offset_inputs
+
+
+def test_unknown_angular_input_is_named():
+    with pytest.raises(ValueError, match="angular"):
+        ModelConfig(angular="polar")
+
+
+def test_half_vector_inputs_are_the_half_vector():
+    # The decoder's extra inputs for 'half' end in h.xy of normalize(wi + wo).
+    model = NeuralBTF(poster_config(4, resolution=16, angular="half"))
+    wi = mi.Vector3f(0.6, 0.0, 0.8)
+    wo = mi.Vector3f(0.0, -0.6, 0.8)
+    extra = model._pair_inputs(wi, wo)
+    h = np.array([0.6, -0.6, 1.6]) / np.linalg.norm([0.6, -0.6, 1.6])
+    got = [float(x[0]) for x in extra]
+    np.testing.assert_allclose(got, [0.6, 0.0, 0.0, -0.6, h[0], h[1]], atol=1e-6)
+
+
+@pytest.mark.parametrize("angular", ["xyz", "half"])
+def test_angular_inputs_keep_the_fast_gradient_exact(angular):
+    model = NeuralBTF.create(poster_config(4, resolution=16, parallax=True, seed=1,
+                                           angular=angular))
+    errs = relative_errors(model, make_batch(n=2048))
+    assert max(errs.values()) <= TOLERANCE, errs
+
+
+def test_angular_round_trips_and_old_files_default_to_xy(tmp_path):
+    model = NeuralBTF.create(poster_config(4, resolution=16, hidden=16, angular="half"))
+    path = weights.save(model, tmp_path / "m.npz")
+    again = weights.load(path)
+    assert again.cfg.angular == "half"
+    uv, wi, wo = mi.Point2f(0.3, 0.7), mi.Vector3f(0.3, 0.1, 0.95), mi.Vector3f(-0.2, 0.4, 0.89)
+    a, b = model.eval(uv, wi, wo, 0.0), again.eval(uv, wi, wo, 0.0)
+    assert float(a.x[0]) == float(b.x[0]) and float(a.x[0]) != 0.0
+    # A weights file written before the option existed has no 'angular' key.
+    old = weights.load(Path(__file__).parents[1] / "scenes" / "materials" / "bumps.npz")
+    assert old.cfg.angular == "xy"
+
+
+# -- blur annealing -----------------------------------------------------------
+def test_blur_schedule_is_the_first_half_with_decaying_sigma():
+    s = anneal.schedule(5000)
+    steps, sigmas = list(s), list(s.values())
+    assert len(s) == anneal.APPLICATIONS and max(steps) <= 2500 and min(steps) > 0
+    assert sigmas[0] == anneal.SIGMA0 and sigmas[-1] == pytest.approx(2.0)   # 8 * 2^(-6/3)
+    assert all(a > b for a, b in zip(sigmas, sigmas[1:]))
+    assert anneal.schedule(10) == {}          # too short to anneal
+
+
+def test_periodic_gaussian_matches_an_fft_reference():
+    rng = np.random.default_rng(0)
+    a = rng.standard_normal((32, 32, 3)).astype(np.float32)
+    sigma = 2.0
+    got = anneal.gaussian_wrap(a, sigma)
+    # Reference: circular convolution with the sampled, normalised, truncated kernel.
+    r = int(np.ceil(3 * sigma))
+    taps = np.exp(-0.5 * (np.arange(-r, r + 1) / sigma) ** 2)
+    taps /= taps.sum()
+    k1 = np.zeros(32)
+    for i, w in enumerate(taps):
+        k1[(i - r) % 32] += w
+    K = np.fft.fft(k1)
+    ref = np.real(np.fft.ifft2(np.fft.fft2(a, axes=(0, 1)) * (K[:, None] * K[None, :])[..., None],
+                               axes=(0, 1)))
+    np.testing.assert_allclose(got, ref, atol=1e-5)
+    np.testing.assert_allclose(got.mean(axis=(0, 1)), a.mean(axis=(0, 1)), atol=1e-5)
+    assert got.std() < 0.5 * a.std()          # it does smooth
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    return make_dataset(tmp_path_factory.mktemp("anneal") / "ds")
+
+
+def test_trainer_applies_the_blur_and_resume_stays_exact(data, tmp_path, monkeypatch):
+    n = dr.thread_count()
+    dr.set_thread_count(1)
+    try:
+        monkeypatch.setattr(anneal, "APPLICATIONS", 2)        # blurs after steps 4 and 8 of 16
+        calls = []
+        real = anneal.apply
+        monkeypatch.setattr(anneal, "apply",
+                            lambda m, o, s: (calls.append(s), real(m, o, s))[1])
+        plain, blurred = tmp_path / "plain.npz", tmp_path / "blur.npz"
+        train(data, 4, steps=16, output=plain, **OPTS)
+        assert calls == []
+        train(data, 4, steps=16, output=blurred, blur_anneal=True, **OPTS)
+        assert calls == [anneal.SIGMA0, anneal.SIGMA0 * 2 ** (-1 / 3)]
+        wp, wb = arrays(plain), arrays(blurred)
+        assert any(not np.array_equal(wp[k], wb[k]) for k in wp if "pyramid" in k)
+        assert weights.info(blurred)["info"]["training"]["blur_anneal"] is True
+
+        class Killed(Exception):
+            pass
+
+        def kill(step, record):
+            if step == 11:
+                raise Killed
+        resumed = tmp_path / "resumed.npz"
+        with pytest.raises(Killed):
+            train(data, 4, steps=16, output=resumed, checkpoint_every=6, callback=kill,
+                  blur_anneal=True, **OPTS)
+        train(data, 4, steps=16, output=resumed, checkpoint_every=6, blur_anneal=True, **OPTS)
+        wr = arrays(resumed)
+        for k in wb:
+            np.testing.assert_array_equal(wb[k], wr[k], err_msg=k)
+    finally:
+        dr.set_thread_count(n)

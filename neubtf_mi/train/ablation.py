@@ -16,6 +16,7 @@ import platform
 from pathlib import Path
 
 from ..model import NeuralBTF, config_name, poster_config
+from ..model.config import ModelConfig
 from ..model import weights as weights_io
 from ..atomic import atomic_write_text
 from .evaluate import inference_speed
@@ -77,11 +78,18 @@ def generate_suite(root, materials=DEFAULT_SUITE, *, resolution=32, directions=1
 
 
 def _run_matches(path: Path, opts: TrainOptions, cfg) -> bool:
+    """Whether the weights file ``path`` is a finished run of ``cfg`` with ``opts``.
+
+    Both sides are compared with defaults filled in, so a file written before
+    an option existed matches a run that leaves the option at its default.
+    """
     try:
         head = weights_io.info(path)
-    except ValueError:
+        theirs_cfg = ModelConfig.from_dict(head["config"]).to_dict()
+        theirs_opts = TrainOptions(**head["info"].get("training", {})).to_dict()
+    except (ValueError, TypeError):
         return False
-    return head["config"] == cfg.to_dict() and head["info"].get("training") == opts.to_dict()
+    return theirs_cfg == cfg.to_dict() and theirs_opts == opts.to_dict()
 
 
 def run_ablation(suite: dict, out_dir, *, configs=(1, 2, 3, 4),

@@ -138,3 +138,31 @@ def test_trainer_applies_the_blur_and_resume_stays_exact(data, tmp_path, monkeyp
             np.testing.assert_array_equal(wb[k], wr[k], err_msg=k)
     finally:
         dr.set_thread_count(n)
+
+
+# -- losses -------------------------------------------------------------------
+def test_log_loss_is_the_poster_loss_of_the_log_encoded_values():
+    from neubtf_mi.train.loss import LOSSES, btf_loss
+    pred = mi.Color3f([0.1, -0.2], [1.2, 0.0], [0.03, 3.0])
+    ref = mi.Color3f([0.0, 0.1], [0.5, 0.2], [0.05, 1.0])
+    T = lambda x: np.sign(x) * np.log1p(np.abs(x))
+    p, r = np.array(pred.numpy()), np.array(ref.numpy())
+    d = T(p) - T(r)
+    want = np.mean(np.sum(np.abs(d) + 10 * d * d, axis=0) / 3)
+    assert float(LOSSES["log"](pred, ref)[0]) == pytest.approx(want, rel=1e-5)
+    assert float(LOSSES["poster"](pred, ref)[0]) == float(btf_loss(pred, ref)[0])
+    dd = p - r
+    assert float(btf_loss(pred, ref)[0]) == pytest.approx(
+        np.mean(np.sum(np.abs(dd) + 10 * dd * dd, axis=0) / 3), rel=1e-5)
+
+
+def test_unknown_loss_is_named():
+    from neubtf_mi.train.trainer import TrainOptions
+    with pytest.raises(ValueError, match="loss"):
+        TrainOptions(loss="l2")
+
+
+def test_training_with_the_log_loss_learns(data):
+    r = train(data, 3, steps=40, eval_every=40, loss="log", **{**OPTS, "lr": 1e-2})
+    loss = [v for _, v in r.history["loss"]]
+    assert loss[-1] < 0.5 * loss[0] and r.info["training"]["loss"] == "log"

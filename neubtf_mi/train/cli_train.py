@@ -57,6 +57,9 @@ def add_budget_arguments(parser) -> None:
     g.add_argument("--seed", type=int, default=0, help="seed of the initial weights and batches")
     g.add_argument("--uv", choices=("centre", "jitter"), default="centre",
                    help="uv of a sample: texel centre (how the data was rendered) or jittered")
+    g.add_argument("--loss", choices=("poster", "log"), default=None,
+                   help="training loss: poster = MAE + 10 MSE on linear RGB (default); log = the "
+                        "same on sign(x) log(1 + |x|) (HDR-aware)")
     g.add_argument("--blur-anneal", action="store_true",
                    help="blur-anneal the neural textures in the first half of training "
                         "(NeuMIP's trick; docs/training.md)")
@@ -68,7 +71,8 @@ def options_from_args(args) -> TrainOptions:
     base = TrainOptions.full() if args.full else TrainOptions()
     changes = {k: v for k, v in (("steps", args.steps), ("batch_size", args.batch),
                                  ("lr", args.lr), ("schedule", args.schedule),
-                                 ("lr_final", args.lr_final)) if v is not None}
+                                 ("lr_final", args.lr_final), ("loss", args.loss))
+               if v is not None}
     import dataclasses
     return dataclasses.replace(base, seed=args.seed, uv_mode=args.uv,
                                blur_anneal=args.blur_anneal, **changes)

@@ -38,7 +38,7 @@ def make_optimizer(model, lr: float = 1e-3, **adam_args) -> "dr.opt.Adam":
     return opt
 
 
-def backpropagate(model, batch: Batch, fast: bool = True):
+def backpropagate(model, batch: Batch, fast: bool = True, loss_fn=btf_loss):
     """Loss of ``model`` on ``batch``, and its gradient in the parameters' ``.grad``.
 
     The function differentiated is ``model.query``, the one the BSDF renders
@@ -55,7 +55,7 @@ def backpropagate(model, batch: Batch, fast: bool = True):
     """
     with gemm_backward.enabled(fast):
         pred = model.query(batch.uv, batch.wi, batch.wo, batch.lod)
-    loss = btf_loss(pred, batch.rgb)
+    loss = loss_fn(pred, batch.rgb)
     dr.schedule(loss)     # computed with the step, not again when it is read back
     pyramids = [m.pyramid for m in model.modules().values()] if fast else []
     with expanded_scatters(pyramids):
@@ -63,10 +63,10 @@ def backpropagate(model, batch: Batch, fast: bool = True):
     return loss
 
 
-def train_step(model, opt, batch: Batch):
+def train_step(model, opt, batch: Batch, loss_fn=btf_loss):
     """One Adam step on ``batch`` (docs/training.md, "Training speed"); returns the (lazy) loss."""
     model.set_params(opt)
-    loss = backpropagate(model, batch)
+    loss = backpropagate(model, batch, loss_fn=loss_fn)
     opt.step()
     return loss
 

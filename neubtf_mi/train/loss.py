@@ -1,4 +1,12 @@
-"""The training loss of NeuMIP and the poster: ``MAE + 10 × MSE`` on linear RGB."""
+"""Training losses. The poster's (and NeuMIP's): ``MAE + 10 × MSE`` on linear RGB.
+
+``LOSSES`` names the choices of ``TrainOptions.loss``: ``poster`` (the default)
+and ``log``, the same ``MAE + 10 × MSE`` on ``T(x) = sign(x) log(1 + |x|)``:
+an HDR-aware variant, linear for dark values (``T(x) ~ x``) and compressing
+bright ones (``T(1.2) = 0.79``), so a few glints weigh less against the rest.
+``T`` is smooth, monotone and defined for the raw network's negative outputs.
+"""
+
 
 from __future__ import annotations
 
@@ -12,3 +20,15 @@ def btf_loss(pred, target):
     d = pred - target
     per_sample = dr.sum(dr.abs(d) + MSE_WEIGHT * dr.square(d)) / 3.0   # sum of 3 channels
     return dr.mean(per_sample)
+
+
+def _log_encode(x):
+    return dr.copysign(dr.log(1.0 + dr.abs(x)), x)
+
+
+def log_btf_loss(pred, target):
+    """:func:`btf_loss` on ``sign(x) log(1 + |x|)`` of both sides."""
+    return btf_loss(_log_encode(pred), _log_encode(target))
+
+
+LOSSES = {"poster": btf_loss, "log": log_btf_loss}

@@ -34,6 +34,7 @@ from .checkpoint import checkpoint_path, read_checkpoint, restore_optimizer, sav
 from .evaluate import evaluate, predict, psnr_pair
 from . import anneal
 from .fit import make_optimizer, train_step
+from .loss import LOSSES
 from .sampler import DatasetSampler, heldout_subset, single_lod
 
 SCHEDULES = ("constant", "cosine", "step")
@@ -53,7 +54,8 @@ class TrainOptions:
     lr_final: float = 0.05        # cosine/step: final lr as a fraction of lr
     seed: int = 0
     uv_mode: str = "centre"
-    blur_anneal: bool = False
+    blur_anneal: bool = False     # NeuMIP's texture blur annealing (train/anneal.py)
+    loss: str = "poster"          # a name in train/loss.LOSSES
 
     def __post_init__(self):
         def bad(name, why):
@@ -68,6 +70,8 @@ class TrainOptions:
             bad("schedule", f"must be one of {SCHEDULES}")
         if not 0 < self.lr_final <= 1:
             bad("lr_final", "must be in (0, 1]")
+        if self.loss not in LOSSES:
+            bad("loss", f"must be one of {tuple(LOSSES)}")
 
     @classmethod
     def full(cls, **changes) -> "TrainOptions":
@@ -224,7 +228,7 @@ def train(dataset, config=4, steps: int | None = None, *, options: TrainOptions 
             for step in range(start, opts.steps):
                 lr = opts.learning_rate(step)
                 opt.set_learning_rate(lr)
-                loss = train_step(model, opt, sampler(step))
+                loss = train_step(model, opt, sampler(step), LOSSES[opts.loss])
                 done = step + 1
                 if done in blur_steps:
                     anneal.apply(model, opt, blur_steps[done])

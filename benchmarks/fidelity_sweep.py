@@ -32,6 +32,7 @@ VARIANTS = {
     "blur": (4, {}, {"blur_anneal": True}, "+ NeuMIP's blur annealing of the textures"),
     "h64": (4, {"hidden": 64}, {}, "hidden width 64 instead of 32"),
     "ch8": (4, {"channels": 8}, {}, "8 channels per level instead of 4"),
+    "depth3": (4, {"depth": 3}, {}, "3 hidden layers (the anchor code's MLPs have 3)"),
     "steps15k": (4, {}, {"steps": 15000}, "3x the steps"),
     "half_blur": (4, {"angular": "half"}, {"blur_anneal": True}, "half vector + blur annealing"),
     "log": (4, {}, {"loss": "log"}, "MAE + 10 MSE on log(1 + x) (HDR-aware loss)"),

@@ -7,6 +7,13 @@ scenes/materials/<preset>.npz (a checkpoint makes an interrupted run resume).
 
     python benchmarks/shipped_materials.py --threads 1
     python benchmarks/shipped_materials.py --presets rocks --steps 3000
+    python benchmarks/shipped_materials.py --restamp --data DIR   # provenance only
+
+``--restamp`` trains nothing: it rewrites the dataset record of existing weights
+files (name + meta.json of the dataset under --data, see
+``neubtf_mi.model.weights``), leaving every network array bit-identical. It refuses
+a dataset whose producer, effects, resolution, levels or split differ from what the
+file says it was trained on.
 """
 
 from __future__ import annotations
@@ -27,7 +34,13 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default="scenes/materials")
     ap.add_argument("--threads", default="1")
     ap.add_argument("--steps", default=None, help="default: neubtf train's")
+    ap.add_argument("--restamp", action="store_true",
+                    help="only rewrite the files' dataset provenance from --data")
     args = ap.parse_args(argv)
+    if args.restamp:
+        for name in args.presets.split(","):
+            restamp(Path(args.out) / f"{name}.npz", Path(args.data) / name)
+        return 0
     for name in args.presets.split(","):
         data = Path(args.data) / name
         if not (data / "meta.json").is_file():
@@ -41,6 +54,32 @@ def main(argv=None) -> int:
         if rc:
             return rc
     return 0
+
+
+#: Fields of the old (path-based) record that the dataset's meta.json must agree with.
+_OLD_FIELDS = ("material", "producer", "effects", "resolution", "lods")
+
+
+def restamp(weights_file: Path, data: Path) -> None:
+    """Replace an old path-based dataset record by the dataset's name and meta.json."""
+    import neubtf_mi  # noqa: F401  (libLLVM before drjit)
+    from neubtf_mi.data import load_dataset
+    from neubtf_mi.model import weights
+
+    info = weights.read(weights_file)[0]["info"]
+    old = info.get("dataset") or {}
+    ds = load_dataset(data, check_values=False)
+    meta = ds.meta
+    differ = [k for k in _OLD_FIELDS if k in old and old[k] != meta.get(k)]
+    counts = {"images": len(ds), "train_images": len(ds.train_indices),
+              "test_images": len(ds.test_indices)}
+    differ += [k for k, v in counts.items() if k in old and old[k] != v]
+    if differ:
+        raise SystemExit(f"{weights_file}: {data} is not the dataset it was trained on "
+                         f"({', '.join(differ)} differ)")
+    info["dataset"] = weights.dataset_record(Path(data).resolve().name, meta)
+    weights.rewrite_info(weights_file, info)
+    print(f"{weights_file}: dataset provenance = {info['dataset']['name']} + meta.json")
 
 
 if __name__ == "__main__":

@@ -6,6 +6,7 @@ test to a few seconds on two cores.
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 
@@ -95,7 +96,9 @@ def test_deterministic_for_a_seed(data, tmp_path, one_thread):
     assert any(not np.array_equal(wa[k], wc[k]) for k in wa)
     info = weights.info(a)["info"]
     assert info["training"]["steps"] == 8 and info["training"]["seed"] == 3
-    assert info["dataset"]["path"].endswith("ds") and "effects" in info["dataset"]
+    # Provenance: the dataset's name and meta.json, no absolute path anywhere.
+    assert info["dataset"] == {"name": "ds", "meta": json.loads((data / "meta.json").read_text())}
+    assert str(tmp_path) not in json.dumps(info) and str(data) not in json.dumps(info)
     assert not checkpoint_path(a).exists()          # removed once the run completed
 
 

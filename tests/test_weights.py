@@ -84,3 +84,50 @@ def test_save_is_atomic_and_keeps_the_old_file_on_failure(small_model, tmp_path,
         weights.save(small_model, path)
     assert path.read_bytes() == before
     assert [p.name for p in tmp_path.iterdir()] == ["m.npz"]
+
+
+# ----------------------------------------------------------------------------- provenance
+
+OLD_RECORD = {"path": "/abs/machine/out/data/bumps", "material": "bumps",
+              "effects": {"parallax": True}, "resolution": [64, 64]}
+
+
+def _zip_entries(path):
+    with zipfile.ZipFile(path) as z:
+        return {n: z.read(n) for n in z.namelist()}
+
+
+def test_old_path_record_loads_and_reads_as_a_name(small_model, tmp_path):
+    path = weights.save(small_model, tmp_path / "old.npz", info={"dataset": OLD_RECORD})
+    model = weights.load(path)
+    assert weights.trained_on(model.info) == ("bumps", None)
+    assert weights.trained_on({}) == (None, None)
+    meta = {"format": "neubtf-dataset", "material": "bumps"}
+    assert weights.trained_on({"dataset": weights.dataset_record("bumps", meta)}) == \
+        ("bumps", meta)
+
+
+def test_rewrite_info_keeps_the_network_bit_identical(small_model, tmp_path):
+    path = weights.save(small_model, tmp_path / "m.npz", info={"dataset": OLD_RECORD, "x": 1})
+    before = _zip_entries(path)
+    eval_before = weights.to_arrays(weights.load(path))
+    record = weights.dataset_record("bumps", {"material": "bumps", "lods": [0, 1, 2]})
+    weights.rewrite_info(path, {"dataset": record, "x": 1})
+    after = _zip_entries(path)
+    assert before.keys() == after.keys()
+    changed = [n for n in before if before[n] != after[n]]
+    assert changed == ["header.npy"]                     # every array byte for byte
+    loaded = weights.load(path)
+    assert loaded.info == {"dataset": record, "x": 1}
+    assert loaded.cfg == small_model.cfg
+    for k, a in weights.to_arrays(loaded).items():
+        assert a.tobytes() == eval_before[k].tobytes(), k
+    assert [p.name for p in tmp_path.iterdir()] == ["m.npz"]    # no temporary left
+
+
+def test_rewrite_info_refuses_a_bad_file_and_leaves_it(tmp_path):
+    junk = tmp_path / "junk.npz"
+    junk.write_bytes(b"not a zip")
+    with pytest.raises(WeightsError, match="junk.npz"):
+        weights.rewrite_info(junk, {})
+    assert junk.read_bytes() == b"not a zip"

@@ -14,7 +14,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args) -> int:
     from .config import ModelConfig, config_name
-    from .weights import info
+    from .weights import info, trained_on
 
     d = info(args.weights)
     cfg = ModelConfig.from_dict(d["config"])
@@ -27,5 +27,12 @@ def run(args) -> int:
     print(f"  pyramid: {cfg.levels} levels of {cfg.channels} channels from {cfg.resolution}²;"
           f" MLPs: {cfg.depth} × {cfg.hidden}; parallax: {cfg.parallax}")
     for key, value in d["info"].items():
+        if key == "dataset":
+            name, meta = trained_on(d["info"])
+            value = ({"name": name, "material": meta.get("material"),
+                      "producer": meta.get("producer"), "resolution": meta.get("resolution"),
+                      "lods": meta.get("lods")} if meta is not None else
+                     {"name": name, "meta": "not recorded (a file from before provenance)",
+                      **value})
         print(f"  {key}: {json.dumps(value)[:200]}")
     return 0

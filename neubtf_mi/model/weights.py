@@ -10,6 +10,12 @@ Format ``neubtf-weights`` version 1: one uncompressed ``.npz`` (a zip of
          "config": {...ModelConfig fields...},
          "info": {...free-form: data it was trained on, steps, PSNR...}}
 
+    ``info["dataset"]`` (written by ``neubtf train``) is the provenance:
+    ``{"name": <dataset directory name>, "meta": <its meta.json content>}``,
+    no path of the machine that trained it. Files written before this record
+    have ``{"path": "/abs/...", "material": ..., ...}`` instead; they load the
+    same, and :func:`trained_on` reads both.
+
 ``<module>.pyramid.<k>``
     level ``k`` of a module's neural texture, ``float32 [size_k, size_k, C]``
     (``module`` is ``decoder``, and ``offset`` when ``config.parallax``).
@@ -30,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import atomic_savez
+from ..atomic import atomic_savez, atomic_target
 from . import mlp
 from .config import ModelConfig
 from .neural_btf import NeuralBTF
@@ -135,6 +141,57 @@ def load(path) -> NeuralBTF:
                       for j in range(n_layers)])
     model.info = header.get("info", {})
     return model
+
+
+def dataset_record(name: str, meta: dict) -> dict:
+    """The provenance record ``info["dataset"]``: a dataset's name and meta.json."""
+    return {"name": str(name), "meta": meta}
+
+
+def trained_on(info: dict) -> tuple[str | None, dict | None]:
+    """``(dataset name, meta.json content or None)`` from a weights file's ``info``.
+
+    Old files recorded an absolute ``path`` and a few meta fields: their name is
+    the path's last component and their meta is ``None`` (not recorded).
+    """
+    d = info.get("dataset") or {}
+    if "name" in d:
+        return d["name"], d.get("meta")
+    if "path" in d:
+        return Path(str(d["path"])).name, None
+    return None, None
+
+
+def rewrite_info(path, info: dict) -> Path:
+    """Replace the ``info`` of a weights file in place, atomically.
+
+    Every other entry is copied as it is (the arrays stay bit-identical: they are
+    read and written as raw ``.npy`` bytes, checked after writing).
+    """
+    path = Path(path)
+    header, _ = read(path)                    # validates the file first
+    header = {**header, "config": header["config"].to_dict(), "info": info}
+    with zipfile.ZipFile(path) as z:
+        entries = {n: z.read(n) for n in z.namelist() if n != "header.npy"}
+    raw = _npy_bytes(np.frombuffer(json.dumps(header, indent=1).encode(), dtype=np.uint8))
+    with atomic_target(path) as tmp:
+        with zipfile.ZipFile(tmp, "w", zipfile.ZIP_STORED) as z:
+            z.writestr("header.npy", raw)
+            for name, data in entries.items():
+                z.writestr(name, data)
+        with zipfile.ZipFile(tmp) as z:           # the network itself must be untouched
+            if any(z.read(n) != data for n, data in entries.items()):
+                raise WeightsError(f"{path}: rewriting the header changed an array; "
+                                   "the original file is kept")
+        read(tmp)
+    return path
+
+
+def _npy_bytes(a: np.ndarray) -> bytes:
+    import io
+    buf = io.BytesIO()
+    np.lib.format.write_array(buf, a, allow_pickle=False)
+    return buf.getvalue()
 
 
 def info(path) -> dict:

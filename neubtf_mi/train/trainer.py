@@ -109,12 +109,9 @@ def dataset_config(dataset, which=4, **overrides) -> ModelConfig:
 
 
 def _describe_dataset(dataset) -> dict:
-    meta = dataset.meta
-    return {"path": str(Path(dataset.path).resolve()), "material": meta.get("material"),
-            "producer": meta.get("producer"), "effects": dataset.effects,
-            "resolution": list(dataset.resolution), "lods": dataset.lods,
-            "images": len(dataset), "train_images": int(len(dataset.train_indices)),
-            "test_images": int(len(dataset.test_indices))}
+    # Provenance that travels with the file: the dataset's name and meta.json,
+    # not an absolute path of this machine (weights.dataset_record).
+    return weights_io.dataset_record(Path(dataset.path).resolve().name, dataset.meta)
 
 
 class _DeferredInterrupt:

@@ -38,8 +38,9 @@ import mitsuba as mi
 import numpy as np
 
 from .dataset import DatasetWriter
+from .geometry import (ALBEDO_FILE, BSDFS, HEIGHT_FILE, bsdf_dict, geometry_record,
+                       make_mesh, mesh_arrays, surface_z)
 
-BSDFS = ("diffuse", "roughplastic", "roughconductor")
 DISTRIBUTIONS = ("stratified", "ubo")
 
 #: Bonn BTF sampling (UBO2003; the UBO2014 set is denser): theta in 15 degree steps,
@@ -112,20 +113,6 @@ def direction_pairs(n: int | None, distribution: str = "stratified", seed: int =
 
 # ----------------------------------------------------------------------------- the scene
 
-def _bsdf_dict(bsdf: str, roughness: float, albedo: np.ndarray) -> dict:
-    tex = {"type": "bitmap", "data": mi.TensorXf(np.ascontiguousarray(albedo, np.float32)),
-           "raw": True, "filter_type": "nearest", "wrap_mode": "repeat"}
-    if bsdf == "diffuse":
-        return {"type": "diffuse", "reflectance": tex}
-    if bsdf == "roughplastic":
-        return {"type": "roughplastic", "distribution": "ggx", "alpha": roughness,
-                "diffuse_reflectance": tex}
-    if bsdf == "roughconductor":
-        return {"type": "roughconductor", "distribution": "ggx", "alpha": roughness,
-                "material": "none", "specular_reflectance": tex}
-    raise ValueError(f"bsdf must be one of {BSDFS}, got {bsdf!r}")
-
-
 @dataclass
 class Effects:
     parallax: bool = True
@@ -155,32 +142,15 @@ class PatchRenderer:
         if not 0 < roughness <= 1:
             raise ValueError(f"roughness must be in (0, 1], got {roughness}")
         self.H, self.W = height.shape
-        z = height_scale * (height - height.mean())
+        z = surface_z(height, height_scale)
         self.zmin, self.zmax = float(z.min()), float(z.max())
         self.ztop = self.zmax + 1e-4 + 1e-3 * height_scale   # rays start/escape here
-
+        self.geometry = geometry_record(height, height_scale=height_scale, bsdf=bsdf,
+                                        roughness=roughness)
         # Vertices at texel centres, the grid extended periodically by `margin` texels
         # on every side so that the unit cell [0, 1]^2 is covered with no seam.
-        iy = np.arange(-margin, self.H + margin + 1)
-        ix = np.arange(-margin, self.W + margin + 1)
-        gx, gy = np.meshgrid((ix + 0.5) / self.W, (iy + 0.5) / self.H)
-        gz = z[np.ix_(iy % self.H, ix % self.W)]
-        verts = np.stack([gx, gy, gz], -1).reshape(-1, 3).astype(np.float32)
-        ny, nx = gx.shape
-        idx = np.arange(ny * nx).reshape(ny, nx)
-        a, b = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel()
-        c, d = idx[1:, 1:].ravel(), idx[1:, :-1].ravel()
-        faces = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
-        # Face normals: shading follows the true (piecewise-planar) geometry. Smoothed
-        # vertex normals would light the steep sides of coarse height fields wrongly.
-        mesh = mi.Mesh("patch", len(verts), len(faces), has_vertex_normals=False,
-                       has_vertex_texcoords=True)
-        params = mi.traverse(mesh)
-        params["vertex_positions"] = mi.Float(verts.ravel())
-        params["faces"] = mi.UInt32(faces.astype(np.uint32).ravel())
-        params["vertex_texcoords"] = mi.Float(verts[:, :2].ravel())
-        params.update()
-        mesh.set_bsdf(mi.load_dict(_bsdf_dict(bsdf, roughness, albedo)))
+        mesh = make_mesh("patch", *mesh_arrays(z, margin))
+        mesh.set_bsdf(mi.load_dict(bsdf_dict(self.geometry["base_bsdf"], albedo)))
         self.scene = mi.load_dict({"type": "scene", "patch": mesh})
         self.sampler = mi.load_dict({"type": "independent"})
 
@@ -370,6 +340,7 @@ def generate(height: np.ndarray, albedo: np.ndarray, out, *, height_scale: float
                         "height_scale": height_scale, "bsdf": bsdf, "roughness": roughness,
                         "spp": spp, "seed": seed, "distribution": distribution,
                         "height_units": "patch width; reference plane z = 0 = mean height"}
+    meta["geometry"] = renderer.geometry
     meta["effects"] = effects.as_meta()
     meta["n_pairs"] = P
     meta["image_order"] = "image n = pair * n_lods + level index"
@@ -377,8 +348,8 @@ def generate(height: np.ndarray, albedo: np.ndarray, out, *, height_scale: float
     t0 = time.perf_counter()
     with DatasetWriter(out, P * L, H, W, dtype, meta, test_fraction=test_fraction,
                        seed=seed, overwrite=overwrite) as writer:
-        np.save(writer.tmp / "source_height.npy", height)
-        np.save(writer.tmp / "source_albedo.npy", albedo)
+        np.save(writer.tmp / HEIGHT_FILE, height)
+        np.save(writer.tmp / ALBEDO_FILE, albedo)
         bar = tqdm(total=P, unit="pair", disable=not progress, desc=Path(out).name)
         for start in range(0, P, pairs_per_batch):
             sl = slice(start, min(P, start + pairs_per_batch))

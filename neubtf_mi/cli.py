@@ -21,6 +21,8 @@ COMMANDS = (
     ("eval", "neubtf_mi.train.cli_eval", "PSNR of a trained material on held-out directions"),
     ("ablate", "neubtf_mi.train.cli_ablate", "the poster's ablation: configurations 1-4 on a suite"),
     ("render", "neubtf_mi.render.cli_render", "render a scene that uses neubtf materials"),
+    ("validate", "neubtf_mi.render.cli_validate",
+     "a material in a render vs. path-traced micro-geometry (PSNR, side-by-side PNG)"),
     ("bench", "neubtf_mi.render.cli_bench", "render-speed benchmark: neubtf vs. diffuse"),
     ("info", "neubtf_mi.model.cli_info", "describe a weights file (configuration, MB)"),
 )

@@ -115,25 +115,34 @@ def mesh_arrays(z: np.ndarray, margin: int, tiles: int = 1) -> tuple[np.ndarray,
     gx, gy = np.meshgrid((ix + 0.5) / W, (iy + 0.5) / H)
     gz = z[np.ix_(iy % H, ix % W)]
     verts = np.stack([gx, gy, gz], -1).reshape(-1, 3).astype(np.float32)
-    ny, nx = gx.shape
+    return verts, grid_faces(*gx.shape)
+
+
+def grid_faces(ny: int, nx: int) -> np.ndarray:
+    """Triangles [m, 3] uint32 of a row-major ``ny x nx`` vertex grid (x fastest):
+    quad a=(x,y) b=(x+1,y) c=(x+1,y+1) d=(x,y+1) -> (a, b, c), (a, c, d), which
+    faces +z when x runs along +u and y along +v."""
     idx = np.arange(ny * nx).reshape(ny, nx)
     a, b = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel()
     c, d = idx[1:, 1:].ravel(), idx[1:, :-1].ravel()
-    faces = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
-    return verts, faces.astype(np.uint32)
+    return np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)]).astype(np.uint32)
 
 
-def make_mesh(name: str, verts: np.ndarray, faces: np.ndarray):
-    """A Mitsuba mesh with face normals (no vertex normals) and uv = vertex (x, y)."""
+def make_mesh(name: str, verts: np.ndarray, faces: np.ndarray, uv: np.ndarray | None = None,
+              normals: np.ndarray | None = None):
+    """A Mitsuba mesh; uv defaults to the vertices' (x, y), normals to face normals."""
     import mitsuba as mi
     # Face normals: shading follows the true (piecewise-planar) geometry. Smoothed
     # vertex normals would light the steep sides of coarse height fields wrongly.
-    mesh = mi.Mesh(name, len(verts), len(faces), has_vertex_normals=False,
+    mesh = mi.Mesh(name, len(verts), len(faces), has_vertex_normals=normals is not None,
                    has_vertex_texcoords=True)
     params = mi.traverse(mesh)
     params["vertex_positions"] = mi.Float(np.ascontiguousarray(verts, np.float32).ravel())
     params["faces"] = mi.UInt32(np.ascontiguousarray(faces, np.uint32).ravel())
-    params["vertex_texcoords"] = mi.Float(np.ascontiguousarray(verts[:, :2]).ravel())
+    uv = verts[:, :2] if uv is None else uv
+    params["vertex_texcoords"] = mi.Float(np.ascontiguousarray(uv, np.float32).ravel())
+    if normals is not None:
+        params["vertex_normals"] = mi.Float(np.ascontiguousarray(normals, np.float32).ravel())
     params.update()
     return mesh
 
@@ -141,8 +150,10 @@ def make_mesh(name: str, verts: np.ndarray, faces: np.ndarray):
 class MicroGeometry:
     """The recorded micro-geometry of a dataset (see module doc)."""
 
-    def __init__(self, height: np.ndarray, albedo: np.ndarray, record: dict):
+    def __init__(self, height: np.ndarray, albedo: np.ndarray, record: dict,
+                 meta: dict | None = None):
         self.height, self.albedo, self.record = height, albedo, record
+        self.meta = meta or {}      # the dataset's whole meta.json, when read from one
 
     @property
     def height_scale(self) -> float:
@@ -203,4 +214,4 @@ class MicroGeometry:
         if list(record["period"]) != [1.0, 1.0]:
             raise GeometryError(f"{meta_file}: geometry period {record['period']} is not "
                                 "supported (the patch is the unit square)")
-        return cls(height, albedo, record)
+        return cls(height, albedo, record, meta)

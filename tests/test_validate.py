@@ -1,0 +1,152 @@
+"""``neubtf validate``: the path-traced reference is the dataset's micro-geometry.
+
+Two independent checks that the reference is right:
+* a flat height field's micro-geometry mesh renders like a plainly textured plane
+  (same seeds, so equal up to float rounding), and a shifted or transposed albedo
+  does not;
+* the reference seen straight down, one pixel per texel, reproduces the generator's
+  own BTF image of that (wi, wo) pair (a different renderer: the generator's
+  periodic ray marcher), and a one-texel shift of it does not.
+Then the CLI on a tiny trained material, and the refusals.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+import neubtf_mi
+
+neubtf_mi.set_variant()
+
+from neubtf_mi.cli import main as neubtf  # noqa: E402
+from neubtf_mi.data.generate import Effects, PatchRenderer, generate  # noqa: E402
+from neubtf_mi.data.geometry import MicroGeometry  # noqa: E402
+from neubtf_mi.data.presets import PRESETS  # noqa: E402
+from neubtf_mi.render.validate import (Setup, compare, direction, reference_scene,  # noqa: E402
+                                       render_image, textured_scene)
+
+RES = 16
+
+
+def _dataset(path, height, albedo, **kw):
+    opts = dict(height_scale=0.08, bsdf="roughplastic", roughness=0.3, directions=2, lods=1,
+                spp=1, progress=False, interreflections=1)
+    return MicroGeometry.from_dataset(generate(height, albedo, path, **{**opts, **kw}))
+
+
+@pytest.fixture(scope="module")
+def flat(tmp_path_factory):
+    rng = np.random.default_rng(2)
+    albedo = rng.uniform(0.1, 0.9, (RES, RES, 3)).astype(np.float32)
+    return _dataset(tmp_path_factory.mktemp("flat") / "flat", np.full((RES, RES), 0.3), albedo)
+
+
+SMALL = Setup(view=(35, 20), light=(50, 250), tiles=2, resolution=64, downsample=2, spp=4)
+
+
+def _flat_vs_textured(geometry, albedo, setup=SMALL):
+    ref = render_image(reference_scene(geometry, setup, 1), setup, 5, "symbolic")
+    tex = render_image(textured_scene(albedo, geometry.record["base_bsdf"], setup, 1),
+                       setup, 5, "symbolic")
+    return compare(tex, ref, setup), ref, tex
+
+
+def test_flat_micro_geometry_equals_the_textured_plane(flat):
+    p, ref, tex = _flat_vs_textured(flat, flat.albedo)
+    assert ref.mean() > 0.02                     # lit, not a black-on-black match
+    # Same rays, same samples: only float rounding of the hit points differs (a
+    # sample landing on the other side of a texel border now and then).
+    assert p["psnr_linear"] > 60, p
+    assert np.mean(np.abs(ref - tex) > 1e-5) < 0.01
+
+
+@pytest.mark.parametrize("change", [
+    lambda a: np.roll(a, 1, axis=1),             # shifted one texel along u
+    lambda a: np.roll(a, 1, axis=0),             # ... along v
+    lambda a: np.ascontiguousarray(a.transpose(1, 0, 2)),   # u and v swapped
+    lambda a: np.ascontiguousarray(a[::-1]),     # v flipped
+])
+def test_a_wrong_albedo_fails_the_comparison(flat, change):
+    p, _, _ = _flat_vs_textured(flat, change(flat.albedo))
+    assert p["psnr_linear"] < 40, p
+
+
+def test_reference_reproduces_the_generators_btf_image(tmp_path):
+    height, albedo = PRESETS["bumps"](RES, seed=1)
+    g = _dataset(tmp_path / "bumps", height, albedo, height_scale=0.1)
+    wi = direction(40, 200)
+    spp = 256
+    # Three tiles (so shadows and bounces see neighbours, as the generator's periodic
+    # marcher does), the camera on the middle one: one pixel per texel, from above.
+    setup = Setup(view=(0, 0), light=(40, 200), tiles=3, coverage=1 / 3, resolution=RES,
+                  downsample=1, spp=spp, border=0)
+    ref = render_image(reference_scene(g, setup, 1), setup, 3, "symbolic")
+    renderer = PatchRenderer(g.height, g.albedo, height_scale=0.1, bsdf="roughplastic",
+                             roughness=0.3)
+    btf = renderer.render(wi[None], np.float32([[0, 0, 1]]), [0], spp, 11,
+                          Effects(True, True, 1, False))[0, 0]
+    btf = btf[::-1]                              # dataset row 0 = v = 0; image row 0 = top
+    p = compare(ref, btf, setup)
+    # Measured: 50.4 dB, while two generator runs of 256 spp agree to 52.6 dB: the
+    # difference is Monte Carlo noise. Shifted one texel: 25 dB; v flipped: 34 dB.
+    assert p["psnr_linear"] > 45, p
+    assert compare(ref, np.roll(btf, 1, axis=1), setup)["psnr_linear"] < p["psnr_linear"] - 10
+    assert compare(ref, btf[::-1], setup)["psnr_linear"] < p["psnr_linear"] - 10
+
+
+# ----------------------------------------------------------------------------- CLI
+
+@pytest.fixture(scope="module")
+def material(tmp_path_factory):
+    from neubtf_mi.train.trainer import train
+    root = tmp_path_factory.mktemp("cli")
+    data = root / "bumps"
+    assert neubtf(["generate", "--preset", "bumps", "--resolution", "16", "--directions", "16",
+                   "--lods", "1", "--spp", "1", "--no-progress", "--out", str(data)]) == 0
+    weights = root / "bumps.npz"
+    train(data, 4, steps=20, output=weights, batch_size=1024)
+    return data, weights
+
+
+def test_cli_validate_writes_the_image_and_reports(material, tmp_path, capsys):
+    data, weights = material
+    out = tmp_path / "cmp.png"
+    args = ["validate", str(weights), str(data), "--resolution", "32", "--downsample", "2",
+            "--spp", "2", "--tiles", "2", "--view", "45,30", "--no-progress"]
+    assert neubtf(args + ["--out", str(out), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert out.stat().st_size > 5000 and report["image"] == str(out)
+    assert report["setup"]["view"] == [45.0, 30.0] and report["bounces"] == 1
+    for key in ("neural", "textured", "noise_floor"):
+        assert np.isfinite(report[key]["psnr_linear"]) and np.isfinite(report[key]["psnr_srgb"])
+    assert report["noise_floor"]["psnr_linear"] > report["textured"]["psnr_linear"]
+    assert report["notes"] == []
+    assert neubtf(args + ["--out", str(tmp_path / "s.png"), "--sphere", "--tiles", "1"]) == 0
+    assert "sphere" in capsys.readouterr().out and (tmp_path / "s.png").is_file()
+
+
+def _edit_meta(path, change):
+    meta = json.loads((path / "meta.json").read_text())
+    change(meta)
+    (path / "meta.json").write_text(json.dumps(meta))
+
+
+def test_cli_validate_refuses_data_without_geometry(material, tmp_path, capsys):
+    data, weights = material
+    old = tmp_path / "old"
+    shutil.copytree(data, old)
+    _edit_meta(old, lambda m: m.pop("geometry"))
+    assert neubtf(["validate", str(weights), str(old), "--no-progress"]) == 1
+    err = capsys.readouterr().err
+    assert "meta.json" in err and 'no "geometry" record' in err
+    _edit_meta(old, lambda m: (m.pop("producer"), m.update(source="UBO2014", file="x.btf")))
+    assert neubtf(["validate", str(weights), str(old), "--no-progress"]) == 1
+    assert "no micro-geometry to compare with" in capsys.readouterr().err
+    assert neubtf(["validate", str(weights), str(data), "--view", "95,0",
+                   "--no-progress"]) == 1
+    assert "--view" in capsys.readouterr().err
+    assert not list(tmp_path.glob("*.png"))

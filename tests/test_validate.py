@@ -98,6 +98,57 @@ def test_reference_reproduces_the_generators_btf_image(tmp_path):
     assert compare(ref, btf[::-1], setup)["psnr_linear"] < p["psnr_linear"] - 10
 
 
+def _model_mean(model, u, v, light_phi):
+    """The model's value averaged over texel positions (u, v), light at 50 deg, seen
+    from straight above (no parallax then)."""
+    from neubtf_mi.train.evaluate import predict
+    uv = np.stack([np.ravel(u) % 1, np.ravel(v) % 1], 1)
+    n = len(uv)
+    return predict(model, uv, np.tile(direction(50, light_phi), (n, 1)),
+                   np.tile([0.0, 0.0, 1.0], (n, 1)), np.zeros(n))
+
+
+def test_neural_surface_is_the_model_at_its_uv_and_light(small_model, tmp_path):
+    """The neural plane (and sphere) query the model at the right uv and in the right
+    local frame: an azimuth error of the light or a texel shift shows."""
+    from neubtf_mi.model import weights
+    from neubtf_mi.render.validate import neural_scene
+    path = weights.save(small_model, tmp_path / "m.npz")
+    res = small_model.cfg.resolution
+    setup = Setup(view=(0, 0), light=(50, 200), tiles=3, coverage=1 / 3, resolution=res,
+                  downsample=1, spp=64, border=0)
+    img = render_image(neural_scene(path, setup, 1, (res, res)), setup, 0, "wavefront")
+    k = 8                                        # 8 x 8 sub-texel points per pixel
+    t = (np.arange(res * k) + 0.5) / (res * k)
+    U, V = np.meshgrid(t, t)
+
+    def expected(phi, shift=0):
+        e = _model_mean(small_model, U + shift / res, V, phi).reshape(res, k, res, k, 3)
+        return e.mean((1, 3))[::-1]              # image row 0 = top = v near 1
+    from neubtf_mi.train.evaluate import psnr_pair
+    good = psnr_pair(img, expected(200))["psnr_linear"]
+    assert good > 80                              # measured 92.7 dB
+    assert psnr_pair(img, expected(290))["psnr_linear"] < good - 30    # light 90 deg off
+    assert psnr_pair(img, expected(200, 1))["psnr_linear"] < good - 15  # one texel off
+
+    # Sphere, seen on the equator: the image centre is longitude 0 / latitude 0, the
+    # local frame there is the world's (east = +x = u, north = +y = v).
+    sp = Setup(view=(0, 0), light=(50, 200), tiles=8, resolution=64, downsample=1, spp=64,
+               sphere=True)
+    centre = render_image(neural_scene(path, sp, 1, (res, res)), sp, 0,
+                          "wavefront")[31:33, 31:33].mean((0, 1))
+    from neubtf_mi.render.validate import SPHERE_HALF_VIEW
+    half = SPHERE_HALF_VIEW * 2 / 64 / (np.pi / 8)      # one pixel in patch units
+    s = np.linspace(-1, 1, 9) * half
+    Us, Vs = np.meshgrid(s, s)
+
+    def rel(phi):
+        e = _model_mean(small_model, Us, Vs, phi).mean(0)
+        return np.abs(centre - e).max() / e.max()
+    assert rel(200) < 0.01                        # measured 0.2 %
+    assert rel(290) > 0.04 and rel(20) > 0.04     # measured 6 % and 17 %
+
+
 # ----------------------------------------------------------------------------- CLI
 
 @pytest.fixture(scope="module")

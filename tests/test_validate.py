@@ -176,8 +176,12 @@ def test_cli_validate_writes_the_image_and_reports(material, tmp_path, capsys):
         assert np.isfinite(report[key]["psnr_linear"]) and np.isfinite(report[key]["psnr_srgb"])
     assert report["noise_floor"]["psnr_linear"] > report["textured"]["psnr_linear"]
     assert report["notes"] == []
-    assert neubtf(args + ["--out", str(tmp_path / "s.png"), "--sphere", "--tiles", "1"]) == 0
-    assert "sphere" in capsys.readouterr().out and (tmp_path / "s.png").is_file()
+    assert neubtf(args + ["--out", str(tmp_path / "s.png"), "--sphere", "--tiles", "1",
+                          "--json"]) == 0
+    sphere = json.loads(capsys.readouterr().out)
+    assert sphere["setup"]["sphere"] and (tmp_path / "s.png").is_file()
+    # The displaced sphere faces outwards (a mesh wound inwards would render black).
+    assert sphere["mean"]["reference"] > 0.5 * sphere["mean"]["textured"] > 0
 
 
 def _edit_meta(path, change):

@@ -70,7 +70,7 @@ class Setup:
     tiles: int = 4
     resolution: int = 256                            # rendered pixels per side
     downsample: int = 4
-    spp: int = 64
+    spp: int = 128
     border: float = 0.0625
     coverage: float = 0.9                            # fraction of the tiles in view
     seed: int = 0

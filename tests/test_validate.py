@@ -175,7 +175,10 @@ def test_cli_validate_writes_the_image_and_reports(material, tmp_path, capsys):
     for key in ("neural", "textured", "noise_floor"):
         assert np.isfinite(report[key]["psnr_linear"]) and np.isfinite(report[key]["psnr_srgb"])
     assert report["noise_floor"]["psnr_linear"] > report["textured"]["psnr_linear"]
-    assert report["notes"] == []
+    from neubtf_mi.render.validate import flip_available
+    assert [n for n in report["notes"] if "FLIP" not in n] == []
+    assert ("flip" in report["neural"]) == flip_available()
+    assert report["noise_floor"]["rel_rmse"] < report["textured"]["rel_rmse"]
     assert neubtf(args + ["--out", str(tmp_path / "s.png"), "--sphere", "--tiles", "1",
                           "--json"]) == 0
     sphere = json.loads(capsys.readouterr().out)

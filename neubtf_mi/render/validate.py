@@ -248,13 +248,34 @@ def comparison_mask(setup: Setup) -> np.ndarray:
     return inside & (np.abs(lat) <= SPHERE_BAND_DEG)
 
 
+def flip_available() -> bool:
+    try:
+        import flip_evaluator  # noqa: F401  (NVIDIA's FLIP, `pip install flip-evaluator`)
+    except ImportError:
+        return False
+    return True
+
+
 def compare(a: np.ndarray, b: np.ndarray, setup: Setup) -> dict:
-    """PSNR (linear, sRGB) of two renders over the mask, after the box filter."""
+    """``a`` against reference ``b`` over the mask, after the box filter.
+
+    PSNR linear and sRGB (peak 1), the relative RMSE (RMSE / mean of ``b``: PSNR at
+    peak 1 flatters dim materials, this does not), and HDR-FLIP (mean over the
+    mask, on the linear images) when the ``flip-evaluator`` package is installed.
+    """
     from ..train.evaluate import psnr_pair
     mask = comparison_mask(setup)
-    def prep(x):
-        return box_downsample(x, setup.downsample)[mask]
-    return {k: round(v, 3) for k, v in psnr_pair(prep(a), prep(b)).items()}
+    a, b = box_downsample(a, setup.downsample), box_downsample(b, setup.downsample)
+    out = {k: round(v, 3) for k, v in psnr_pair(a[mask], b[mask]).items()}
+    out["rel_rmse"] = round(float(np.sqrt(np.mean((a[mask] - b[mask]) ** 2))
+                                  / max(float(b[mask].mean()), 1e-12)), 5)
+    if flip_available():
+        import flip_evaluator
+        err, _, _ = flip_evaluator.evaluate(np.ascontiguousarray(b, np.float32),
+                                            np.ascontiguousarray(a, np.float32), "HDR",
+                                            applyMagma=False)
+        out["flip"] = round(float(np.asarray(err)[..., 0][mask].mean()), 5)
+    return out
 
 
 # ----------------------------------------------------------------------------- the run
@@ -276,6 +297,8 @@ def validate(weights, data, setup: Setup | None = None, progress: bool = True) -
     effects = meta.get("effects", {})
     bounces = int(effects.get("interreflections", 0))
     notes = _notes(info, meta, effects, data)
+    if not flip_available():
+        notes.append("FLIP not computed: `pip install flip-evaluator` (NVIDIA's FLIP) adds it")
 
     jobs = (("reference", lambda: reference_scene(geometry, setup, bounces), 0, "symbolic"),
             ("reference_seed2", lambda: reference_scene(geometry, setup, bounces), 1,

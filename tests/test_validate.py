@@ -208,3 +208,14 @@ def test_cli_validate_refuses_data_without_geometry(material, tmp_path, capsys):
                    "--no-progress"]) == 1
     assert "--view" in capsys.readouterr().err
     assert not list(tmp_path.glob("*.png"))
+
+
+def test_validate_notes_a_dataset_other_than_the_training_one(material, tmp_path):
+    from neubtf_mi.render.validate import validate
+    data, weights = material
+    other = tmp_path / "other"
+    shutil.copytree(data, other)
+    _edit_meta(other, lambda m: m["producer"].update(seed=99))
+    r = validate(weights, other, Setup(resolution=16, downsample=1, spp=1, tiles=1),
+                 progress=False)
+    assert any("trained on dataset 'bumps'" in n and "producer" in n for n in r["notes"])

@@ -45,6 +45,7 @@ a ``border`` fraction cropped on each side; sphere: the band above).
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -284,8 +285,6 @@ def validate(weights, data, setup: Setup | None = None, progress: bool = True) -
     """Render and compare (see module doc). Returns numbers, notes and images."""
     from tqdm import tqdm
 
-    import time
-
     from ..model import weights as weights_io
     t0 = time.perf_counter()
     setup = setup or Setup()
@@ -300,34 +299,39 @@ def validate(weights, data, setup: Setup | None = None, progress: bool = True) -
     if not flip_available():
         notes.append("FLIP not computed: `pip install flip-evaluator` (NVIDIA's FLIP) adds it")
 
-    jobs = (("reference", lambda: reference_scene(geometry, setup, bounces), 0, "symbolic"),
-            ("reference_seed2", lambda: reference_scene(geometry, setup, bounces), 1,
-             "symbolic"),
+    # Stock-plugin scenes render fastest as Dr.Jit's default symbolic megakernel; the
+    # Python `neubtf` BSDF inside one is slow, so that scene runs in wavefront mode
+    # (see neubtf_mi.render.render).
+    jobs = (("reference", lambda: reference_scene(geometry, setup, bounces), "symbolic"),
+            ("reference_seed2", lambda: reference_scene(geometry, setup, bounces), "symbolic"),
             ("textured", lambda: textured_scene(geometry.albedo, geometry.record["base_bsdf"],
-                                                setup, bounces), 0, "symbolic"),
-            ("neural", lambda: neural_scene(weights, setup, bounces, geometry.height.shape), 0,
+                                                setup, bounces), "symbolic"),
+            ("neural", lambda: neural_scene(weights, setup, bounces, geometry.height.shape),
              "wavefront"))
     images = {}
     bar = tqdm(jobs, desc="validate", unit="render", disable=not progress)
-    for name, make, seed, mode in bar:
+    for i, (name, make, mode) in enumerate(bar):
         bar.set_postfix_str(name)
-        # Different seeds per render: sharing one would correlate their noise.
-        images[name] = render_image(make(), setup, setup.seed * 7919 + seed * 131 +
-                                    len(images) * 17, mode)
+        # A seed of its own per render: shared seeds would correlate the renders' noise
+        # (the flat-plane test shares them on purpose, to cancel it).
+        images[name] = render_image(make(), setup, setup.seed * 7919 + 17 * i, mode)
     bar.close()
     ref = images["reference"]
+    mask = comparison_mask(setup)
+    compared = {k: box_downsample(images[k], setup.downsample)[mask]
+                for k in ("reference", "neural", "textured")}
     return {
         "material": str(weights.name), "data": data.name, "setup": asdict(setup),
-        "base_bsdf": {k: v for k, v in geometry.record["base_bsdf"].items()},
+        "base_bsdf": dict(geometry.record["base_bsdf"]),
         "bounces": bounces,
         "neural": compare(images["neural"], ref, setup),
         "textured": compare(images["textured"], ref, setup),
         "noise_floor": compare(images["reference_seed2"], ref, setup),
-        "mean": {k: float(images[k].mean()) for k in ("reference", "neural", "textured")},
-        "peak": {k: float(box_downsample(images[k], setup.downsample).max())
-                 for k in ("reference", "neural", "textured")},
+        # Over the compared pixels, after the box filter.
+        "mean": {k: float(v.mean()) for k, v in compared.items()},
+        "peak": {k: float(v.max()) for k, v in compared.items()},
         "notes": notes, "seconds": round(time.perf_counter() - t0, 2),
-        "mask": comparison_mask(setup), "images": images,
+        "mask": mask, "images": images,
     }
 
 

@@ -48,7 +48,7 @@ def write_comparison(report: dict, path) -> None:
     fig.suptitle(f"{report['material']} vs {report['data']} ({report['base_bsdf']['type']}): "
                  f"view {v[0]:g},{v[1]:g}  light {l[0]:g},{l[1]:g}  {setup['spp']} spp  "
                  f"{shape}", fontsize=9)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, 0.93))          # room for the suptitle
     with atomic_target(path) as tmp:
-        fig.savefig(tmp, dpi=100, format="png")
+        fig.savefig(tmp, dpi=80, format="png")
     plt.close(fig)

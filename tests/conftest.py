@@ -51,3 +51,11 @@ def vec3(a):
 def pt2(a):
     a = np.asarray(a, np.float32)
     return mi.Point2f(*a.T)
+
+
+def edit_meta(path, change):
+    """Apply ``change(meta)`` to a dataset's meta.json in place."""
+    import json
+    meta = json.loads((path / "meta.json").read_text())
+    change(meta)
+    (path / "meta.json").write_text(json.dumps(meta))

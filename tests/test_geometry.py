@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 import neubtf_mi  # noqa: F401  (first: points Dr.Jit at a working libLLVM)
+from conftest import edit_meta
 from neubtf_mi.data.dataset import load_dataset
 from neubtf_mi.data.generate import Effects, PatchRenderer, _require_variant, generate_preset
 from neubtf_mi.data.geometry import ALBEDO_MARKER, GeometryError, MicroGeometry
@@ -65,11 +66,6 @@ def test_user_images_record_their_geometry(tmp_path):
     np.testing.assert_allclose(g.z(), 0.03 * (h - h.astype(np.float64).mean()))
 
 
-def _edit_meta(path, change):
-    meta = json.loads((path / "meta.json").read_text())
-    change(meta)
-    (path / "meta.json").write_text(json.dumps(meta))
-
 
 def test_missing_geometry_is_named(data, tmp_path):
     import shutil
@@ -78,9 +74,9 @@ def test_missing_geometry_is_named(data, tmp_path):
     (old / "source_albedo.npy").unlink()
     with pytest.raises(GeometryError, match="source_albedo.npy: missing"):
         MicroGeometry.from_dataset(old)
-    _edit_meta(old, lambda m: m.pop("geometry"))
+    edit_meta(old, lambda m: m.pop("geometry"))
     with pytest.raises(GeometryError, match='no "geometry" record.*generated before'):
         MicroGeometry.from_dataset(old)
-    _edit_meta(old, lambda m: (m.pop("producer"), m.update(source="UBO2014", file="c.btf")))
+    edit_meta(old, lambda m: (m.pop("producer"), m.update(source="UBO2014", file="c.btf")))
     with pytest.raises(GeometryError, match="no micro-geometry to compare with.*UBO2014 c.btf"):
         MicroGeometry.from_dataset(old)

@@ -22,6 +22,7 @@ import neubtf_mi
 
 neubtf_mi.set_variant()
 
+from conftest import edit_meta  # noqa: E402
 from neubtf_mi.cli import main as neubtf  # noqa: E402
 from neubtf_mi.data.generate import Effects, PatchRenderer, generate  # noqa: E402
 from neubtf_mi.data.geometry import MicroGeometry  # noqa: E402
@@ -187,21 +188,16 @@ def test_cli_validate_writes_the_image_and_reports(material, tmp_path, capsys):
     assert sphere["mean"]["reference"] > 0.5 * sphere["mean"]["textured"] > 0
 
 
-def _edit_meta(path, change):
-    meta = json.loads((path / "meta.json").read_text())
-    change(meta)
-    (path / "meta.json").write_text(json.dumps(meta))
-
 
 def test_cli_validate_refuses_data_without_geometry(material, tmp_path, capsys):
     data, weights = material
     old = tmp_path / "old"
     shutil.copytree(data, old)
-    _edit_meta(old, lambda m: m.pop("geometry"))
+    edit_meta(old, lambda m: m.pop("geometry"))
     assert neubtf(["validate", str(weights), str(old), "--no-progress"]) == 1
     err = capsys.readouterr().err
     assert "meta.json" in err and 'no "geometry" record' in err
-    _edit_meta(old, lambda m: (m.pop("producer"), m.update(source="UBO2014", file="x.btf")))
+    edit_meta(old, lambda m: (m.pop("producer"), m.update(source="UBO2014", file="x.btf")))
     assert neubtf(["validate", str(weights), str(old), "--no-progress"]) == 1
     assert "no micro-geometry to compare with" in capsys.readouterr().err
     assert neubtf(["validate", str(weights), str(data), "--view", "95,0",
@@ -215,7 +211,7 @@ def test_validate_notes_a_dataset_other_than_the_training_one(material, tmp_path
     data, weights = material
     other = tmp_path / "other"
     shutil.copytree(data, other)
-    _edit_meta(other, lambda m: m["producer"].update(seed=99))
+    edit_meta(other, lambda m: m["producer"].update(seed=99))
     r = validate(weights, other, Setup(resolution=16, downsample=1, spp=1, tiles=1),
                  progress=False)
     assert any("trained on dataset 'bumps'" in n and "producer" in n for n in r["notes"])

@@ -7,8 +7,6 @@ reproduces the dataset's images.
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
 import pytest
 

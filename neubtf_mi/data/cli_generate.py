@@ -11,7 +11,8 @@ import argparse
 import time
 from pathlib import Path
 
-from .generate import BSDFS, DISTRIBUTIONS
+from .generate import DISTRIBUTIONS
+from .geometry import BSDFS
 from .presets import PRESETS
 
 

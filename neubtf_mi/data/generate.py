@@ -38,8 +38,8 @@ import mitsuba as mi
 import numpy as np
 
 from .dataset import DatasetWriter
-from .geometry import (ALBEDO_FILE, BSDFS, HEIGHT_FILE, bsdf_dict, geometry_record,
-                       make_mesh, mesh_arrays, surface_z)
+from .geometry import (ALBEDO_FILE, HEIGHT_FILE, bsdf_dict, geometry_record, make_mesh,
+                       mesh_arrays, surface_z)
 
 DISTRIBUTIONS = ("stratified", "ubo")
 

@@ -49,8 +49,7 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-import drjit as dr
-import mitsuba as mi
+import mitsuba as mi     # safe: importing this module ran neubtf_mi/__init__ (libLLVM) first
 import numpy as np
 
 from ..data.geometry import MicroGeometry, bsdf_dict, grid_faces, make_mesh, mesh_arrays

@@ -10,8 +10,8 @@ pairs, levels 0-2, generated under ``--data`` when missing
 Every variant is the default training run (``neubtf train``, 5,000 steps of
 16,384 queries) with one change. Results: held-out PSNR (linear and sRGB, and
 per level), the share of the squared error in the worst 2 % of the test
-images, MB and training time, in ``<out>/fidelity_sweep.{md,json}``, copied to
-``--docs``. A finished variant is reused (its weights file records its
+images, MB and training time, in ``<out>/fidelity_sweep_<data name>.{md,json}``,
+copied to ``--docs``. A finished variant is reused (its weights file records its
 configuration and options), an interrupted one resumes.
 """
 
@@ -118,9 +118,10 @@ def main(argv=None) -> int:
     res = run(args)
     from neubtf_mi.atomic import atomic_write_text
     md, js = markdown(res), json.dumps(res, indent=1)
+    stem = f"fidelity_sweep_{Path(args.data).name}"
     for d in (Path(args.out), Path(args.docs)):
-        atomic_write_text(d / "fidelity_sweep.md", md)
-        atomic_write_text(d / "fidelity_sweep.json", js)
+        atomic_write_text(d / f"{stem}.md", md)
+        atomic_write_text(d / f"{stem}.json", js)
     print(md)
     return 0
 

@@ -41,7 +41,7 @@ from .dataset import DatasetWriter
 from .geometry import (ALBEDO_FILE, HEIGHT_FILE, bsdf_dict, geometry_record, make_mesh,
                        mesh_arrays, surface_z)
 
-DISTRIBUTIONS = ("stratified", "ubo")
+DISTRIBUTIONS = ("stratified", "specular", "ubo")
 
 #: Bonn BTF sampling (UBO2003; the UBO2014 set is denser): theta in 15 degree steps,
 #: with this many azimuths per ring: 1 + 6 + 12 + 18 + 20 + 24 = 81 directions.
@@ -49,6 +49,10 @@ UBO_RINGS = ((0, 1), (15, 6), (30, 12), (45, 18), (60, 20), (75, 24))
 
 #: Largest polar angle of the stratified random directions (degrees).
 MAX_THETA_DEG = 80.0
+#: ``specular`` distribution: the share of pairs drawn near the mirror
+#: configuration, and how far their half vector may be from the normal.
+SPECULAR_SHARE = 0.5
+SPECULAR_CAP_DEG = 30.0
 
 #: A ray that crosses more unit cells than this is given up (counted as escaped).
 MAX_SEGMENTS = 24
@@ -87,7 +91,9 @@ def direction_pairs(n: int | None, distribution: str = "stratified", seed: int =
     """``n`` (wi, wo) pairs, each [n, 3] float32 unit vectors with z > 0.
 
     ``stratified``: a Latin hypercube over (wi, wo) in 4D, mapped uniformly in solid
-    angle onto the cap theta <= ``max_theta_deg``. ``ubo``: pairs of the fixed Bonn set
+    angle onto the cap theta <= ``max_theta_deg``. ``specular``: the same for half
+    of the pairs, and the other half near the mirror configuration
+    (:func:`_near_mirror_pairs`), for glossy materials. ``ubo``: pairs of the fixed Bonn set
     (81 x 81 = 6561 pairs); ``n`` of them drawn without replacement (all if n is None).
     """
     rng = np.random.default_rng(seed)
@@ -99,16 +105,52 @@ def direction_pairs(n: int | None, distribution: str = "stratified", seed: int =
             raise ValueError(f"directions: the 'ubo' set has {total} pairs, asked for {n}")
         pick = np.sort(rng.choice(total, size=n, replace=False))
         return dirs[pick // len(dirs)], dirs[pick % len(dirs)]
-    if distribution != "stratified":
+    if distribution not in ("stratified", "specular"):
         raise ValueError(f"distribution must be one of {DISTRIBUTIONS}, got {distribution!r}")
     if n is None or n < 1:
         raise ValueError(f"directions must be >= 1, got {n}")
-    lhs = (np.stack([rng.permutation(n) for _ in range(4)], 1) + rng.random((n, 4))) / n
     zmin = math.cos(math.radians(max_theta_deg))
 
     def to_dir(a, b):
         return _spherical(np.arccos(1 - a * (1 - zmin)), 2 * np.pi * b)
-    return to_dir(lhs[:, 0], lhs[:, 1]), to_dir(lhs[:, 2], lhs[:, 3])
+
+    def latin(m, dims):
+        return (np.stack([rng.permutation(m) for _ in range(dims)], 1) + rng.random((m, dims))) / m
+
+    n_spec = int(round(SPECULAR_SHARE * n)) if distribution == "specular" else 0
+    lhs = latin(n - n_spec, 4)
+    wi, wo = to_dir(lhs[:, 0], lhs[:, 1]), to_dir(lhs[:, 2], lhs[:, 3])
+    if n_spec:
+        s_wi, s_wo = _near_mirror_pairs(n_spec, rng, zmin, latin)
+        wi, wo = np.concatenate([wi, s_wi]), np.concatenate([wo, s_wo])
+    return wi, wo
+
+
+def _near_mirror_pairs(n: int, rng, zmin: float, latin) -> tuple[np.ndarray, np.ndarray]:
+    """``n`` pairs whose half vector is within :data:`SPECULAR_CAP_DEG` of the normal.
+
+    Why: a glossy lobe is narrow in the half vector ``h = (wi + wo) / |wi + wo|``;
+    stratified pairs put only ~7 % of ``h`` within 15 degrees of the normal, so
+    a network sees few highlights. Here ``wi`` is stratified on the cap, the
+    half vector's angle is uniform in ``[0, cap]`` (so half of them are within
+    cap/2) and its azimuth uniform, and ``wo = 2 (wi . h) h - wi`` is the
+    mirror of ``wi`` about ``h``; pairs whose ``wo`` falls outside the cap are
+    drawn again.
+    """
+    cap = math.radians(SPECULAR_CAP_DEG)
+    wi_out, wo_out = [], []
+    need = n
+    while need > 0:
+        m = max(need * 2, 16)
+        a = latin(m, 4)
+        wi = _spherical(np.arccos(1 - a[:, 0] * (1 - zmin)), 2 * np.pi * a[:, 1])
+        h = _spherical(a[:, 2] * cap, 2 * np.pi * a[:, 3])
+        wo = 2 * np.sum(wi * h, axis=1, keepdims=True) * h - wi
+        wo /= np.linalg.norm(wo, axis=1, keepdims=True)
+        ok = wo[:, 2] >= zmin
+        wi_out.append(wi[ok][:need]), wo_out.append(wo[ok][:need].astype(np.float32))
+        need -= int(min(ok.sum(), need))
+    return np.concatenate(wi_out), np.concatenate(wo_out)
 
 
 # ----------------------------------------------------------------------------- the scene

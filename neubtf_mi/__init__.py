@@ -38,8 +38,25 @@ __all__ = [
     "VariantError",
     "register",
     "require_variant",
+    "load_file",
+    "load_string",
     "set_variant",
 ]
+
+
+def load_file(path, *args, **kwargs):
+    """``mi.load_file`` that also accepts ``<bsdf type="neubtf" weights="m.npz">``.
+
+    Same arguments as Mitsuba's; see :mod:`neubtf_mi.render.xml`.
+    """
+    from .render.xml import load_file as _load_file
+    return _load_file(path, *args, **kwargs)
+
+
+def load_string(string, *args, **kwargs):
+    """``mi.load_string`` that also accepts ``<bsdf type="neubtf" weights="m.npz">``."""
+    from .render.xml import load_string as _load_string
+    return _load_string(string, *args, **kwargs)
 
 
 def register() -> None:

@@ -17,10 +17,10 @@ import re
 from pathlib import Path
 
 import drjit as dr
-import mitsuba as mi
 
 from ..timing import median_time, random_queries
 from .render import execution_mode, render
+from .xml import load_file, load_string, resolving_from, rewrite
 
 _NEUBTF_BLOCK = re.compile(r'<bsdf type="neubtf"(.*?)</bsdf>', re.S)
 
@@ -29,23 +29,16 @@ def load_scene(path: Path, diffuse: bool = False, **params):
     """Load ``path``; with ``diffuse=True`` every neubtf BSDF becomes a grey diffuse."""
     path = Path(path)
     if not diffuse:
-        return mi.load_file(str(path), **params)
-    text = path.read_text()
+        return load_file(path, **params)
+    text = rewrite(path.read_text())
 
     def repl(m):
         ident = re.search(r'\bid="([^"]+)"', m.group(1))
         ident = f' id="{ident.group(1)}"' if ident else ""
         return f'<bsdf type="diffuse"{ident}><rgb name="reflectance" value="0.5"/></bsdf>'
     text = _NEUBTF_BLOCK.sub(repl, text)
-    resolver = mi.file_resolver()
-    saved = [resolver[i] for i in range(len(resolver))]
-    resolver.prepend(str(path.parent.resolve()))     # relative paths as for the file
-    try:
-        return mi.load_string(text, **params)
-    finally:
-        resolver.clear()
-        for p in saved:
-            resolver.append(p)
+    with resolving_from(path.parent):        # relative paths as for the file
+        return load_string(text, **params)
 
 
 class QueryCounter:

@@ -40,9 +40,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args) -> int:
-    import mitsuba as mi
-
     from .render import render, write_image
+    from .xml import load_file
 
     if not args.scene.is_file():
         raise FileNotFoundError(f"scene file {args.scene} not found")
@@ -50,7 +49,7 @@ def run(args) -> int:
         raise ValueError(f"--spp must be >= 1, got {args.spp}")
     if args.max_paths < 1:
         raise ValueError(f"--max-paths must be >= 1, got {args.max_paths}")
-    scene = mi.load_file(str(args.scene), **dict(args.defines))
+    scene = load_file(args.scene, **dict(args.defines))
     image, seconds = render(scene, spp=args.spp, mode=args.mode, seed=args.seed,
                             max_paths=args.max_paths)
     output = args.output or Path(args.scene.stem)

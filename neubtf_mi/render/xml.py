@@ -1,0 +1,83 @@
+"""Scene loading that accepts ``<bsdf type="neubtf" weights="m.npz">``.
+
+Mitsuba 3's XML parser accepts no custom attributes: plain ``mi.load_file``
+refuses ``weights="..."`` with ``unexpected attribute "weights" in element
+<bsdf>``. :func:`load_file` and :func:`load_string` take the same arguments as
+Mitsuba's and rewrite that one attribute, on ``neubtf`` BSDFs only, to the
+child element Mitsuba understands::
+
+    <bsdf type="neubtf" weights="m.npz"/>
+      ->  <bsdf type="neubtf"><string name="weights" value="m.npz"/></bsdf>
+
+Everything else goes to Mitsuba untouched, so any other unknown attribute still
+gets Mitsuba's own error. Files pulled in with ``<include>`` are parsed by
+Mitsuba directly and are not rewritten.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import re
+from pathlib import Path
+
+import mitsuba as mi
+
+from .bsdf import PLUGIN_NAME
+
+# An opening (or self-closing) <bsdf ...> tag; attribute values cannot contain
+# '>' unescaped in well-formed XML... except that they can, so match quoted
+# strings as units.
+_BSDF_TAG = re.compile(r"<bsdf\b((?:[^>\"']|\"[^\"]*\"|'[^']*')*?)(/?)>", re.S)
+_ATTR = re.compile(r"(\s+)([\w:.-]+)(\s*=\s*)(\"[^\"]*\"|'[^']*')", re.S)
+
+
+def _rewrite_tag(match: re.Match) -> str:
+    attrs, self_closing = match.group(1), match.group(2)
+    found = {m.group(2): m for m in _ATTR.finditer(attrs)}
+    kind, weights = found.get("type"), found.get("weights")
+    if kind is None or kind.group(4)[1:-1] != PLUGIN_NAME or weights is None:
+        return match.group(0)
+    # Keep the value's quoting as written: it is already XML-escaped.
+    rest = attrs[:weights.start()] + attrs[weights.end():]
+    child = f'<string name="weights" value={weights.group(4)}/>'
+    return f"<bsdf{rest}>{child}" + ("</bsdf>" if self_closing else "")
+
+
+def rewrite(text: str) -> str:
+    """``text`` with every ``neubtf`` BSDF's ``weights`` attribute made a child."""
+    return _BSDF_TAG.sub(_rewrite_tag, text)
+
+
+def load_string(string: str, *args, **kwargs):
+    """``mi.load_string`` that also accepts ``<bsdf type="neubtf" weights=...>``."""
+    return mi.load_string(rewrite(string), *args, **kwargs)
+
+
+@contextlib.contextmanager
+def resolving_from(folder):
+    """Put ``folder`` first on Mitsuba's file resolver for the duration."""
+    resolver = mi.file_resolver()
+    saved = [resolver[i] for i in range(len(resolver))]
+    resolver.prepend(str(Path(folder).resolve()))
+    try:
+        yield
+    finally:
+        resolver.clear()
+        for p in saved:
+            resolver.append(p)
+
+
+def load_file(path, *args, **kwargs):
+    """``mi.load_file`` that also accepts ``<bsdf type="neubtf" weights=...>``.
+
+    A file that needs no rewriting goes to ``mi.load_file`` itself. Otherwise
+    the rewritten text is parsed with the file's folder first on Mitsuba's file
+    resolver, so relative paths resolve as they would for the file.
+    """
+    path = Path(path)
+    text = path.read_text()
+    new = rewrite(text)
+    if new == text:
+        return mi.load_file(str(path), *args, **kwargs)
+    with resolving_from(path.parent):
+        return mi.load_string(new, *args, **kwargs)

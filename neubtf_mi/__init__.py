@@ -3,7 +3,7 @@
 Importing the package
   1. points Dr.Jit at a libLLVM that works with its LLVM backend (see ``_llvm``),
      unless ``DRJIT_LIBLLVM_PATH`` is already set;
-  2. registers the ``neubtf`` BSDF with Mitsuba for the active variant, and again
+  2. registers the ``neubtf`` BSDF and the ``neubtf_path`` integrator with Mitsuba for the active variant, and again
      whenever the variant changes (``mi.set_variant``). The plugin needs a JIT
      RGB variant (``llvm_ad_rgb`` on the CPU, ``cuda_ad_rgb`` on a GPU).
 
@@ -60,14 +60,15 @@ def load_string(string, *args, **kwargs):
 
 
 def register() -> None:
-    """Register the ``neubtf`` BSDF for the active Mitsuba variant.
+    """Register the ``neubtf`` BSDF and ``neubtf_path`` integrator for the active variant.
 
     Raises :class:`VariantError` (saying how to set one) when no JIT RGB variant
     is active.
     """
     require_variant()
-    from .render.bsdf import register_plugin
-    register_plugin()
+    from .render import bsdf, integrator
+    bsdf.register_plugin()
+    integrator.register_plugin()
 
 
 def _on_variant_change(old, new) -> None:

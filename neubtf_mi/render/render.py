@@ -53,29 +53,48 @@ def _pixels(scene) -> int:
     return int(size[0]) * int(size[1])
 
 
+def pass_sizes(spp: int, pixels: int, max_paths: int) -> list[int]:
+    """Samples per pass: ``spp`` split so that no pass exceeds ``max_paths`` paths."""
+    per_pass = max(1, max_paths // max(1, pixels))
+    return [per_pass] * (spp // per_pass) + ([spp % per_pass] if spp % per_pass else [])
+
+
 def render(scene, spp: int | None = None, mode: str = "wavefront", seed: int = 0,
            max_paths: int = DEFAULT_MAX_PATHS):
     """Render ``scene``; returns ``(image TensorXf, seconds)``.
 
     ``spp`` defaults to the scene's sampler. In ``wavefront`` mode the samples
-    are split into passes of at most ``max_paths`` paths.
+    are split into passes of at most ``max_paths`` paths. A ``neubtf_path``
+    integrator does that itself inside ``mi.render`` (its ``max_paths`` and
+    ``wavefront`` are set from the arguments for this call); any other
+    integrator is called once per pass here.
     """
+    from .integrator import NeuBTFPath
     if spp is None:
         spp = scene.sensors()[0].sampler().sample_count()
     if spp < 1:
         raise ValueError(f"spp must be >= 1, got {spp}")
-    passes = [spp]
-    if mode == "wavefront":
-        per_pass = max(1, max_paths // max(1, _pixels(scene)))
-        passes = [per_pass] * (spp // per_pass) + ([spp % per_pass] if spp % per_pass else [])
+    if mode not in MODES:
+        raise ValueError(f"render mode must be one of {MODES}, got {mode!r}")
+    integrator = scene.integrator()
     t0 = time.perf_counter()
-    total = None
-    with execution_mode(mode):
-        for i, n in enumerate(passes):
-            img = mi.render(scene, spp=n, seed=seed + i * 7919)
-            img = img * (n / spp)
-            total = img if total is None else total + img
+    if isinstance(integrator, NeuBTFPath):
+        saved = integrator.max_paths, integrator.wavefront
+        integrator.max_paths, integrator.wavefront = max_paths, mode == "wavefront"
+        try:
+            total = mi.render(scene, spp=spp, seed=seed)
             dr.eval(total)
+        finally:
+            integrator.max_paths, integrator.wavefront = saved
+    else:
+        passes = pass_sizes(spp, _pixels(scene), max_paths) if mode == "wavefront" else [spp]
+        total = None
+        with execution_mode(mode):
+            for i, n in enumerate(passes):
+                img = mi.render(scene, spp=n, seed=seed + i * 7919)
+                img = img * (n / spp)
+                total = img if total is None else total + img
+                dr.eval(total)
     dr.sync_thread()
     return total, time.perf_counter() - t0
 

@@ -1,0 +1,232 @@
+"""The ``neubtf_path`` integrator: Mitsuba's path tracer with ray cones.
+
+.. _integrator-neubtf_path:
+
+Footprint-aware path tracer (:monosp:`neubtf_path`)
+----------------------------------------------------
+
+.. pluginparameters::
+
+ * - max_depth
+   - |int|
+   - Longest path depth in the output image (-1 = infinite). 1 renders only
+     directly visible emitters, 2 direct illumination, and so on. (Default: 6)
+ * - rr_depth
+   - |int|
+   - Path depth at which Russian roulette starts. (Default: 5)
+ * - hide_emitters
+   - |bool|
+   - Hide directly visible emitters. (Default: |false|)
+ * - cone_scale
+   - |float|
+   - Scale of the ray cone: the primary cone's width and spread are the
+     pixel's size times ``cone_scale``. 0 turns footprints off (every BSDF
+     sees zero uv partials, as under ``path``). (Default: 1)
+ * - max_paths
+   - |int|
+   - Paths (pixels × samples) per wavefront pass of ``render()``: the samples
+     of a pixel are split into passes of at most this many paths, which bounds
+     memory. (Default: 2^18)
+ * - wavefront
+   - |bool|
+   - Run ``render()`` with Dr.Jit's symbolic loops and calls off, scoped to
+     the call (each bounce its own kernels over all paths: much faster with a
+     neural BSDF). |false| records Dr.Jit's default symbolic megakernel,
+     in one pass. (Default: |true|)
+
+The estimator is that of Mitsuba's ``path`` (emitter sampling, BSDF sampling,
+multiple importance sampling with the power heuristic, Russian roulette; the
+loop follows Mitsuba's ``prb`` in primal mode), so it agrees with ``path`` in
+expectation for any material. On top of it every path carries a ray cone
+(:mod:`neubtf_mi.render.ray_cone`, Akenine-Möller et al., JCGT 2021):
+
+* it starts with the pixel's width and angular size, from the sensor's ray
+  differentials, times ``cone_scale``;
+* its width grows by ``spread × distance`` along every segment;
+* at every hit it is projected onto the tangent plane and, through ``dp/du``,
+  ``dp/dv``, into a uv ellipse whose conjugate diameters are handed to the
+  BSDF in ``si.duv_dx`` and ``si.duv_dy`` (anisotropic: at grazing view the
+  major one is ``1/cos`` times the minor one). ``neubtf`` picks its level of
+  detail from them; Mitsuba's own BSDFs ignore them;
+* at a bounce, the spread grows: unchanged after a delta (specular) bounce;
+  after any other one (``diffuse``, ``neubtf``, glossy) by ``2 / sqrt(pi pdf)``
+  for the sampled direction's density ``pdf``, at most pi
+  (:func:`~neubtf_mi.render.ray_cone.bounce_spread`). For ``neubtf``'s cosine
+  sampling that is about 2 rad, so indirect light looks up coarse levels.
+
+Primal rendering only: for gradients use Mitsuba's ``prb`` (its BSDFs see no
+footprint).
+
+.. code-block:: xml
+
+    <integrator type="neubtf_path">
+        <integer name="max_depth" value="4"/>
+        <float name="cone_scale" value="1"/>
+    </integrator>
+"""
+
+from __future__ import annotations
+
+import math
+
+import drjit as dr
+import mitsuba as mi
+
+from .ray_cone import bounce_spread, project_cone, sensor_cone
+from .render import DEFAULT_MAX_PATHS, execution_mode, pass_sizes
+
+PLUGIN_NAME = "neubtf_path"
+
+
+def _mis_weight(pdf_a, pdf_b):
+    """Power heuristic; 0 where undefined (both densities 0 or infinite)."""
+    a2, b2 = dr.square(pdf_a), dr.square(pdf_b)
+    w = a2 / (a2 + b2)
+    return dr.select(dr.isfinite(w), w, 0.0)
+
+
+_ADIntegrator = mi.ad.integrators.common.ADIntegrator
+
+
+class NeuBTFPath(_ADIntegrator):
+    """Path tracer with ray-cone footprints (see module doc)."""
+
+    def __init__(self, props: mi.Properties):
+        super().__init__(props)
+        self.cone_scale = float(props.get("cone_scale", 1.0))
+        if not math.isfinite(self.cone_scale) or self.cone_scale < 0:
+            raise ValueError(f"neubtf_path: 'cone_scale' must be a finite number >= 0, "
+                             f"got {self.cone_scale}")
+        self.max_paths = int(props.get("max_paths", DEFAULT_MAX_PATHS))
+        if self.max_paths < 1:
+            raise ValueError(f"neubtf_path: 'max_paths' must be >= 1, got {self.max_paths}")
+        self.wavefront = bool(props.get("wavefront", True))
+
+    # -- rendering in passes ---------------------------------------------------
+    def render(self, scene, sensor=0, seed=0, spp=0, develop=True, evaluate=True):
+        if not develop:
+            raise ValueError("neubtf_path: render() needs develop=True")
+        if isinstance(sensor, int):
+            sensor = scene.sensors()[sensor]
+        film = sensor.film()
+        spp = spp or sensor.sampler().sample_count()
+        size = film.crop_size()
+        if film.sample_border():
+            size += 2 * film.rfilter().border_size()
+        pixels = int(size[0]) * int(size[1])
+        passes = pass_sizes(spp, pixels, self.max_paths) if self.wavefront else [spp]
+        mode = "wavefront" if self.wavefront else "symbolic"
+        with dr.suspend_grad(), execution_mode(mode):
+            block = None
+            for i, n in enumerate(passes):
+                # prepare() also resets the film; the block accumulates all passes.
+                sampler, n = self.prepare(sensor, seed=seed + i * 7919, spp=n,
+                                          aovs=self.aov_names())
+                if block is None:
+                    block = film.create_block()
+                    block.set_coalesce(block.coalesce() and n >= 4)
+                ray, weight, pos = self.sample_rays(scene, sensor, sampler)
+                L, valid, aovs, _ = self.sample(dr.ADMode.Primal, scene, sampler, ray,
+                                                mi.UInt32(0), None, None, None, mi.Bool(True))
+                # (a plain function on the class, not a method: no self)
+                _ADIntegrator._splat_to_block(block, film, pos, value=L * weight, weight=1.0,
+                                              alpha=dr.select(valid, mi.Float(1), mi.Float(0)),
+                                              aovs=aovs, wavelengths=ray.wavelengths)
+                # Evaluate each pass before tracing the next: this is what
+                # bounds memory to one pass's paths.
+                dr.eval(block.tensor())
+                del sampler, ray, weight, pos, L, valid, aovs
+            film.put_block(block)
+            return film.develop()
+
+    # -- one path per lane -----------------------------------------------------
+    @dr.syntax
+    def sample(self, mode, scene, sampler, ray, depth=None, δL=None, δaovs=None,
+               state_in=None, active=True, **kwargs):
+        if mode != dr.ADMode.Primal:
+            raise NotImplementedError("neubtf_path renders primal images only; use Mitsuba's "
+                                      "'prb' integrator for gradients")
+        bsdf_ctx = mi.BSDFContext()
+        width, spread = sensor_cone(ray, self.cone_scale)
+        ray = mi.Ray3f(ray)
+        depth = mi.UInt32(0)
+        L = mi.Spectrum(0)
+        β = mi.Spectrum(1)
+        η = mi.Float(1)
+        active = mi.Bool(active)
+        prev_si = dr.zeros(mi.SurfaceInteraction3f)
+        prev_bsdf_pdf = mi.Float(1.0)
+        prev_bsdf_delta = mi.Bool(True)
+        pi = scene.ray_intersect_preliminary(ray, coherent=True, active=active)
+        if dr.hint(self.hide_emitters, mode="scalar"):
+            # Skip directly visible area emitters (as Mitsuba's prb does).
+            skip = pi.is_valid() & (pi.shape.emitter() != None) & active  # noqa: E711
+            si_skip = pi.compute_surface_interaction(ray, mi.RayFlags.Minimal, skip)
+            pi[skip] = self.skip_area_emitters(scene, si_skip.spawn_ray(ray.d), True, skip)
+
+        while dr.hint(active, max_iterations=self.max_depth, label="neubtf_path"):
+            active_next = mi.Bool(active)
+            si = pi.compute_surface_interaction(ray, ray_flags=mi.RayFlags.All)
+            # ---- ray cone: grow to the hit, project onto the surface ----
+            width = dr.fma(spread, dr.select(si.is_valid(), si.t, 0.0), width)
+            si.duv_dx, si.duv_dy = project_cone(si, ray.d, width)
+            bsdf = si.bsdf()
+
+            # ---- emission hit by the previous BSDF sample (MIS) ----
+            if dr.hint(self.hide_emitters, mode="scalar"):
+                active_next &= ~((depth == 0) & ~si.is_valid())
+            ds = mi.DirectionSample3f(scene, si=si, ref=prev_si)
+            mis = _mis_weight(prev_bsdf_pdf,
+                              scene.pdf_emitter_direction(prev_si, ds, ~prev_bsdf_delta))
+            L += β * mis * ds.emitter.eval(si, active_next)
+
+            # ---- emitter sampling ----
+            active_next &= (depth + 1 < self.max_depth) & si.is_valid()
+            active_em = active_next & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
+            ds, em_weight = scene.sample_emitter_direction(si, sampler.next_2d(), True, active_em)
+            active_em &= ds.pdf != 0.0
+            wo = si.to_local(ds.d)
+            bsdf_val, bsdf_pdf = bsdf.eval_pdf(bsdf_ctx, si, wo, active_em)
+            mis_em = dr.select(ds.delta, 1.0, _mis_weight(ds.pdf, bsdf_pdf))
+            L += dr.select(active_em, β * mis_em * bsdf_val * em_weight, 0.0)
+
+            # ---- BSDF sampling ----
+            bs, bsdf_weight = bsdf.sample(bsdf_ctx, si, sampler.next_1d(), sampler.next_2d(),
+                                          active_next)
+            ray = si.spawn_ray(si.to_world(bs.wo))
+            η *= bs.eta
+            β *= bsdf_weight
+            prev_si = dr.detach(si, True)
+            prev_bsdf_pdf = bs.pdf
+            prev_bsdf_delta = mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
+            spread = bounce_spread(spread, bs.pdf, prev_bsdf_delta)
+
+            # ---- stopping: zero throughput, Russian roulette ----
+            β_max = dr.max(mi.unpolarized_spectrum(β))
+            active_next &= β_max != 0
+            rr_prob = dr.minimum(β_max * η ** 2, 0.95)
+            rr_active = depth >= self.rr_depth
+            β[rr_active] *= dr.rcp(rr_prob)
+            active_next &= ~rr_active | (sampler.next_1d() < rr_prob)
+
+            pi = scene.ray_intersect_preliminary(ray, coherent=False, active=active_next)
+            depth[si.is_valid()] += 1
+            active = active_next
+        return L, depth != 0, [], L
+
+    def to_string(self):
+        return (f"NeuBTFPath[max_depth = {self.max_depth}, rr_depth = {self.rr_depth}, "
+                f"cone_scale = {self.cone_scale}, max_paths = {self.max_paths}, "
+                f"wavefront = {self.wavefront}]")
+
+
+_registered = set()
+
+
+def register_plugin() -> None:
+    """Register ``neubtf_path`` for the active variant (idempotent per variant)."""
+    variant = mi.variant()
+    if variant in _registered:
+        return
+    mi.register_integrator(PLUGIN_NAME, lambda props: NeuBTFPath(props))
+    _registered.add(variant)

@@ -82,6 +82,7 @@ def test_loss_goes_down(data, tmp_path):
     assert psnr[-1] > psnr[0] + 3, psnr
     assert r.info["psnr_linear"] > 25
     assert set(r.info["per_lod"]) == {"0", "1"}
+    assert r.model.lod_range == (0.0, 1.0)       # the data's levels: what rendering clamps to
 
 
 def test_deterministic_for_a_seed(data, tmp_path, one_thread):

@@ -84,3 +84,36 @@ def test_save_is_atomic_and_keeps_the_old_file_on_failure(small_model, tmp_path,
         weights.save(small_model, path)
     assert path.read_bytes() == before
     assert [p.name for p in tmp_path.iterdir()] == ["m.npz"]
+
+
+def _rewrite_header(path, change):
+    with np.load(path) as npz:
+        arrays = {k: npz[k] for k in npz.files}
+    header = json.loads(arrays["header"].tobytes())
+    change(header)
+    arrays["header"] = np.frombuffer(json.dumps(header).encode(), np.uint8)
+    np.savez(path, **arrays)
+
+
+def test_trained_lod_range_is_recorded_and_derived_for_old_files(small_model, tmp_path):
+    top = small_model.cfg.levels - 1
+    small_model.lod_range = (0.0, 2.0)
+    path = weights.save(small_model, tmp_path / "m.npz", info={"dataset": {"lods": [0, 1]}})
+    assert weights.load(path).lod_range == (0.0, 2.0)          # the header wins
+    assert weights.info(path)["lod_range"] == [0.0, 2.0]
+    _rewrite_header(path, lambda h: h.pop("lod_range"))         # a file from before
+    assert weights.load(path).lod_range == (0.0, 1.0)          # from the dataset's lods
+    _rewrite_header(path, lambda h: h.pop("info"))
+    assert weights.load(path).lod_range == (0.0, float(top))   # every level
+    for bad in ([0, top + 1], [2, 1], "x"):
+        _rewrite_header(path, lambda h: h.update(lod_range=bad))
+        with pytest.raises(WeightsError, match="lod_range"):
+            weights.load(path)
+
+
+def test_shipped_materials_know_their_trained_range():
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[1] / "scenes" / "materials"
+    for path in sorted(root.glob("*.npz")):
+        lods = weights.info(path)["info"]["dataset"]["lods"]
+        assert weights.load(path).lod_range == (min(lods), max(lods)), path

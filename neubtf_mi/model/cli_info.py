@@ -26,6 +26,8 @@ def run(args) -> int:
           f"({d['floats']:,} floats)")
     print(f"  pyramid: {cfg.levels} levels of {cfg.channels} channels from {cfg.resolution}²;"
           f" MLPs: {cfg.depth} × {cfg.hidden}; parallax: {cfg.parallax}")
+    lo, hi = d["lod_range"]
+    print(f"  trained lod range: {lo:g} .. {hi:g} (render-time lookups are clamped to it)")
     for key, value in d["info"].items():
         print(f"  {key}: {json.dumps(value)[:200]}")
     return 0

@@ -81,6 +81,9 @@ class NeuralBTF:
         self.cfg = cfg
         self.offset = Module(cfg, n_extra=2, n_out=1) if cfg.parallax else None
         self.decoder = Module(cfg, n_extra=4, n_out=3)
+        #: ``(lo, hi)``: the levels of detail the training data covered. Lookups
+        #: are clamped to it at render time. Until trained: every pyramid level.
+        self.lod_range = (0.0, float(cfg.levels - 1))
 
     @classmethod
     def create(cls, cfg: ModelConfig) -> "NeuralBTF":
@@ -142,23 +145,25 @@ class NeuralBTF:
         rho, cos_i = self.reflectance(uv, wi, wo, lod, active)
         return rho * cos_i
 
-    def reflectance(self, uv, wi, wo, lod=0.0, active=True):
+    def reflectance(self, uv, wi, wo, lod=0.0, active=True, parallax: bool = True):
         """``(rho, cos_theta_i)`` with the constraints of :meth:`eval` applied.
 
         ``rho >= 0`` is the BTF divided by ``cos(theta_i)``; it is 0 wherever
         :meth:`eval` is 0 for a reason other than ``cos_theta_i`` = 0.
+        ``parallax=False`` skips the offset network (a render-time switch: the
+        decoder is then looked up at ``uv`` itself).
         """
         wi, ok_i = _unit(wi)
         wo, ok_o = _unit(wo)
         ok = mi.Bool(active) & ok_i & ok_o & (wi.z > 0) & (wo.z > 0)
         uv = mi.Point2f(uv)   # non-finite uv and lod are handled by the pyramid
-        rho = mi.Color3f(self._rho(uv, wi, wo, lod, ok))
+        rho = mi.Color3f(self._rho(uv, wi, wo, lod, ok, parallax))
         rho = dr.select(ok & dr.isfinite(rho), dr.maximum(rho, 0.0), 0.0)
         cos_i = dr.select(ok, wi.z, 0.0)
         return rho, cos_i
 
-    def _rho(self, uv, wi, wo, lod, active) -> list:
-        if self.offset is not None:
+    def _rho(self, uv, wi, wo, lod, active, parallax: bool = True) -> list:
+        if self.offset is not None and parallax:
             # Reduce uv to the unit tile first: uv + shift at uv ~ 1e5 would
             # lose the shift's low bits in float32.
             uv = mi.Point2f(wrap_unit(uv.x), wrap_unit(uv.y))

@@ -8,7 +8,14 @@ Format ``neubtf-weights`` version 1: one uncompressed ``.npz`` (a zip of
 
         {"format": "neubtf-weights", "version": 1,
          "config": {...ModelConfig fields...},
+         "lod_range": [lo, hi],
          "info": {...free-form: data it was trained on, steps, PSNR...}}
+
+    ``lod_range`` is the range of levels of detail the training data covered
+    (``NeuralBTF.lod_range``); the renderer clamps lookups to it. Optional:
+    files written before it existed get ``[min, max]`` of
+    ``info.dataset.lods`` (what ``neubtf train`` recorded), else every pyramid
+    level ``[0, levels - 1]``.
 
 ``<module>.pyramid.<k>``
     level ``k`` of a module's neural texture, ``float32 [size_k, size_k, C]``
@@ -70,7 +77,8 @@ def save(model: NeuralBTF, path, info: dict | None = None) -> Path:
     """Write ``model`` to ``path`` (``.npz``) atomically; returns the path."""
     path = Path(path)
     header = {"format": FORMAT_NAME, "version": FORMAT_VERSION,
-              "config": model.cfg.to_dict(), "info": info or {}}
+              "config": model.cfg.to_dict(), "lod_range": list(model.lod_range),
+              "info": info or {}}
     arrays = to_arrays(model)
     arrays["header"] = np.frombuffer(json.dumps(header, indent=1).encode(), dtype=np.uint8)
     atomic_savez(path, arrays)
@@ -120,7 +128,25 @@ def read(path) -> tuple[dict, dict[str, np.ndarray]]:
         if not np.all(np.isfinite(a)):
             raise WeightsError(f"{path}: array {key!r} contains NaN or Inf values")
     header["config"] = cfg
+    header["lod_range"] = _lod_range(path, header, cfg)
     return header, arrays
+
+
+def _lod_range(path, header: dict, cfg: ModelConfig) -> tuple[float, float]:
+    """The header's trained lod range, or the one derived for older files."""
+    top = float(cfg.levels - 1)
+    value = header.get("lod_range")
+    if value is None:
+        lods = (header.get("info") or {}).get("dataset", {}).get("lods")
+        value = [min(lods), max(lods)] if lods else [0.0, top]
+    try:
+        lo, hi = (float(v) for v in value)
+    except (TypeError, ValueError):
+        raise WeightsError(f"{path}: lod_range {value!r} is not a pair of numbers") from None
+    if not 0.0 <= lo <= hi <= top:
+        raise WeightsError(f"{path}: lod_range {value!r} must satisfy 0 <= lo <= hi <= "
+                           f"{top:g} (levels - 1)")
+    return lo, hi
 
 
 def load(path) -> NeuralBTF:
@@ -134,6 +160,7 @@ def load(path) -> NeuralBTF:
         m.set_layers([(arrays[f"{name}.mlp.{j}.weight"], arrays[f"{name}.mlp.{j}.bias"])
                       for j in range(n_layers)])
     model.info = header.get("info", {})
+    model.lod_range = header["lod_range"]
     return model
 
 
@@ -142,6 +169,7 @@ def info(path) -> dict:
     header, arrays = read(path)
     cfg = header["config"]
     floats = sum(a.size for a in arrays.values())
-    return {"path": str(path), "config": cfg.to_dict(), "info": header.get("info", {}),
+    return {"path": str(path), "config": cfg.to_dict(), "lod_range": list(header["lod_range"]),
+            "info": header.get("info", {}),
             "floats": int(floats), "mb": floats * 4 / 1e6}
 

@@ -11,10 +11,35 @@
      (Required unless a model object is passed from Python.)
  * - lod
    - |float|
-   - Level of detail of every lookup: log2 of the pixel footprint in texels of
-     the finest pyramid level (default: 0, the finest; clamped to the pyramid).
-     A constant is resolved at trace time: no per-query level arithmetic is
-     emitted and, in ``cat`` mode, levels finer than ``lod`` are never read.
+   - With ``lod_mode="fixed"``: the level of detail of every lookup, log2 of
+     the pixel footprint in texels of the finest pyramid level (0 = finest).
+     With ``lod_mode="footprint"``: a bias added to the footprint's level
+     (+1 = twice as blurry, -1 = twice as sharp). (Default: 0)
+ * - lod_mode
+   - |string|
+   - ``footprint`` (default): a per-query level ``log2(footprint in finest
+     texels) + lod`` from the uv footprint an integrator hands over in
+     ``si.duv_dx``/``si.duv_dy`` (``neubtf_path`` does;
+     :mod:`neubtf_mi.render.lod`). Where those are zero, as under Mitsuba's
+     stock integrators, the level is ``lod``: the image is that of ``fixed``,
+     at the cost of per-query level code. ``fixed``: ``lod`` for every
+     lookup, resolved at trace time: no per-query level arithmetic and, in
+     ``cat`` mode, levels finer than ``lod`` are never read.
+ * - lod_axis
+   - |string|
+   - Which axis of the anisotropic footprint sets the level: ``minor``,
+     ``mean`` (geometric mean) or ``major`` (default: ``mean``, measured by
+     ``benchmarks/bench_lod.py``).
+ * - parallax
+   - |bool|
+   - Run the offset (parallax) network of a material trained with parallax.
+     |false| skips it (e.g. a distant wall): the decoder is looked up at the
+     surface's uv. Setting |true| on a material without parallax is an error.
+     (Default: whether the material has parallax)
+
+Every level of detail, fixed or per query, is clamped to the range the
+material was trained on (``lod_range`` in the weights file; ``neubtf info``
+shows it): the networks never see a level their data did not cover.
  * - to_uv
    - |transform|
    - Transform applied to the surface's uv before the lookup, as for Mitsuba's
@@ -48,7 +73,8 @@ the material has parallax) as differentiable parameters.
 
     <bsdf type="neubtf">
         <string name="weights" value="materials/bumps.npz"/>
-        <float name="lod" value="0"/>
+        <float name="lod" value="0"/>          <!-- footprint lod bias -->
+        <boolean name="parallax" value="false"/>
         <transform name="to_uv"><scale x="4" y="4"/></transform>
     </bsdf>
 """
@@ -61,8 +87,11 @@ from pathlib import Path
 import drjit as dr
 import mitsuba as mi
 
+from .lod import DEFAULT_AXIS, LOD_AXES, footprint_lod
+
 INV_PI = 1.0 / math.pi
 PLUGIN_NAME = "neubtf"
+LOD_MODES = ("footprint", "fixed")
 
 
 MEMORY_PREFIX = "memory:"
@@ -116,10 +145,25 @@ class NeuBTF(mi.BSDF):
         else:
             self.weights_path = resolve_weights(source)
             self.model = weights_io.load(self.weights_path)
+        self.lod_mode = str(props.get("lod_mode", "footprint"))
+        if self.lod_mode not in LOD_MODES:
+            raise ValueError(f"neubtf: 'lod_mode' must be one of {LOD_MODES}, "
+                             f"got {self.lod_mode!r}")
+        self.lod_axis = str(props.get("lod_axis", DEFAULT_AXIS))
+        if self.lod_axis not in LOD_AXES:
+            raise ValueError(f"neubtf: 'lod_axis' must be one of {LOD_AXES}, "
+                             f"got {self.lod_axis!r}")
         lod = float(props.get("lod", 0.0))
-        if not math.isfinite(lod) or lod < 0:
-            raise ValueError(f"neubtf: 'lod' must be a finite number >= 0, got {lod}")
+        if not math.isfinite(lod) or (self.lod_mode == "fixed" and lod < 0):
+            raise ValueError(f"neubtf: 'lod' must be a finite number"
+                             f"{' >= 0 with lod_mode=fixed' if self.lod_mode == 'fixed' else ''}, "
+                             f"got {lod}")
         self.lod = lod
+        has_parallax = self.model.offset is not None
+        self.parallax = bool(props.get("parallax", has_parallax))
+        if self.parallax and not has_parallax:
+            raise ValueError("neubtf: 'parallax' is true but the material was trained without "
+                             "parallax (it has no offset network)")
         self.to_uv = _uv_transform(props)
         flags = (mi.BSDFFlags.DiffuseReflection | mi.BSDFFlags.FrontSide
                  | mi.BSDFFlags.SpatiallyVarying)
@@ -137,10 +181,17 @@ class NeuBTF(mi.BSDF):
     def _enabled(self, ctx, active):
         return active & ctx.is_enabled(mi.BSDFFlags.DiffuseReflection, 0)
 
+    def _lod(self, si):
+        lo, hi = self.model.lod_range
+        if self.lod_mode == "fixed":
+            return min(max(self.lod, lo), hi)     # a Python float: resolved at trace time
+        return footprint_lod(si, self.to_uv, self.model.cfg.resolution, self.lod_axis,
+                             self.lod, (lo, hi))
+
     def _reflectance(self, ctx, si, wo, active):
         light, view = btf_directions(si, wo)
-        return self.model.reflectance(self._uv(si), light, view, self.lod,
-                                      self._enabled(ctx, active))
+        return self.model.reflectance(self._uv(si), light, view, self._lod(si),
+                                      self._enabled(ctx, active), parallax=self.parallax)
 
     # -- BSDF interface ------------------------------------------------------
     def eval(self, ctx, si, wo, active=True):
@@ -183,7 +234,9 @@ class NeuBTF(mi.BSDF):
     def to_string(self):
         src = str(self.weights_path) if self.weights_path else "<in-memory model>"
         return (f"NeuBTF[\n  weights = {src},\n  model = {self.model!r},\n"
-                f"  lod = {self.lod},\n  to_uv = {self.to_uv}\n]")
+                f"  lod = {self.lod}, lod_mode = {self.lod_mode}, lod_axis = {self.lod_axis},\n"
+                f"  lod_range = {self.model.lod_range}, parallax = {self.parallax},\n"
+                f"  to_uv = {self.to_uv}\n]")
 
 
 _registered = set()

@@ -108,6 +108,13 @@ def dataset_config(dataset, which=4, **overrides) -> ModelConfig:
     return poster_config(which, **{**base, **overrides})
 
 
+def trained_lod_range(dataset, cfg: ModelConfig) -> tuple[float, float]:
+    """Levels of detail the data covers (clamped to the pyramid): the render range."""
+    lods = [float(l) for l in dataset.lods]
+    top = float(cfg.levels - 1)
+    return min(min(lods), top), min(max(lods), top)
+
+
 def _describe_dataset(dataset) -> dict:
     meta = dataset.meta
     return {"path": str(Path(dataset.path).resolve()), "material": meta.get("material"),
@@ -175,6 +182,7 @@ def train(dataset, config=4, steps: int | None = None, *, options: TrainOptions 
             raise ValueError(f"training option {name}={k!r}: must be a positive integer")
 
     model = NeuralBTF.create(cfg)
+    model.lod_range = trained_lod_range(dataset, cfg)
     opt = make_optimizer(model, opts.lr)
     sampler = DatasetSampler(dataset, opts.batch_size, opts.seed, opts.uv_mode)
     held = heldout_subset(dataset, eval_samples)

@@ -1,0 +1,68 @@
+"""Level of detail from a uv footprint: ``lod = log2(footprint in finest texels) + bias``.
+
+An integrator that tracks footprints (``neubtf_path``) hands the BSDF two
+conjugate diameters of the pixel's uv ellipse in ``si.duv_dx`` and
+``si.duv_dy`` (Mitsuba's stock integrators leave both zero). With ``M`` the
+2 × 2 matrix of those columns, mapped by the material's ``to_uv`` and scaled to
+texels of the finest level, the ellipse's full axes are the singular values
+``s1 >= s2`` of ``M``:
+
+* ``major`` = ``s1``: covers the whole footprint; blurs along the minor axis;
+* ``minor`` = ``s2``: keeps the minor axis sharp; aliases along the major one;
+* ``mean``  = ``sqrt(s1 s2) = sqrt(|det M|)``: the circle of the same area.
+
+One lookup level serves both axes (the pyramid is isotropic), so the axis is a
+trade-off; ``benchmarks/bench_lod.py`` measures it on a far grazing plane and
+:data:`DEFAULT_AXIS` is the measured choice (docs/rendering.md).
+
+The level is clamped to the range the material was trained on
+(``NeuralBTF.lod_range``): a lookup never lands on a level the data never
+showed it. Zero partials (a stock integrator, a camera on the surface, a
+degenerate parameterisation) mean "no footprint": the level is then ``bias``
+alone, clamped the same way, which is the constant-``lod`` behaviour.
+"""
+
+from __future__ import annotations
+
+import drjit as dr
+import mitsuba as mi
+
+LOD_AXES = ("minor", "mean", "major")
+DEFAULT_AXIS = "mean"
+
+
+def footprint_texels(duv_a, duv_b, to_uv, resolution: int, axis: str):
+    """The footprint's size along ``axis``, in texels of a ``resolution``² level.
+
+    ``to_uv`` is ``None`` or the affine ``(a, b, c, d, e, f)`` of the BSDF; only
+    its linear part acts on the diameters.
+    """
+    if to_uv is not None:
+        a, b, _, d, e, _ = to_uv
+        duv_a = mi.Vector2f(dr.fma(a, duv_a.x, b * duv_a.y), dr.fma(d, duv_a.x, e * duv_a.y))
+        duv_b = mi.Vector2f(dr.fma(a, duv_b.x, b * duv_b.y), dr.fma(d, duv_b.x, e * duv_b.y))
+    det = dr.abs(dr.fma(duv_a.x, duv_b.y, -duv_a.y * duv_b.x)) * (resolution * resolution)
+    if axis == "mean":
+        return dr.sqrt(det)
+    # s1^2, s2^2 are the eigenvalues of M^T M: trace S, determinant det^2.
+    s = (dr.squared_norm(duv_a) + dr.squared_norm(duv_b)) * (resolution * resolution)
+    s1 = dr.sqrt(0.5 * (s + dr.sqrt(dr.maximum(dr.fma(s, s, -4.0 * det * det), 0.0))))
+    if axis == "major":
+        return s1
+    # s2 = det / s1 rather than the difference formula, which cancels badly
+    # for strongly anisotropic footprints.
+    return dr.select(s1 > 0, det / dr.select(s1 > 0, s1, 1.0), 0.0)
+
+
+def footprint_lod(si, to_uv, resolution: int, axis: str, bias: float, lod_range):
+    """Per-query level of detail (``Float``) at ``si``; see the module doc.
+
+    Always finite: ``log2(0) = -inf`` and overflowing footprints clamp to the
+    range's ends, NaN falls back to ``bias``.
+    """
+    lo, hi = lod_range
+    has = dr.any((si.duv_dx != 0) | (si.duv_dy != 0))
+    texels = footprint_texels(si.duv_dx, si.duv_dy, to_uv, resolution, axis)
+    lod = dr.select(has, dr.log2(texels) + bias, bias)
+    lod = dr.select(dr.isnan(lod), bias, lod)
+    return dr.clip(lod, lo, hi)

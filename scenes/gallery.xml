@@ -13,7 +13,7 @@
     <default name="height" value="220"/>
     <default name="tiles" value="2"/>
 
-    <integrator type="path">
+    <integrator type="neubtf_path">
         <integer name="max_depth" value="4"/>
     </integrator>
 

@@ -8,7 +8,7 @@
     <default name="res" value="384"/>
     <default name="tiles" value="3"/>
 
-    <integrator type="path">
+    <integrator type="neubtf_path">
         <integer name="max_depth" value="4"/>
     </integrator>
 

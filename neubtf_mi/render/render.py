@@ -60,14 +60,15 @@ def pass_sizes(spp: int, pixels: int, max_paths: int) -> list[int]:
 
 
 def render(scene, spp: int | None = None, mode: str = "wavefront", seed: int = 0,
-           max_paths: int = DEFAULT_MAX_PATHS):
+           max_paths: int = DEFAULT_MAX_PATHS, integrator=None):
     """Render ``scene``; returns ``(image TensorXf, seconds)``.
 
     ``spp`` defaults to the scene's sampler. In ``wavefront`` mode the samples
     are split into passes of at most ``max_paths`` paths. A ``neubtf_path``
     integrator does that itself inside ``mi.render`` (its ``max_paths`` and
     ``wavefront`` are set from the arguments for this call); any other
-    integrator is called once per pass here.
+    integrator is called once per pass here. ``integrator`` overrides the
+    scene's, as for ``mi.render``.
     """
     from .integrator import NeuBTFPath
     if spp is None:
@@ -76,13 +77,13 @@ def render(scene, spp: int | None = None, mode: str = "wavefront", seed: int = 0
         raise ValueError(f"spp must be >= 1, got {spp}")
     if mode not in MODES:
         raise ValueError(f"render mode must be one of {MODES}, got {mode!r}")
-    integrator = scene.integrator()
+    integrator = integrator or scene.integrator()
     t0 = time.perf_counter()
     if isinstance(integrator, NeuBTFPath):
         saved = integrator.max_paths, integrator.wavefront
         integrator.max_paths, integrator.wavefront = max_paths, mode == "wavefront"
         try:
-            total = mi.render(scene, spp=spp, seed=seed)
+            total = mi.render(scene, spp=spp, seed=seed, integrator=integrator)
             dr.eval(total)
         finally:
             integrator.max_paths, integrator.wavefront = saved
@@ -91,7 +92,7 @@ def render(scene, spp: int | None = None, mode: str = "wavefront", seed: int = 0
         total = None
         with execution_mode(mode):
             for i, n in enumerate(passes):
-                img = mi.render(scene, spp=n, seed=seed + i * 7919)
+                img = mi.render(scene, spp=n, seed=seed + i * 7919, integrator=integrator)
                 img = img * (n / spp)
                 total = img if total is None else total + img
                 dr.eval(total)

@@ -27,7 +27,7 @@ import numpy as np  # noqa: E402
 from neubtf_mi.data import load_dataset  # noqa: E402
 from neubtf_mi.model import config_name  # noqa: E402
 from neubtf_mi.model import weights as weights_io  # noqa: E402
-from neubtf_mi.atomic import atomic_target, atomic_write_text  # noqa: E402
+from neubtf_mi.atomic import atomic_savefig, atomic_write_text  # noqa: E402
 from neubtf_mi.train.ablation import ABLATION_OPTIONS, _run_matches, find_suite  # noqa: E402
 from neubtf_mi.train.evaluate import inference_speed  # noqa: E402
 from neubtf_mi.train.trainer import dataset_config, train  # noqa: E402
@@ -151,9 +151,7 @@ def plot(records, front_t, front_q, path, materials):
     axes[0].legend(handles=handles, fontsize=8, loc="lower right")
     axes[0].set_title("PSNR vs training time (circle size = steps)")
     axes[1].set_title("PSNR vs inference cost per query")
-    fig.tight_layout()
-    with atomic_target(path) as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
+    atomic_savefig(fig, path)
     plt.close(fig)
 
 

@@ -56,3 +56,11 @@ def atomic_write_text(path, text: str) -> Path:
     with atomic_target(path) as tmp:
         Path(tmp).write_text(text)
     return Path(path)
+
+
+def atomic_savefig(fig, path) -> Path:
+    """Save a matplotlib figure as PNG through :func:`atomic_target`."""
+    fig.tight_layout()
+    with atomic_target(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    return Path(path)

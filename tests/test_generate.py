@@ -250,3 +250,13 @@ def test_cli_generate_all_presets(tmp_path):
         ds = load_dataset(tmp_path / "suite" / name)
         assert ds.meta["material"] == name and ds.meta["producer"]["preset"] == name
         _assert_edges_match(np.asarray(ds.rgb, np.float32))
+
+
+def test_default_levels_reach_one_texel(tmp_path):
+    # 8² texels: levels 0..3, the last one a footprint of the whole tile.
+    height, albedo = np.zeros((8, 8), np.float32), np.full((8, 8, 3), 0.5, np.float32)
+    path = generate(height, albedo, tmp_path / "flat", height_scale=0.1, directions=2,
+                    spp=1, interreflections=0, test_fraction=0.0, progress=False)
+    assert load_dataset(path).lods == [0.0, 1.0, 2.0, 3.0]
+    from neubtf_mi.data.cli_generate import _levels
+    assert _levels("all") is None and _levels("3") == 3

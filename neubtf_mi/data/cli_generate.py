@@ -16,7 +16,9 @@ from .presets import PRESETS
 
 
 def _levels(text: str):
-    """'3' -> 3 levels (0, 1, 2); '0,2,4' -> those levels."""
+    """'3' -> 3 levels (0, 1, 2); '0,2,4' -> those levels; 'all' -> None (down to 1 texel)."""
+    if text.strip() == "all":
+        return None
     try:
         if "," in text:
             return [int(t) for t in text.split(",") if t.strip()]
@@ -62,9 +64,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     smp.add_argument("--distribution", choices=DISTRIBUTIONS, default="stratified",
                      help="stratified: Latin hypercube over both hemispheres (theta <= 80 "
                           "deg); ubo: pairs drawn from the fixed 81-direction Bonn/UBO set")
-    smp.add_argument("--lods", type=_levels, default=3,
-                     help="levels of detail: a count N (levels 0..N-1) or a list like 0,2,4; "
-                          "level k = footprint of 2^k texels")
+    smp.add_argument("--lods", type=_levels, default=None,
+                     help="levels of detail: a count N (levels 0..N-1), a list like 0,2,4, or "
+                          "'all'; level k = footprint of 2^k texels (default: all, every level "
+                          "down to one texel: 7 at 64²)")
     smp.add_argument("--spp", type=int, default=8,
                      help="samples per texel (stratified in the footprint when a square)")
     smp.add_argument("--seed", type=int, default=0, help="seed for directions, split, noise")

@@ -304,9 +304,16 @@ class PatchRenderer:
 
 # ----------------------------------------------------------------------------- generate
 
+def all_levels(resolution: int) -> int:
+    """Levels from the finest down to one texel per tile: 0 .. floor(log2(resolution))."""
+    return int(resolution).bit_length()
+
+
 def _lod_list(lods, resolution: int, prefilter: bool) -> list[int]:
     if not prefilter:
         return [0]
+    if lods is None:
+        lods = all_levels(resolution)
     levels = list(range(int(lods))) if np.isscalar(lods) else [int(k) for k in lods]
     if not levels or min(levels) < 0 or len(set(levels)) != len(levels):
         raise ValueError(f"lods must be a count >= 1 or distinct levels >= 0, got {lods!r}")
@@ -326,7 +333,7 @@ def _effects(parallax, shadows, interreflections, prefilter) -> Effects:
 
 def generate(height: np.ndarray, albedo: np.ndarray, out, *, height_scale: float,
              bsdf: str = "diffuse", roughness: float = 0.3, resolution: int | None = None,
-             directions=256, distribution: str = "stratified", lods=3, spp: int = 8,
+             directions=256, distribution: str = "stratified", lods=None, spp: int = 8,
              seed: int = 0, parallax: bool = True, shadows: bool = True,
              interreflections=True, prefilter: bool = True, dtype: str = "float16",
              test_fraction: float = 0.1, overwrite: bool = False, progress: bool = True,
@@ -335,7 +342,9 @@ def generate(height: np.ndarray, albedo: np.ndarray, out, *, height_scale: float
 
     ``height`` [h, w] in [0, 1] and ``albedo`` [h, w, 3] (linear) are resampled
     (periodically) to ``resolution`` if given. ``directions`` is a pair count or an
-    explicit ``(wi, wo)`` tuple of [n, 3] arrays. ``interreflections``: number of
+    explicit ``(wi, wo)`` tuple of [n, 3] arrays. ``lods``: a count, a list of
+    levels, or ``None`` (default) for every level down to one texel (so a
+    renderer's footprint lod never has to leave the trained range). ``interreflections``: number of
     indirect bounces (True = 1, False = 0). Returns the dataset path.
     """
     from tqdm import tqdm

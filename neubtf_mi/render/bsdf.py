@@ -239,13 +239,7 @@ class NeuBTF(mi.BSDF):
                 f"  to_uv = {self.to_uv}\n]")
 
 
-_registered = set()
-
-
 def register_plugin() -> None:
     """Register ``neubtf`` for the active variant (idempotent per variant)."""
-    variant = mi.variant()
-    if variant in _registered:
-        return
-    mi.register_bsdf(PLUGIN_NAME, lambda props: NeuBTF(props))
-    _registered.add(variant)
+    from .registry import register_once
+    register_once(mi.register_bsdf, PLUGIN_NAME, lambda props: NeuBTF(props))

@@ -73,6 +73,7 @@ import drjit as dr
 import mitsuba as mi
 
 from .ray_cone import bounce_spread, project_cone, sensor_cone
+from .registry import register_once
 from .render import DEFAULT_MAX_PATHS, execution_mode, pass_sizes
 
 PLUGIN_NAME = "neubtf_path"
@@ -220,13 +221,6 @@ class NeuBTFPath(_ADIntegrator):
                 f"wavefront = {self.wavefront}]")
 
 
-_registered = set()
-
-
 def register_plugin() -> None:
     """Register ``neubtf_path`` for the active variant (idempotent per variant)."""
-    variant = mi.variant()
-    if variant in _registered:
-        return
-    mi.register_integrator(PLUGIN_NAME, lambda props: NeuBTFPath(props))
-    _registered.add(variant)
+    register_once(mi.register_integrator, PLUGIN_NAME, lambda props: NeuBTFPath(props))

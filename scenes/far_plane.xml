@@ -1,7 +1,8 @@
 <!-- A far, grazing, tiled plane: the case level of detail is for. The camera is
      0.35 above a 60 x 60 ground tiled 160 x 160 times, looking towards the
      horizon, so a pixel covers from under one texel (bottom rows) to hundreds
-     of texels (top rows), and strongly anisotropically.
+     of texels (top rows), and strongly anisotropically. Lit by a sun only, so that
+     what noise there is comes from the texture within a pixel: aliasing.
      Render:  neubtf render scenes/far_plane.xml -o far_plane
      Benchmark (constant lod vs. footprint lod vs. truth):  python benchmarks/bench_lod.py -->
 <scene version="3.0.0">
@@ -50,10 +51,6 @@
             </transform>
         </bsdf>
     </shape>
-
-    <emitter type="constant">
-        <rgb name="radiance" value="0.08, 0.09, 0.1"/>
-    </emitter>
 
     <emitter type="directional">
         <vector name="direction" x="-0.3" y="-0.6" z="-0.7"/>

@@ -40,8 +40,8 @@ def scene_dict(model, origin, target, fov, shape="rectangle", axis="mean", up=(0
     }
 
 
-def primary_lods(monkeypatch, scene):
-    """The lod of every BSDF query of a 1-pixel, 1-spp render; the first is the primary hit."""
+def primary_lods(monkeypatch, scene, spp=1):
+    """The lod of every BSDF query of a 1-pixel render; the first is the primary hits'."""
     seen = []
     original = NeuBTF._lod
 
@@ -50,7 +50,7 @@ def primary_lods(monkeypatch, scene):
         seen.append(lod)
         return lod
     monkeypatch.setattr(NeuBTF, "_lod", recording)
-    image = mi.render(scene, spp=1)
+    image = mi.render(scene, spp=spp)
     assert np.all(np.isfinite(np.array(image)))
     return [np.array(l) for l in seen]
 
@@ -60,13 +60,15 @@ def pixel_angle(fov_deg):
 
 
 @pytest.mark.parametrize("axis", LOD_AXES)
-def test_camera_above_plane_known_lod(monkeypatch, model, axis):
-    # Straight down from distance 2: footprint = 2 * pixel angle, isotropic.
+@pytest.mark.parametrize("spp", [1, 16])
+def test_camera_above_plane_known_lod(monkeypatch, model, axis, spp):
+    # Straight down from distance 8: footprint = 8 * pixel angle, isotropic;
+    # each of spp samples covers 1/sqrt(spp) of the pixel's width.
     fov = 0.45
-    scene = mi.load_dict(scene_dict(model, [0, 0, 2], [0, 0, 0], fov, axis=axis))
-    expected = math.log2(2 * pixel_angle(fov) * TEXELS_PER_UNIT)      # ~1.0
-    lod = primary_lods(monkeypatch, scene)[0]
-    assert abs(lod[0] - expected) < 0.1, (lod, expected)
+    scene = mi.load_dict(scene_dict(model, [0, 0, 8], [0, 0, 0], fov, axis=axis))
+    expected = math.log2(8 * pixel_angle(fov) * TEXELS_PER_UNIT / math.sqrt(spp))  # 3, 1
+    lod = primary_lods(monkeypatch, scene, spp)[0]
+    assert np.all(np.abs(lod - expected) < 0.1), (lod, expected)
 
 
 @pytest.mark.parametrize("axis,stretch", [("minor", 0.0), ("mean", 0.5), ("major", 1.0)])

@@ -20,8 +20,10 @@ Footprint-aware path tracer (:monosp:`neubtf_path`)
  * - cone_scale
    - |float|
    - Scale of the ray cone: the primary cone's width and spread are the
-     pixel's size times ``cone_scale``. 0 turns footprints off (every BSDF
-     sees zero uv partials, as under ``path``). (Default: 1)
+     pixel's size times ``cone_scale / sqrt(spp)`` (each of a pixel's ``spp``
+     samples covers that share of it, as Mitsuba scales ray differentials).
+     0 turns footprints off (every BSDF sees zero uv partials, as under
+     ``path``). (Default: 1)
  * - max_paths
    - |int|
    - Paths (pixels × samples) per wavefront pass of ``render()``: the samples
@@ -41,7 +43,7 @@ expectation for any material. On top of it every path carries a ray cone
 (:mod:`neubtf_mi.render.ray_cone`, Akenine-Möller et al., JCGT 2021):
 
 * it starts with the pixel's width and angular size, from the sensor's ray
-  differentials, times ``cone_scale``;
+  differentials, times ``cone_scale / sqrt(spp)``;
 * its width grows by ``spread × distance`` along every segment;
 * at every hit it is projected onto the tangent plane and, through ``dp/du``,
   ``dp/dv``, into a uv ellipse whose conjugate diameters are handed to the
@@ -127,6 +129,12 @@ class NeuBTFPath(_ADIntegrator):
                     block = film.create_block()
                     block.set_coalesce(block.coalesce() and n >= 4)
                 ray, weight, pos = self.sample_rays(scene, sensor, sampler)
+                # Each of the pixel's spp samples stands for 1/spp of its area:
+                # its cone covers 1/sqrt(spp) of the pixel's width. This is
+                # Mitsuba's own rule for ray differentials (SamplingIntegrator::
+                # render scales them by rsqrt(spp)); measured on the far plane
+                # (docs/rendering.md) it is what keeps high-spp renders sharp.
+                ray.scale_differential(1.0 / math.sqrt(spp))
                 L, valid, aovs, _ = self.sample(dr.ADMode.Primal, scene, sampler, ray,
                                                 mi.UInt32(0), None, None, None, mi.Bool(True))
                 # (a plain function on the class, not a method: no self)

@@ -1,7 +1,7 @@
 """Train the materials shipped in scenes/materials/ (rendered by scenes/gallery.xml).
 
 For each preset: generate its dataset with the generator's defaults (64² texels,
-256 pairs, levels 0-2, 8 spp; under out/shipped/data, skipped if present), train
+256 pairs, every level 0-6 down to one texel, 8 spp; under out/shipped/data, skipped if present), train
 configuration 4 with `neubtf train`'s default budget, evaluate, and write
 scenes/materials/<preset>.npz (a checkpoint makes an interrupted run resume).
 

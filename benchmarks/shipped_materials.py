@@ -1,9 +1,9 @@
 """Train the materials shipped in scenes/materials/ (rendered by scenes/gallery.xml).
 
 For each preset: generate its dataset with the generator's defaults (64² texels,
-256 pairs, every level 0-6 down to one texel, 8 spp; under out/shipped/data, skipped if present), train
-configuration 4 with `neubtf train`'s default budget, evaluate, and write
-scenes/materials/<preset>.npz (a checkpoint makes an interrupted run resume).
+256 pairs, every level 0-6 down to one texel, 8 spp; under out/shipped/data,
+skipped if present), train configuration 4 with `neubtf train`'s default budget,
+evaluate, and write scenes/materials/<preset>.npz (a checkpoint makes an interrupted run resume).
 
     python benchmarks/shipped_materials.py --threads 1
     python benchmarks/shipped_materials.py --presets rocks --steps 3000

@@ -157,7 +157,7 @@ class NeuBTFPath(_ADIntegrator):
                                       "'prb' integrator for gradients")
         bsdf_ctx = mi.BSDFContext()
         width, spread = sensor_cone(ray, self.cone_scale)
-        ray = mi.Ray3f(ray)
+        ray = mi.Ray3f(ray)          # the cone holds what the differentials said
         depth = mi.UInt32(0)
         L = mi.Spectrum(0)
         β = mi.Spectrum(1)
@@ -173,12 +173,17 @@ class NeuBTFPath(_ADIntegrator):
             si_skip = pi.compute_surface_interaction(ray, mi.RayFlags.Minimal, skip)
             pi[skip] = self.skip_area_emitters(scene, si_skip.spawn_ray(ray.d), True, skip)
 
+        # @dr.syntax turns this into dr.while_loop: symbolic (one kernel) when
+        # SymbolicLoops is on, evaluated bounce by bounce under render()'s
+        # wavefront mode. Every variable assigned in the body is loop state.
         while dr.hint(active, max_iterations=self.max_depth, label="neubtf_path"):
             active_next = mi.Bool(active)
             si = pi.compute_surface_interaction(ray, ray_flags=mi.RayFlags.All)
             # ---- ray cone: grow to the hit, project onto the surface ----
             width = dr.fma(spread, dr.select(si.is_valid(), si.t, 0.0), width)
             si.duv_dx, si.duv_dy = project_cone(si, ray.d, width)
+            # si.bsdf(), not si.bsdf(ray): given a ray, Mitsuba recomputes the uv
+            # partials from its (here absent) differentials for BSDFs that ask.
             bsdf = si.bsdf()
 
             # ---- emission hit by the previous BSDF sample (MIS) ----

@@ -182,8 +182,8 @@ class NeuBTFPath(_ADIntegrator):
             # ---- ray cone: grow to the hit, project onto the surface ----
             width = dr.fma(spread, dr.select(si.is_valid(), si.t, 0.0), width)
             si.duv_dx, si.duv_dy = project_cone(si, ray.d, width)
-            # si.bsdf(), not si.bsdf(ray): given a ray, Mitsuba recomputes the uv
-            # partials from its (here absent) differentials for BSDFs that ask.
+            # si.bsdf(), not si.bsdf(ray): given a ray differential, Mitsuba would
+            # overwrite the partials from it for BSDFs that ask; ours are the cone's.
             bsdf = si.bsdf()
 
             # ---- emission hit by the previous BSDF sample (MIS) ----

@@ -50,6 +50,7 @@ def main(argv=None):
     p.add_argument("--accuracy-res", type=int, default=128, help="preview scene size (part 2)")
     p.add_argument("--plot", type=Path, default=None)
     p.add_argument("--skip-speed", action="store_true")
+    p.add_argument("--skip-accuracy", action="store_true")
     args = p.parse_args(argv)
 
     import neubtf_mi
@@ -99,6 +100,8 @@ def main(argv=None):
             t = statistics.median(times[k])
             print(f"| {k} | {t:.2f} | {t / base:.2f} |", flush=True)
 
+    if args.skip_accuracy:
+        return 0
     scenes = {"preview": (preview, dict(res=str(args.accuracy_res))),
               "far plane": (ROOT / "scenes/far_plane.xml", {})}
     records = []

@@ -37,6 +37,21 @@ def test_wavefront_passes_and_symbolic_agree():
     assert abs(a.mean() - b.mean()) < 0.05 * b.mean()
 
 
+@pytest.mark.parametrize("integrator", ["path", "neubtf_path"])
+def test_repeated_renders_keep_the_scenes_spp(integrator):
+    # Mitsuba's C++ integrators overwrite the sensor's sample count with the spp
+    # of each pass: render(scene) must still render the scene's spp every time.
+    xml = PREVIEW.read_text().replace('<integrator type="neubtf_path">',
+                                      f'<integrator type="{integrator}">')
+    from neubtf_mi.render.xml import load_string, resolving_from
+    with resolving_from(PREVIEW.parent):
+        scene = load_string(xml, res="16", spp="8")
+    first = np.array(render(scene, max_paths=16 * 16 * 2)[0])       # 4 passes of 2 spp
+    assert scene.sensors()[0].sampler().sample_count() == 8
+    second = np.array(render(scene, max_paths=16 * 16 * 2)[0])
+    np.testing.assert_allclose(first, second, rtol=1e-5, atol=1e-6)   # 16 spp, not 2
+
+
 def test_bad_render_input_is_named(tmp_path, capsys):
     assert main(["render", str(tmp_path / "none.xml")]) == 1
     assert "none.xml" in capsys.readouterr().err

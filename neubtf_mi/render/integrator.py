@@ -94,6 +94,9 @@ _ADIntegrator = mi.ad.integrators.common.ADIntegrator
 class NeuBTFPath(_ADIntegrator):
     """Path tracer with ray-cone footprints (see module doc)."""
 
+    #: Compress the loop state of evaluated (wavefront) loops; see sample().
+    COMPRESS = True
+
     def __init__(self, props: mi.Properties):
         super().__init__(props)
         self.cone_scale = float(props.get("cone_scale", 1.0))
@@ -162,7 +165,9 @@ class NeuBTFPath(_ADIntegrator):
         L = mi.Spectrum(0)
         β = mi.Spectrum(1)
         η = mi.Float(1)
-        active = mi.Bool(active)
+        # Full width from the start: loop-state compression needs a loop
+        # condition with one lane per path (a literal True would disable it).
+        active = dr.full(mi.Bool, True, dr.width(ray.o)) & active
         prev_si = dr.zeros(mi.SurfaceInteraction3f)
         prev_bsdf_pdf = mi.Float(1.0)
         prev_bsdf_delta = mi.Bool(True)
@@ -176,7 +181,11 @@ class NeuBTFPath(_ADIntegrator):
         # @dr.syntax turns this into dr.while_loop: symbolic (one kernel) when
         # SymbolicLoops is on, evaluated bounce by bounce under render()'s
         # wavefront mode. Every variable assigned in the body is loop state.
-        while dr.hint(active, max_iterations=self.max_depth, label="neubtf_path"):
+        # compress=True: in evaluated mode, drop finished paths after every
+        # bounce, so later bounces run over fewer lanes (Mitsuba's C++ path
+        # does the same). It excludes max_iterations (a reverse-mode replay
+        # hint we do not need: primal only); max_depth still ends the loop.
+        while dr.hint(active, label="neubtf_path", compress=self.COMPRESS):
             active_next = mi.Bool(active)
             si = pi.compute_surface_interaction(ray, ray_flags=mi.RayFlags.All)
             # ---- ray cone: grow to the hit, project onto the surface ----
@@ -200,13 +209,15 @@ class NeuBTFPath(_ADIntegrator):
             ds, em_weight = scene.sample_emitter_direction(si, sampler.next_2d(), True, active_em)
             active_em &= ds.pdf != 0.0
             wo = si.to_local(ds.d)
-            bsdf_val, bsdf_pdf = bsdf.eval_pdf(bsdf_ctx, si, wo, active_em)
+            # One call evaluates the emitter direction and samples the next one
+            # (as Mitsuba's C++ path does): in wavefront mode every BSDF call is
+            # its own dispatch over all instances, so two calls cost two.
+            bsdf_val, bsdf_pdf, bs, bsdf_weight = bsdf.eval_pdf_sample(
+                bsdf_ctx, si, wo, sampler.next_1d(), sampler.next_2d(), active_next)
             mis_em = dr.select(ds.delta, 1.0, _mis_weight(ds.pdf, bsdf_pdf))
             L += dr.select(active_em, β * mis_em * bsdf_val * em_weight, 0.0)
 
             # ---- BSDF sampling ----
-            bs, bsdf_weight = bsdf.sample(bsdf_ctx, si, sampler.next_1d(), sampler.next_2d(),
-                                          active_next)
             ray = si.spawn_ray(si.to_world(bs.wo))
             η *= bs.eta
             β *= bsdf_weight

@@ -71,8 +71,9 @@ def render(scene, spp: int | None = None, mode: str = "wavefront", seed: int = 0
     scene's, as for ``mi.render``.
     """
     from .integrator import NeuBTFPath
+    spp_scene = scene.sensors()[0].sampler().sample_count()
     if spp is None:
-        spp = scene.sensors()[0].sampler().sample_count()
+        spp = spp_scene
     if spp < 1:
         raise ValueError(f"spp must be >= 1, got {spp}")
     if mode not in MODES:
@@ -90,12 +91,19 @@ def render(scene, spp: int | None = None, mode: str = "wavefront", seed: int = 0
     else:
         passes = pass_sizes(spp, _pixels(scene), max_paths) if mode == "wavefront" else [spp]
         total = None
-        with execution_mode(mode):
-            for i, n in enumerate(passes):
-                img = mi.render(scene, spp=n, seed=seed + i * 7919, integrator=integrator)
-                img = img * (n / spp)
-                total = img if total is None else total + img
-                dr.eval(total)
+        # Mitsuba's C++ integrators set the sensor's own sampler to the spp of
+        # the call: restore it, or the next render(scene) would read the last
+        # pass's spp as "the scene's" (measured: 4 instead of 16).
+        sampler = scene.sensors()[0].sampler()
+        try:
+            with execution_mode(mode):
+                for i, n in enumerate(passes):
+                    img = mi.render(scene, spp=n, seed=seed + i * 7919, integrator=integrator)
+                    img = img * (n / spp)
+                    total = img if total is None else total + img
+                    dr.eval(total)
+        finally:
+            sampler.set_sample_count(spp_scene)
     dr.sync_thread()
     return total, time.perf_counter() - t0
 

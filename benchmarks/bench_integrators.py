@@ -13,8 +13,8 @@
    (``scenes/far_plane.xml``), truth = stock ``path``, ``lod_mode=fixed``,
    ``lod=0``, at ``--truth-spp``; then ``path`` (constant lod 0, the first
    release's rendering) and ``neubtf_path`` (footprint lod) at each ``--spp``,
-   both wavefront: seconds and PSNR (linear RGB). ``--plot`` draws PSNR
-   against seconds.
+   both wavefront: seconds (of a render after a warm-up one at the same spp)
+   and PSNR (linear RGB). ``--plot`` draws PSNR against seconds.
 """
 
 from __future__ import annotations
@@ -111,8 +111,8 @@ def main(argv=None):
         ref_scene = load(path, stock(path.read_text()), **params)
         truth = np.array(render(ref_scene, spp=args.truth_spp, seed=10_000)[0])
         for name, sc in (("path, lod 0", ref_scene), ("neubtf_path", load(path, **params))):
-            render(sc, spp=1, seed=1)                                 # compile
             for spp in args.spp:
+                render(sc, spp=spp, seed=1)                           # compile, warm up
                 img, seconds = render(sc, spp=spp, seed=spp)
                 q = psnr_pair(np.array(img), truth)
                 records.append({"scene": label, "integrator": name, "spp": spp,

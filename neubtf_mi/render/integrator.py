@@ -137,7 +137,8 @@ class NeuBTFPath(_ADIntegrator):
                 # Mitsuba's own rule for ray differentials (SamplingIntegrator::
                 # render scales them by rsqrt(spp)); measured on the far plane
                 # (docs/rendering.md) it is what keeps high-spp renders sharp.
-                ray.scale_differential(1.0 / math.sqrt(spp))
+                # Opaque: a literal would compile a new kernel for every spp.
+                ray.scale_differential(dr.opaque(mi.Float, 1.0 / math.sqrt(spp)))
                 L, valid, aovs, _ = self.sample(dr.ADMode.Primal, scene, sampler, ray,
                                                 mi.UInt32(0), None, None, None, mi.Bool(True))
                 # (a plain function on the class, not a method: no self)

@@ -20,7 +20,6 @@
 from __future__ import annotations
 
 import argparse
-import re
 import statistics
 import sys
 import time
@@ -36,8 +35,9 @@ def stock(xml: str) -> str:
         return xml.replace('<default name="integrator" value="neubtf_path"/>',
                            '<default name="integrator" value="path"/>').replace(
             '<default name="lod_mode" value="footprint"/>', '<default name="lod_mode" value="fixed"/>')
+    from neubtf_mi.render.xml import add_to_neubtf
     xml = xml.replace('<integrator type="neubtf_path">', '<integrator type="path">')
-    return re.sub(r'(<bsdf type="neubtf"[^>]*>)', lambda m: m.group(1) + FIXED_LOD0, xml)
+    return add_to_neubtf(xml, FIXED_LOD0)
 
 
 def main(argv=None):

@@ -19,7 +19,6 @@ footprint code sees zero partials and uses ``lod``).
 from __future__ import annotations
 
 import argparse
-import re
 import statistics
 import sys
 from pathlib import Path
@@ -42,9 +41,10 @@ CASES = {
 
 def with_switch(xml: str, children: str | None) -> str:
     """``xml`` with ``children`` added to every ``neubtf`` BSDF (None: stock ``path``)."""
+    from neubtf_mi.render.xml import add_to_neubtf
     if children is None:
         return xml.replace('<integrator type="neubtf_path">', '<integrator type="path">')
-    return re.sub(r'(<bsdf type="neubtf"[^>]*>)', lambda m: m.group(1) + children, xml)
+    return add_to_neubtf(xml, children)
 
 
 def main(argv=None):

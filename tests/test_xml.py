@@ -8,7 +8,7 @@ import pytest
 
 import neubtf_mi
 from neubtf_mi.render.render import render
-from neubtf_mi.render.xml import rewrite
+from neubtf_mi.render.xml import add_to_neubtf, rewrite
 
 ROOT = Path(__file__).resolve().parents[1]
 BUMPS = ROOT / "scenes" / "materials" / "bumps.npz"
@@ -32,6 +32,14 @@ def test_rewrite_touches_only_neubtf_weights():
         "<bsdf id='x' type='neubtf'><string name=\"weights\" value='a&amp;b.npz'/>"
     other = '<bsdf type="diffuse" weights="a.npz"/>'
     assert rewrite(other) == other
+
+
+def test_add_to_neubtf_switches_every_neubtf_only():
+    xml = ('<bsdf type="neubtf" id="a"><string name="weights" value="x"/></bsdf>'
+           '<bsdf type="diffuse"/><bsdf id="b" type="neubtf" weights="y"/>')
+    out = add_to_neubtf(xml, "<C/>")
+    assert out.count("<C/>") == 2 and '<bsdf type="diffuse"/>' in out
+    assert out.index("<C/>") < out.index('value="x"')
 
 
 def _bsdf_of(scene):

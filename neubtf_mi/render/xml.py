@@ -48,6 +48,16 @@ def rewrite(text: str) -> str:
     return _BSDF_TAG.sub(_rewrite_tag, text)
 
 
+def add_to_neubtf(text: str, children: str) -> str:
+    """``text`` with the XML ``children`` added at the start of every ``neubtf`` BSDF.
+
+    E.g. ``add_to_neubtf(xml, '<boolean name="parallax" value="false"/>')``: the
+    benchmarks' way of switching a render-time parameter scene-wide.
+    """
+    return re.sub(r'(<bsdf\b[^>]*\btype="neubtf"[^>]*>)', lambda m: m.group(1) + children,
+                  rewrite(text))
+
+
 def load_string(string: str, *args, **kwargs):
     """``mi.load_string`` that also accepts ``<bsdf type="neubtf" weights=...>``."""
     return mi.load_string(rewrite(string), *args, **kwargs)

@@ -3,7 +3,7 @@
 Importing the package
   1. points Dr.Jit at a libLLVM that works with its LLVM backend (see ``_llvm``),
      unless ``DRJIT_LIBLLVM_PATH`` is already set;
-  2. registers the ``neubtf`` BSDF with Mitsuba for the active variant, and again
+  2. registers the ``neubtf`` BSDF and the ``neubtf_path`` integrator with Mitsuba for the active variant, and again
      whenever the variant changes (``mi.set_variant``). The plugin needs a JIT
      RGB variant (``llvm_ad_rgb`` on the CPU, ``cuda_ad_rgb`` on a GPU).
 
@@ -38,19 +38,37 @@ __all__ = [
     "VariantError",
     "register",
     "require_variant",
+    "load_file",
+    "load_string",
     "set_variant",
 ]
 
 
+def load_file(path, *args, **kwargs):
+    """``mi.load_file`` that also accepts ``<bsdf type="neubtf" weights="m.npz">``.
+
+    Same arguments as Mitsuba's; see :mod:`neubtf_mi.render.xml`.
+    """
+    from .render.xml import load_file as _load_file
+    return _load_file(path, *args, **kwargs)
+
+
+def load_string(string, *args, **kwargs):
+    """``mi.load_string`` that also accepts ``<bsdf type="neubtf" weights="m.npz">``."""
+    from .render.xml import load_string as _load_string
+    return _load_string(string, *args, **kwargs)
+
+
 def register() -> None:
-    """Register the ``neubtf`` BSDF for the active Mitsuba variant.
+    """Register the ``neubtf`` BSDF and ``neubtf_path`` integrator for the active variant.
 
     Raises :class:`VariantError` (saying how to set one) when no JIT RGB variant
     is active.
     """
     require_variant()
-    from .render.bsdf import register_plugin
-    register_plugin()
+    from .render import bsdf, integrator
+    bsdf.register_plugin()
+    integrator.register_plugin()
 
 
 def _on_variant_change(old, new) -> None:

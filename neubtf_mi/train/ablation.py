@@ -179,6 +179,11 @@ def markdown_table(results: dict) -> str:
               f"{results['machine']['backend']}; it/s = model.eval calls per second on "
               f"{results['speed_queries']} queries (random uv, directions and level); train "
               "steps/s after the first (compiling) step."]
+    extra = {k: v for k, v in (results.get("overrides") or {}).items() if k != "seed"}
+    extra.update({k: o[k] for k in ("blur_anneal", "loss") if k in o
+                  and o[k] != getattr(TrainOptions(), k)})
+    if extra:
+        lines.append("Beyond the poster: " + ", ".join(f"{k} = {v}" for k, v in extra.items()) + ".")
     return "\n".join(lines) + "\n"
 
 

@@ -23,6 +23,11 @@ def add_arguments(parser) -> None:
                         help="queries per step")
     parser.add_argument("--lr", type=float, default=ABLATION_OPTIONS.lr, help="peak learning rate")
     parser.add_argument("--seed", type=int, default=0, help="seed of weights and batches")
+    parser.add_argument("--angular", choices=("xy", "xyz", "half"), default="xy",
+                        help="directions the MLPs see (neubtf train --help; default: the "
+                             "poster's xy)")
+    parser.add_argument("--blur-anneal", action="store_true",
+                        help="NeuMIP's blur annealing of the neural textures (neubtf train)")
     parser.add_argument("--full", action="store_true",
                         help="the poster's budget (15,000 steps of 4 x 512^2 queries per run)")
     g = parser.add_argument_group("generated suite (when --suite has no data)")
@@ -49,10 +54,10 @@ def run(args) -> int:
         poster_config(c)                        # clear error for a bad --configs entry
     out = Path(args.out)
     if args.full:
-        opts = TrainOptions.full(seed=args.seed)
+        opts = TrainOptions.full(seed=args.seed, blur_anneal=args.blur_anneal)
     else:
         opts = dataclasses.replace(ABLATION_OPTIONS, steps=args.steps, batch_size=args.batch,
-                                   lr=args.lr, seed=args.seed)
+                                   lr=args.lr, seed=args.seed, blur_anneal=args.blur_anneal)
     have = args.suite and all((Path(args.suite) / m / "meta.json").is_file() for m in materials)
     if have:
         suite = find_suite(args.suite, materials)
@@ -64,7 +69,7 @@ def run(args) -> int:
                                progress=not args.no_progress)
     log = lambda text: print(text, file=sys.stderr, flush=True)
     results = run_ablation(suite, out, configs=configs, options=opts,
-                           overrides={"seed": args.seed},
+                           overrides={"seed": args.seed, "angular": args.angular},
                            speed_queries=args.speed_queries, progress=not args.no_progress,
                            log=log)
     md, js = write_reports(results, out)

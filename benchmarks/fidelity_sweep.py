@@ -36,6 +36,7 @@ VARIANTS = {
     "steps15k": (4, {}, {"steps": 15000}, "3x the steps"),
     "half_blur": (4, {"angular": "half"}, {"blur_anneal": True}, "half vector + blur annealing"),
     "log": (4, {}, {"loss": "log"}, "MAE + 10 MSE on log(1 + x) (HDR-aware loss)"),
+    "lr1e-3": (4, {}, {"lr": 1e-3}, "peak learning rate 1e-3 instead of 3e-3"),
     "c1": (1, {}, {}, "configuration 1 (NeuMIP: ReLU, interp)"),
     "c2": (2, {}, {}, "configuration 2 (Sin, interp)"),
     "c3": (3, {}, {}, "configuration 3 (ReLU, cat)"),

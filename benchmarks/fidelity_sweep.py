@@ -7,8 +7,9 @@ The material is a glossy one, where the gap is (issue 9): the ``leather``
 preset on a GGX roughplastic base of alpha 0.2, 64² texels, 256 direction
 pairs, levels 0-2, generated under ``--data`` when missing
 (``neubtf generate --preset leather --bsdf roughplastic --roughness 0.2``).
-Every variant is the default training run (``neubtf train``, 5,000 steps of
-16,384 queries) with one change. Results: held-out PSNR (linear and sRGB, and
+Every variant is the training run that was the default when the sweep was
+made (``neubtf train``, 5,000 steps of 16,384 queries, lr 3e-3) with one
+change. Results: held-out PSNR (linear and sRGB, and
 per level), the share of the squared error in the worst 2 % of the test
 images, MB and training time, in ``<out>/fidelity_sweep_<data name>.{md,json}``,
 copied to ``--docs``. A finished variant is reused (its weights file records its
@@ -71,7 +72,7 @@ def run(args) -> dict:
     for name in args.variants:
         config, overrides, changes, what = VARIANTS[name]
         cfg = dataset_config(dataset, config, **overrides)
-        opts = TrainOptions(**changes)
+        opts = TrainOptions(**{"lr": 3e-3, **changes})    # the sweep's base: lr 3e-3
         target = Path(args.out) / f"{name}.npz"
         if _run_matches(target, opts, cfg):
             model, info = weights_io.load(target), weights_io.info(target)["info"]

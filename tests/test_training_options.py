@@ -166,3 +166,17 @@ def test_training_with_the_log_loss_learns(data):
     r = train(data, 3, steps=40, eval_every=40, loss="log", **{**OPTS, "lr": 1e-2})
     loss = [v for _, v in r.history["loss"]]
     assert loss[-1] < 0.5 * loss[0] and r.info["training"]["loss"] == "log"
+
+
+# -- default learning rate ----------------------------------------------------
+def test_default_learning_rate_follows_the_activation(data, tmp_path):
+    from neubtf_mi.train.trainer import DEFAULT_LR, TrainOptions
+    assert TrainOptions().lr is None
+    assert TrainOptions().for_config(poster_config(4)).lr == DEFAULT_LR["sine"] == 1e-3
+    assert TrainOptions().for_config(poster_config(3)).lr == DEFAULT_LR["relu"] == 3e-3
+    assert TrainOptions(lr=0.02).for_config(poster_config(4)).lr == 0.02    # explicit wins
+    with pytest.raises(ValueError, match="for_config"):
+        TrainOptions().learning_rate(0)
+    out = tmp_path / "m.npz"
+    train(data, 2, steps=2, output=out, batch_size=512)
+    assert weights.info(out)["info"]["training"]["lr"] == 1e-3

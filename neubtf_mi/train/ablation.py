@@ -112,11 +112,12 @@ def run_ablation(suite: dict, out_dir, *, configs=(1, 2, 3, 4),
             dataset = load_dataset(path)
             cfg = dataset_config(dataset, which, **overrides)
             target = out_dir / "weights" / f"{material}-{_number(which)}.npz"
-            if _run_matches(target, options, cfg):
+            run_opts = options.for_config(cfg)
+            if _run_matches(target, run_opts, cfg):
                 model, info = weights_io.load(target), weights_io.info(target)["info"]
                 log(f"[{material} {name}] reusing {target}")
             else:
-                r = train(dataset, cfg, options=options, output=target, progress=progress,
+                r = train(dataset, cfg, options=run_opts, output=target, progress=progress,
                           eval_every=max(1, options.steps // 4),
                           checkpoint_every=max(1, options.steps // 4))
                 model, info = r.model, r.info
@@ -174,7 +175,8 @@ def markdown_table(results: dict) -> str:
         lines.append(f"| {r['config']} | " + " | ".join(f"{r['psnr_srgb'][m]:.2f}" for m in mats)
                      + f" | **{r['mean_psnr_srgb']:.2f}** |")
     o = results["options"]
-    lines += ["", f"Budget: {o['steps']} steps × {o['batch_size']} queries, lr {o['lr']} "
+    lr = o["lr"] if o["lr"] is not None else "1e-3 (Sin) / 3e-3 (ReLU)"
+    lines += ["", f"Budget: {o['steps']} steps × {o['batch_size']} queries, lr {lr} "
               f"({o['schedule']}), seed {o['seed']}; {results['machine']['threads']} thread(s), "
               f"{results['machine']['backend']}; it/s = model.eval calls per second on "
               f"{results['speed_queries']} queries (random uv, directions and level); train "

@@ -21,7 +21,9 @@ def add_arguments(parser) -> None:
                         help="training steps per run")
     parser.add_argument("--batch", type=int, default=ABLATION_OPTIONS.batch_size,
                         help="queries per step")
-    parser.add_argument("--lr", type=float, default=ABLATION_OPTIONS.lr, help="peak learning rate")
+    parser.add_argument("--lr", type=float, default=ABLATION_OPTIONS.lr,
+                        help="peak learning rate (default: 1e-3 for Sin configurations, 3e-3 "
+                             "for ReLU ones, as neubtf train)")
     parser.add_argument("--seed", type=int, default=0, help="seed of weights and batches")
     parser.add_argument("--angular", choices=("xy", "xyz", "half"), default="xy",
                         help="directions the MLPs see (neubtf train --help; default: the "

@@ -49,7 +49,9 @@ def add_budget_arguments(parser) -> None:
                    f"--full: {TrainOptions.full().steps})")
     g.add_argument("--batch", type=int, default=None, help=f"queries per step (default "
                    f"{d.batch_size}; --full: {TrainOptions.full().batch_size})")
-    g.add_argument("--lr", type=float, default=None, help=f"peak learning rate (default {d.lr})")
+    g.add_argument("--lr", type=float, default=None,
+                   help="peak learning rate (default: 1e-3 for the sine configurations 2 "
+                        "and 4, 3e-3 for the ReLU ones 1 and 3; --full: 1e-3)")
     g.add_argument("--schedule", choices=SCHEDULES, default=None,
                    help=f"learning-rate schedule (default {d.schedule})")
     g.add_argument("--lr-final", type=float, default=None,

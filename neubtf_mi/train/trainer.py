@@ -39,6 +39,13 @@ from .sampler import DatasetSampler, heldout_subset, single_lod
 
 SCHEDULES = ("constant", "cosine", "step")
 
+#: Peak learning rate when ``TrainOptions.lr`` is None, by the configuration's
+#: activation. Sine networks fall behind at 3e-3 with a longer budget: at 1e-3
+#: configs 2 and 4 gain +1.95 and +0.96 dB (mean over the 5-preset suite,
+#: 2,000 steps), the ReLU ones lose 0.64 and 0.07 dB (docs/ablation.md, "The
+#: Sin question").
+DEFAULT_LR = {"relu": 3e-3, "sine": 1e-3}
+
 
 @dataclass(frozen=True)
 class TrainOptions:
@@ -49,7 +56,7 @@ class TrainOptions:
     """
     steps: int = 5000
     batch_size: int = 1 << 14
-    lr: float = 3e-3
+    lr: float | None = None       # None: DEFAULT_LR of the configuration's activation
     schedule: str = "cosine"
     lr_final: float = 0.05        # cosine/step: final lr as a fraction of lr
     seed: int = 0
@@ -64,8 +71,8 @@ class TrainOptions:
             bad("steps", "must be a positive integer")
         if not isinstance(self.batch_size, int) or self.batch_size < 1:
             bad("batch_size", "must be a positive integer")
-        if not (math.isfinite(self.lr) and self.lr > 0):
-            bad("lr", "must be a positive number")
+        if self.lr is not None and not (math.isfinite(self.lr) and self.lr > 0):
+            bad("lr", "must be a positive number (or None: the configuration's default)")
         if self.schedule not in SCHEDULES:
             bad("schedule", f"must be one of {SCHEDULES}")
         if not 0 < self.lr_final <= 1:
@@ -78,8 +85,15 @@ class TrainOptions:
         """The poster's budget: 15,000 steps of 4 x 512^2 queries."""
         return cls(**{"steps": 15000, "batch_size": 4 * 512 * 512, "lr": 1e-3, **changes})
 
+    def for_config(self, cfg) -> "TrainOptions":
+        """These options with ``lr`` set: :data:`DEFAULT_LR` of ``cfg`` when it is None."""
+        return self if self.lr is not None else dataclasses.replace(
+            self, lr=DEFAULT_LR[cfg.activation])
+
     def learning_rate(self, step: int) -> float:
         """Learning rate of step ``step`` (0-based)."""
+        if self.lr is None:
+            raise ValueError("TrainOptions.lr is None: resolve it with for_config(cfg) first")
         if self.schedule == "constant" or self.steps <= 1:
             return self.lr
         t = step / (self.steps - 1)
@@ -180,6 +194,7 @@ def train(dataset, config=4, steps: int | None = None, *, options: TrainOptions 
     if option_changes:
         opts = dataclasses.replace(opts, **option_changes)
     cfg = dataset_config(dataset, config)
+    opts = opts.for_config(cfg)
     for name, k in (("eval_every", eval_every), ("checkpoint_every", checkpoint_every)):
         if not isinstance(k, int) or k < 1:
             raise ValueError(f"training option {name}={k!r}: must be a positive integer")

@@ -37,7 +37,6 @@ def main(argv=None) -> int:
     import drjit as dr
     dr.set_thread_count(args.threads)
     from neubtf_mi.atomic import atomic_write_text
-    from neubtf_mi.render.cli_validate import SPHERE_TILES
     from neubtf_mi.render.validate import Setup, validate
     from neubtf_mi.render.validate_image import write_comparison
 
@@ -45,8 +44,7 @@ def main(argv=None) -> int:
     rows, results = [], {}
     for name in args.presets.split(","):
         for sphere in (False, True):
-            setup = Setup(sphere=sphere, tiles=SPHERE_TILES if sphere else Setup.tiles,
-                          view=(0.0, 0.0) if sphere else Setup.view)
+            setup = Setup.for_surface(sphere)
             t0 = time.perf_counter()
             r = validate(Path(args.materials) / f"{name}.npz", Path(args.data) / name, setup,
                          progress=False)

@@ -58,9 +58,10 @@ def atomic_write_text(path, text: str) -> Path:
     return Path(path)
 
 
-def atomic_savefig(fig, path) -> Path:
-    """Save a matplotlib figure as PNG through :func:`atomic_target`."""
-    fig.tight_layout()
+def atomic_savefig(fig, path, dpi: int = 110, rect=None) -> Path:
+    """Lay out a matplotlib figure (``rect``: the area for the axes, e.g. to leave
+    room for a suptitle) and save it as PNG through :func:`atomic_target`."""
+    fig.tight_layout(**({} if rect is None else {"rect": rect}))
     with atomic_target(path) as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
+        fig.savefig(tmp, dpi=dpi, format="png")
     return Path(path)

@@ -121,12 +121,12 @@ def direction_pairs(n: int | None, distribution: str = "stratified", seed: int =
     lhs = latin(n - n_spec, 4)
     wi, wo = to_dir(lhs[:, 0], lhs[:, 1]), to_dir(lhs[:, 2], lhs[:, 3])
     if n_spec:
-        s_wi, s_wo = _near_mirror_pairs(n_spec, rng, zmin, latin)
+        s_wi, s_wo = _near_mirror_pairs(n_spec, zmin, latin, to_dir)
         wi, wo = np.concatenate([wi, s_wi]), np.concatenate([wo, s_wo])
     return wi, wo
 
 
-def _near_mirror_pairs(n: int, rng, zmin: float, latin) -> tuple[np.ndarray, np.ndarray]:
+def _near_mirror_pairs(n: int, zmin: float, latin, to_dir) -> tuple[np.ndarray, np.ndarray]:
     """``n`` pairs whose half vector is within :data:`SPECULAR_CAP_DEG` of the normal.
 
     Why: a glossy lobe is narrow in the half vector ``h = (wi + wo) / |wi + wo|``;
@@ -135,7 +135,8 @@ def _near_mirror_pairs(n: int, rng, zmin: float, latin) -> tuple[np.ndarray, np.
     half vector's angle is uniform in ``[0, cap]`` (so half of them are within
     cap/2) and its azimuth uniform, and ``wo = 2 (wi . h) h - wi`` is the
     mirror of ``wi`` about ``h``; pairs whose ``wo`` falls outside the cap are
-    drawn again.
+    drawn again. ``latin`` and ``to_dir`` are :func:`direction_pairs`' Latin
+    hypercube and its map onto the cap.
     """
     cap = math.radians(SPECULAR_CAP_DEG)
     wi_out, wo_out = [], []
@@ -143,7 +144,7 @@ def _near_mirror_pairs(n: int, rng, zmin: float, latin) -> tuple[np.ndarray, np.
     while need > 0:
         m = max(need * 2, 16)
         a = latin(m, 4)
-        wi = _spherical(np.arccos(1 - a[:, 0] * (1 - zmin)), 2 * np.pi * a[:, 1])
+        wi = to_dir(a[:, 0], a[:, 1])
         h = _spherical(a[:, 2] * cap, 2 * np.pi * a[:, 3])
         wo = 2 * np.sum(wi * h, axis=1, keepdims=True) * h - wi
         wo /= np.linalg.norm(wo, axis=1, keepdims=True)

@@ -188,7 +188,7 @@ class NeuralBTF:
         out = [wi.x, wi.y, wo.x, wo.y]
         if self.cfg.angular == "half":
             # wi + wo has z > 0 for upper-hemisphere pairs, so the norm is > 0.
-            h = dr.normalize(mi.Vector3f(wi) + mi.Vector3f(wo))
+            h = dr.normalize(wi + wo)
             out += [h.x, h.y]
         return out
 

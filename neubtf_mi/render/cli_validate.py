@@ -10,10 +10,7 @@ import argparse
 import json
 from pathlib import Path
 
-from .validate import Setup
-
-#: Default --tiles of the sphere: 16 patches around the equator, each 22.5 degrees.
-SPHERE_TILES = 8
+from .validate import SPHERE_TILES, SPHERE_VIEW, Setup
 
 DESCRIPTION = """\
 Path-traces the dataset's own micro-geometry with stock Mitsuba (a tiled triangle mesh
@@ -51,8 +48,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="the dataset it was trained on (directory made by neubtf generate)")
     p.add_argument("--view", type=_angles, default=None, metavar="THETA,PHI",
                    help=f"camera direction in degrees from the normal / from +u "
-                        f"(default: {d.view[0]:g},{d.view[1]:g}; sphere: 0,0, facing "
-                        "the equator)")
+                        f"(default: {d.view[0]:g},{d.view[1]:g}; sphere: "
+                        f"{SPHERE_VIEW[0]:g},{SPHERE_VIEW[1]:g}, facing the equator)")
     p.add_argument("--light", type=_angles, default=d.light, metavar="THETA,PHI",
                    help=f"sun direction, the same way (default: {d.light[0]:g},{d.light[1]:g})")
     p.add_argument("--sphere", action="store_true",
@@ -81,11 +78,9 @@ def run(args) -> int:
     from .validate import validate
     from .validate_image import write_comparison
 
-    tiles = args.tiles or (SPHERE_TILES if args.sphere else Setup.tiles)
-    view = args.view or ((0.0, 0.0) if args.sphere else Setup.view)
-    setup = Setup(view=view, light=args.light, tiles=tiles, spp=args.spp,
-                  resolution=args.resolution, downsample=args.downsample, seed=args.seed,
-                  sphere=args.sphere)
+    setup = Setup.for_surface(args.sphere, tiles=args.tiles, view=args.view, light=args.light,
+                              spp=args.spp, resolution=args.resolution,
+                              downsample=args.downsample, seed=args.seed)
     report = validate(args.weights, args.data, setup, progress=args.progress)
     out = args.out or Path(f"{args.weights.stem}_validate.png")
     write_comparison(report, out)

@@ -76,7 +76,7 @@ import mitsuba as mi
 
 from .ray_cone import bounce_spread, project_cone, sensor_cone
 from .registry import register_once
-from .render import DEFAULT_MAX_PATHS, execution_mode, pass_sizes
+from .render import DEFAULT_MAX_PATHS, execution_mode, film_pixels, pass_sizes
 
 PLUGIN_NAME = "neubtf_path"
 
@@ -116,11 +116,7 @@ class NeuBTFPath(_ADIntegrator):
             sensor = scene.sensors()[sensor]
         film = sensor.film()
         spp = spp or sensor.sampler().sample_count()
-        size = film.crop_size()
-        if film.sample_border():
-            size += 2 * film.rfilter().border_size()
-        pixels = int(size[0]) * int(size[1])
-        passes = pass_sizes(spp, pixels, self.max_paths) if self.wavefront else [spp]
+        passes = pass_sizes(spp, film_pixels(sensor), self.max_paths) if self.wavefront else [spp]
         mode = "wavefront" if self.wavefront else "symbolic"
         with dr.suspend_grad(), execution_mode(mode):
             block = None

@@ -48,8 +48,12 @@ def execution_mode(mode: str):
         yield
 
 
-def _pixels(scene) -> int:
-    size = scene.sensors()[0].film().crop_size()
+def film_pixels(sensor) -> int:
+    """Pixels a pass traces for ``sensor``: the crop, plus the filter's border when sampled."""
+    film = sensor.film()
+    size = film.crop_size()
+    if film.sample_border():
+        size += 2 * film.rfilter().border_size()
     return int(size[0]) * int(size[1])
 
 
@@ -89,7 +93,8 @@ def render(scene, spp: int | None = None, mode: str = "wavefront", seed: int = 0
         finally:
             integrator.max_paths, integrator.wavefront = saved
     else:
-        passes = pass_sizes(spp, _pixels(scene), max_paths) if mode == "wavefront" else [spp]
+        passes = (pass_sizes(spp, film_pixels(scene.sensors()[0]), max_paths)
+                  if mode == "wavefront" else [spp])
         total = None
         # Mitsuba's C++ integrators set the sensor's own sampler to the spp of
         # the call: restore it, or the next render(scene) would read the last

@@ -60,6 +60,10 @@ from .render import render
 SPHERE_BAND_DEG = 30.0
 #: The sphere fills the view up to this radius (1 + room for the displacement).
 SPHERE_HALF_VIEW = 1.1
+#: Default tiles of the sphere: 16 patches around the equator, each 22.5 degrees.
+SPHERE_TILES = 8
+#: Default view of the sphere: from the equator, facing it.
+SPHERE_VIEW = (0.0, 0.0)
 
 
 @dataclass
@@ -76,6 +80,14 @@ class Setup:
     seed: int = 0
     lod: float = 0.0
     sphere: bool = False
+
+    @classmethod
+    def for_surface(cls, sphere: bool = False, tiles: int | None = None, view=None,
+                    **fields) -> "Setup":
+        """A setup whose unset ``tiles`` and ``view`` are the plane's or the sphere's defaults."""
+        return cls(sphere=sphere, **fields,
+                   tiles=tiles or (SPHERE_TILES if sphere else cls.tiles),
+                   view=view or (SPHERE_VIEW if sphere else cls.view))
 
     def check(self) -> None:
         for name, (theta, _) in (("view", self.view), ("light", self.light)):

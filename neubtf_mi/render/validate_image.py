@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..atomic import atomic_target
+from ..atomic import atomic_savefig
 from ..data.images import srgb_encode
 
 
@@ -48,7 +48,5 @@ def write_comparison(report: dict, path) -> None:
     fig.suptitle(f"{report['material']} vs {report['data']} ({report['base_bsdf']['type']}): "
                  f"view {v[0]:g},{v[1]:g}  light {l[0]:g},{l[1]:g}  {setup['spp']} spp  "
                  f"{shape}", fontsize=9)
-    fig.tight_layout(rect=(0, 0, 1, 0.93))          # room for the suptitle
-    with atomic_target(path) as tmp:
-        fig.savefig(tmp, dpi=80, format="png")
+    atomic_savefig(fig, path, dpi=80, rect=(0, 0, 1, 0.93))     # room for the suptitle
     plt.close(fig)

@@ -62,9 +62,7 @@ def fuse_blur(pyramid, sigma: float) -> list[np.ndarray]:
 
 def apply(model, opt, sigma: float) -> None:
     """Blur-mix every neural texture of ``model`` in the optimiser ``opt``."""
-    import mitsuba as mi
     model.set_params(opt)
     for name, module in model.modules().items():
-        levels = fuse_blur(module.pyramid, sigma)
-        opt[f"{name}.pyramid"] = mi.Float(np.concatenate([np.ravel(l) for l in levels]))
+        opt[f"{name}.pyramid"] = module.pyramid.from_numpy(fuse_blur(module.pyramid, sigma)).buffer
     model.set_params(opt)

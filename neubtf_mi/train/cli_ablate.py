@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import sys
 
+from ..model.config import ANGULAR_INPUTS
 from .ablation import ABLATION_OPTIONS, DEFAULT_SUITE
 
 
@@ -25,7 +26,7 @@ def add_arguments(parser) -> None:
                         help="peak learning rate (default: 1e-3 for Sin configurations, 3e-3 "
                              "for ReLU ones, as neubtf train)")
     parser.add_argument("--seed", type=int, default=0, help="seed of weights and batches")
-    parser.add_argument("--angular", choices=("xy", "xyz", "half"), default="xy",
+    parser.add_argument("--angular", choices=tuple(ANGULAR_INPUTS), default="xy",
                         help="directions the MLPs see (neubtf train --help; default: the "
                              "poster's xy)")
     parser.add_argument("--blur-anneal", action="store_true",

@@ -44,7 +44,7 @@ def comparison_image(model, dataset, path, n: int = 4, split="test") -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from ..atomic import atomic_target
+    from ..atomic import atomic_savefig
     from .evaluate import predict, psnr_pair, srgb_encode
     from .sampler import single_lod, texel_queries
 
@@ -74,9 +74,7 @@ def comparison_image(model, dataset, path, n: int = 4, split="test") -> None:
             ax.axis("off")
     fig.suptitle(f"{dataset.path.name}: {model.cfg.sampling}/{model.cfg.activation}, "
                  f"{model.megabytes:.3f} MB", fontsize=9)
-    fig.tight_layout()
-    with atomic_target(path) as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
+    atomic_savefig(fig, path)
     plt.close(fig)
 
 

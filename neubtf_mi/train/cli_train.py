@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 import sys
 
+from ..model.config import ANGULAR_INPUTS
+from .loss import LOSSES
 from .trainer import SCHEDULES, TrainOptions
 
 CUSTOM = (("resolution", int, "neural texture texels per side (default: the dataset's)"),
@@ -27,7 +29,7 @@ def add_model_arguments(parser) -> None:
                    help="override the configuration's pyramid sampling")
     g.add_argument("--parallax", choices=("auto", "on", "off"), default="auto",
                    help="offset (parallax) module: auto = on iff the data has parallax")
-    g.add_argument("--angular", choices=("xy", "xyz", "half"), default=None,
+    g.add_argument("--angular", choices=tuple(ANGULAR_INPUTS), default=None,
                    help="directions the MLPs see: xy = wi.xy, wo.xy (the poster, default); "
                         "xyz = the full vectors; half = xy plus the half vector's h.xy")
 
@@ -59,7 +61,7 @@ def add_budget_arguments(parser) -> None:
     g.add_argument("--seed", type=int, default=0, help="seed of the initial weights and batches")
     g.add_argument("--uv", choices=("centre", "jitter"), default="centre",
                    help="uv of a sample: texel centre (how the data was rendered) or jittered")
-    g.add_argument("--loss", choices=("poster", "log"), default=None,
+    g.add_argument("--loss", choices=tuple(LOSSES), default=None,
                    help="training loss: poster = MAE + 10 MSE on linear RGB (default); log = the "
                         "same on sign(x) log(1 + |x|) (HDR-aware)")
     g.add_argument("--blur-anneal", action="store_true",

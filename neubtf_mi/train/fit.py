@@ -50,8 +50,8 @@ def backpropagate(model, batch: Batch, fast: bool = True, loss_fn=btf_loss):
     * the pyramids' gradient scatters without atomics
       (:func:`neubtf_mi.model.pyramid.expanded_scatters`).
 
-    ``fast=False`` is Dr.Jit's plain autodiff of the same function. Returns the
-    (lazy) loss.
+    ``fast=False`` is Dr.Jit's plain autodiff of the same function. ``loss_fn``
+    is one of :data:`neubtf_mi.train.loss.LOSSES`. Returns the (lazy) loss.
     """
     with gemm_backward.enabled(fast):
         pred = model.query(batch.uv, batch.wi, batch.wo, batch.lod)

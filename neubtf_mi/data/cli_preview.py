@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..atomic import atomic_savefig
 from .images import srgb_encode
 
 
@@ -62,10 +63,9 @@ def contact_sheet(path, output, pairs: int = 4, exposure: float | None = None,
                                  f"wo {to:.0f}°/{po:.0f}°", fontsize=7)
     name = ds.meta.get("material", Path(path).name)
     fig.suptitle(f"{name}: {len(ds)} images, effects {ds.effects}", fontsize=8)
-    fig.tight_layout()
     output = Path(output)
     output.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(output, dpi=100)
+    atomic_savefig(fig, output, dpi=100)      # a half-written sheet never replaces a good one
     plt.close(fig)
     return output
 

@@ -25,6 +25,22 @@ grazing, ``max_depth`` 2, ``--res``² pixels, rendered by the wavefront driver
   the MSE of an unbiased estimator falls as 1/spp, so
   ``relMSE_equal_time(learned) = relMSE(learned, spp) * t_learned / t_cosine``.
 
+The oracle (``--oracle``, under ``env`` and ``path``): how far *any* direction
+sampler could go. Under a constant environment of radiance 1 and one bounce, a pixel
+sample that hits the plane at ``uv`` has expectation ``A(uv) = ∫ f cos dω`` (the
+directional albedo there) whatever the sampler, so by the law of total variance
+
+    Var[X] = Var_uv[A(uv)] + E_uv[Var[X | uv]]  >=  Var_uv[A(uv)]:
+
+the first term is the spread of the texture inside a pixel, which only more pixel
+samples reduce; a perfect direction sampler removes the second term and nothing
+more. The oracle renders exactly ``A(uv)`` per pixel sample (``--oracle-k``
+stratified cosine samples of ``bsdf.eval`` per pixel sample, evaluated here, not by
+an integrator), so its relative MSE at ``--spp`` is the floor of every unbiased
+sampler with the same pixel samples, and ``cosine / oracle`` the largest gain at
+equal spp any sampler can reach in this scene. Its own inner noise (``1 / k`` of
+the cosine's directional variance, less with the strata) only lowers that bound.
+
 Stock baselines (``--stock``): the same plane with Mitsuba's ``roughplastic``
 (alpha 0.2, its own GGX sampling) and ``diffuse``, as in issue 15's table.
 Writes ``--json`` and a plot (``--plot``) of the equal-time gain per case.
@@ -82,8 +98,50 @@ def render_np(scene, spp: int, seed: int):
     return np.asarray(image, dtype=np.float64), seconds
 
 
-def measure(scenes: dict, ref_scenes: list, args) -> dict:
-    """``scenes``: strategy -> scene. Reference, rel. MSE per strategy, seconds per render."""
+def oracle_image(scene, spp: int, seed: int, k: int):
+    """Per pixel the mean over ``spp`` pixel samples of the directional albedo ``A(uv)``.
+
+    ``A(uv) = (1/k) sum_j f(wo_j) cos / pdf(wo_j)`` over ``k`` cosine-distributed
+    directions on a jittered ``sqrt(k)``² grid (the constant environment has
+    radiance 1); a ray that misses sees the environment, 1. Pixel samples are
+    uniform in the pixel, as the box filter and ``independent`` sampler of the
+    benchmark's renders. Evaluated one direction at a time (``dr.eval`` per step),
+    so that no kernel holds ``k`` decoder evaluations.
+    """
+    import drjit as dr
+    import mitsuba as mi
+    import numpy as np
+    sensor = scene.sensors()[0]
+    w, h = sensor.film().crop_size()
+    n = int(w * h * spp)
+    s = max(1, int(round(k ** 0.5)))
+    idx = dr.arange(mi.UInt32, n)
+    pixel = idx // spp
+    # one stream per pixel sample (PCG32's default sequence), one state per seed
+    rng = mi.PCG32(size=n, initstate=mi.UInt64(seed) * 0x5851F42D4C957F2D + 0x14057B7EF767814F)
+    pos = mi.Point2f((mi.Float(pixel % w) + rng.next_float32()) / w,
+                     (mi.Float(pixel // w) + rng.next_float32()) / h)
+    ray, _ = sensor.sample_ray(0.0, 0.5, pos, mi.Point2f(0.5))
+    si = scene.ray_intersect(ray)
+    bsdf = si.bsdf(ray)
+    ctx = mi.BSDFContext()
+    acc = mi.Color3f(0.0)
+    dr.eval(si, acc)
+    for j in range(s * s):
+        u = mi.Point2f((j % s + rng.next_float32()) / s, (j // s + rng.next_float32()) / s)
+        wo = mi.warp.square_to_cosine_hemisphere(u)
+        pdf = mi.warp.square_to_cosine_hemisphere_pdf(wo)
+        f = bsdf.eval(ctx, si, wo, si.is_valid())
+        acc += dr.select(pdf > 0, mi.Color3f(f) / dr.maximum(pdf, 1e-12), 0.0)
+        dr.eval(acc, rng)
+    value = dr.select(si.is_valid(), acc / (s * s), mi.Color3f(1.0))
+    a = np.stack([np.asarray(c, dtype=np.float64) for c in (value.x, value.y, value.z)], -1)
+    return a.reshape(h, w, spp, 3).mean(axis=2)
+
+
+def measure(scenes: dict, ref_scenes: list, args, oracle=None) -> dict:
+    """``scenes``: strategy -> scene. Reference, rel. MSE per strategy, seconds per render;
+    with ``oracle`` (a scene) also the rel. MSE of :func:`oracle_image` of it."""
     import numpy as np
     ref = np.mean([render_np(s, args.ref_spp // len(ref_scenes), 10_000 + i)[0]
                    for i, s in enumerate(ref_scenes)], axis=0)
@@ -92,6 +150,11 @@ def measure(scenes: dict, ref_scenes: list, args) -> dict:
         errors = [rel_mse(render_np(scene, args.spp, seed)[0], ref)
                   for seed in range(args.seeds)]
         out[name] = {"rel_mse": statistics.mean(errors), "rel_mse_seeds": errors}
+    if oracle is not None:
+        errors = [rel_mse(oracle_image(oracle, args.spp, seed, args.oracle_k), ref)
+                  for seed in range(args.seeds)]
+        out["oracle"] = {"rel_mse": statistics.mean(errors), "rel_mse_seeds": errors,
+                         "k": args.oracle_k}
     for name, scene in scenes.items():     # compile the timing renders' kernels
         render_np(scene, args.time_spp, 776)
         out[name]["seconds_all"] = []
@@ -118,6 +181,10 @@ def main(argv=None) -> int:
     p.add_argument("--threads", type=int, default=None)
     p.add_argument("--stock", action="store_true",
                    help="also the stock roughplastic (alpha 0.2) and diffuse baselines")
+    p.add_argument("--oracle", action="store_true",
+                   help="also the oracle bound (env, path): the error of a perfect sampler")
+    p.add_argument("--oracle-k", type=int, default=256,
+                   help="directions per pixel sample of the oracle (a square number)")
     p.add_argument("--json", default=str(ROOT / "docs/results/bench_sampling.json"))
     p.add_argument("--plot", default=str(ROOT / "docs/results/bench_sampling.png"))
     args = p.parse_args(argv)
@@ -139,18 +206,26 @@ def main(argv=None) -> int:
             for integ in args.integrators.split(","):
                 scenes = {s: mi.load_dict(scene_dict(neubtf(path, s), light, integ, args.res))
                           for s in ("cosine", "learned")}
-                r = measure(scenes, list(scenes.values()), args)
+                oracle = scenes["cosine"] if args.oracle and (light, integ) == ("env", "path") \
+                    else None
+                r = measure(scenes, list(scenes.values()), args, oracle)
                 c, l = r["cosine"], r["learned"]
                 eq_time = l["rel_mse"] * l["seconds"] / c["seconds"]
                 row = {"material": path.stem, "light": light, "integrator": integ,
                        "cosine": c, "learned": l, "learned_rel_mse_equal_time": eq_time,
                        "gain_equal_spp": c["rel_mse"] / l["rel_mse"],
                        "gain_equal_time": c["rel_mse"] / eq_time}
+                if oracle is not None:
+                    row["oracle"] = r["oracle"]
+                    row["bound_equal_spp"] = c["rel_mse"] / r["oracle"]["rel_mse"]
                 rows.append(row)
                 print(f"{path.stem:8s} {light:12s} {integ:12s} rel.MSE cosine {c['rel_mse']:.3e} "
                       f"learned {l['rel_mse']:.3e} (equal time {eq_time:.3e}); gain "
                       f"{row['gain_equal_spp']:.2f}x equal spp, {row['gain_equal_time']:.2f}x "
                       f"equal time; s/render {c['seconds']:.3f} / {l['seconds']:.3f}", flush=True)
+                if oracle is not None:
+                    print(f"{'':34s} oracle {r['oracle']['rel_mse']:.3e}: no sampler gains more "
+                          f"than {row['bound_equal_spp']:.2f}x at equal spp", flush=True)
     if args.stock:
         for name, bsdf in (("stock roughplastic a=0.2", {"type": "roughplastic", "alpha": 0.2,
                                                           "distribution": "ggx"}),

@@ -23,13 +23,15 @@ GRAZING = [0.999, 0.0, 0.0447]
 
 def glossy_sampler(model, seed=0, **cfg):
     """A sampler whose lobes vary over the texture: a narrow offset GGX lobe (alpha ~0.1-0.3)
-    carrying ~70 % of the density, so the chi^2 test sees a sharp, non-centred lobe."""
+    carrying ~70 % of the density, so the chi^2 test sees a sharp, non-centred lobe, and
+    (unless ``tilt=False``) a cosine lobe around a normal tilted by ~30-40 degrees."""
     s = LobeSampler.create(SamplerConfig(seed=seed, **cfg), model.cfg.features)
     layers = s.layers()
     w, _ = layers[-1]
     rng = np.random.default_rng(seed)
     w = (w * 10 + rng.normal(0, 0.2, w.shape)).astype(np.float32)
-    layers[-1] = (w, np.array([-1.0, -2.0, -1.0, 0.3, -0.2], np.float32))
+    bias = [-1.0, -2.0, -1.0, 0.3, -0.2] + ([0.4, -0.3] if s.cfg.tilt else [])
+    layers[-1] = (w, np.array(bias, np.float32))
     s.set_layers(layers)
     model.sampler = s
     return model
@@ -73,11 +75,21 @@ def test_chi2_passes_on_the_learned_mixture(sampled_model, view):
     assert 0.3 < test.pdf_sum[0] <= 1.01
 
 
-def test_chi2_rejects_a_ggx_pdf_off_by_20_percent(sampled_model, monkeypatch):
-    """The test has power: the GGX lobe's density scaled by 1.2 is rejected."""
+def test_chi2_passes_on_an_untilted_sampler():
+    """A sampler of the first design (5 outputs, the cosine lobe on the normal)."""
+    model = glossy_sampler(NeuralBTF.create(poster_config(4, resolution=16, hidden=16, seed=5)),
+                           tilt=False)
+    assert model.sampler.cfg.n_out == 5
+    ok, test = _chi2(make_bsdf(model), np.float32([0.6, -0.3, 0.7416198]))
+    assert ok, test.messages
+
+
+@pytest.mark.parametrize("lobe", ["ggx_pdf", "tilted_pdf"])
+def test_chi2_rejects_a_lobe_pdf_off_by_20_percent(sampled_model, monkeypatch, lobe):
+    """The test has power: the GGX or the tilted lobe's density scaled by 1.2 is rejected."""
     bsdf = make_bsdf(sampled_model)
-    real = lobe_sampler.ggx_pdf
-    monkeypatch.setattr(lobe_sampler, "ggx_pdf", lambda *a: 1.2 * real(*a))
+    real = getattr(lobe_sampler, lobe)
+    monkeypatch.setattr(lobe_sampler, lobe, lambda *a: 1.2 * real(*a))
     ok, test = _chi2(bsdf, np.float32([0.6, -0.3, 0.7416198]))
     assert not ok
 
@@ -181,6 +193,21 @@ def test_weights_file_round_trip_and_version_1(sampled_model, small_model, tmp_p
         make_bsdf(v1, sampling="learned")
     with pytest.raises(Exception, match="'sampling' must be one of"):
         make_bsdf(sampled_model, sampling="ggx")
+    # a sampler written before the tilted lobe (no "tilt" key, 5 outputs) loads untilted
+    five = glossy_sampler(NeuralBTF.create(poster_config(4, resolution=16, hidden=16, seed=5)),
+                          tilt=False)
+    path5 = weights.save(five, tmp_path / "five.npz")
+    with np.load(path5) as npz:
+        arrays5 = dict(npz)
+    header5 = json.loads(arrays5["header"].tobytes())
+    del header5["sampler"]["tilt"], header5["sampler"]["max_tilt"]
+    arrays5["header"] = np.frombuffer(json.dumps(header5).encode(), np.uint8)
+    np.savez(path5, **arrays5)
+    loaded5 = weights.load(path5)
+    assert loaded5.sampler.cfg.tilt is False and loaded5.sampler.cfg.n_out == 5
+    a, _ = make_bsdf(five).sample(CTX, si, s1, s2)
+    b, _ = make_bsdf(loaded5).sample(CTX, si, s1, s2)
+    assert np.array_equal(to_np(a.wo), to_np(b.wo))
     # a sampler header without its arrays is named
     header["version"], header["sampler"] = 2, SamplerConfig().to_dict()
     arrays["header"] = np.frombuffer(json.dumps(header).encode(), np.uint8)
@@ -194,6 +221,8 @@ def test_bad_sampler_settings_are_named():
         SamplerConfig(cosine_share=0.0)
     with pytest.raises(ValueError, match="proposal_share"):
         SamplerOptions(proposal_share=1.0)
+    with pytest.raises(ValueError, match="max_tilt"):
+        SamplerConfig(max_tilt=-1.0)
 
 
 def test_training_lowers_the_estimator_variance(small_model):

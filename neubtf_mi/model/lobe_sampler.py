@@ -16,11 +16,11 @@ finds the lobes the best trade at equal time on a budget like ours):
   sampler sees the same texel state, and shares its lookup position), and the
   view direction ``wo`` (x, y, z). The light direction is what is sampled, so
   it is not an input.
-* **Network**: ``features + 3 -> 16 -> 16 -> 5``, ReLU (:class:`SamplerConfig`).
+* **Network**: ``features + 3 -> 16 -> 16 -> 7``, ReLU (:class:`SamplerConfig`).
   It is ~1/3 of the decoder's size; its cost is measured in docs/rendering.md.
-* **Output**, a two-lobe mixture on the light hemisphere (local frame, z up)::
+* **Output**, a mixture of three lobes on the light hemisphere (local frame, z up)::
 
-      pdf(wi | wo) = c cos(theta_i)/pi + (1 - c) [w cos(theta_i)/pi + (1 - w) g(wi | wo)]
+      pdf(wi | wo) = c cos(theta_i)/pi + (1 - c) [w max(0, n . wi)/pi + (1 - w) g(wi | wo)]
 
   - ``c`` (:attr:`SamplerConfig.cosine_share`, fixed, not learned): a share of
     plain cosine sampling, so that no direction where the BTF is non-zero has
@@ -28,16 +28,26 @@ finds the lobes the best trade at equal time on a budget like ours):
     ``eval / pdf = rho cos / pdf <= pi rho / c`` (:func:`cos_over_pdf`).
     Zeltner et al. warn that a sampler chases the decoder's spikes outside the
     data; this floor is the coverage that keeps those directions sampled.
-  - ``w = sigmoid(o_0)``: the learned cosine share (a diffuse texel puts it
-    near 1 and pays nothing for the GGX lobe).
+  - ``w = sigmoid(o_0)``: the share of a cosine lobe around a *tilted normal*
+    ``n = normalize(t_x, t_y, 1)``, ``t = max_tilt * (tanh(o_5), tanh(o_6))``
+    (Zeltner et al.'s diffuse lobe). A relief's texel on a slope is lit like a
+    Lambertian facet of that slope, shadowed from the other side: its BTF at
+    fixed ``uv`` is ``~ max(0, n . wi) / cos(theta_i)``, which cosine sampling
+    weights by ``pi rho``, unbounded at grazing light, and the tilted lobe
+    follows. Its directions below the horizon are invalid samples (pdf 0,
+    weight 0); ``n . wi`` is bounded, so the density needs no care. A diffuse,
+    flat texel puts ``w`` near 1 and the tilt near 0.
   - ``g``: one GGX lobe of reflected directions, anisotropic (``alpha_x, alpha_y``
     in ``[alpha_min, alpha_max]`` by sigmoids of ``o_1, o_2``) with a *slope
     offset* ``(o_x, o_y)`` (``max_offset * tanh(o_3), tanh(o_4)``): the lobe's
     microfacet slopes are centred on ``(o_x, o_y)`` instead of 0, so the lobe
     need not be centred on the mirror direction (a tilted mean normal, an
-    off-specular peak, the shift of a relief's highlight). The tilted cosine
-    lobe of Zeltner et al. is left out: the slope offset tilts the glossy lobe,
-    and the diffuse part of our materials is centred on the normal.
+    off-specular peak, the shift of a relief's highlight).
+  - Samplers trained before the tilted lobe (5 outputs, ``tilt=False`` in
+    their file) read with ``n = (0, 0, 1)``: the tilted lobe is the cosine, and
+    they sample exactly as they did. The tilt was added because the first
+    design (no tilt) gained nothing on the shipped ``bumps`` although a perfect
+    sampler would gain ~4x there (``benchmarks/bench_sampling.py --oracle``).
 
 Sampling the GGX lobe: slopes ``s = (alpha_x r cos phi, alpha_y r sin phi) + o``
 with ``r = sqrt(u / (1 - u))``, ``phi = 2 pi v`` (the unit GGX slope
@@ -78,8 +88,10 @@ from . import mlp
 from .config import from_fields
 
 INV_PI = 1.0 / math.pi
-#: MLP outputs: w logit, alpha_x, alpha_y (pre-sigmoid), offset x, y (pre-tanh).
-N_OUT = 5
+#: MLP outputs: w logit, alpha_x, alpha_y (pre-sigmoid), offset x, y (pre-tanh),
+#: and with ``SamplerConfig.tilt`` the tilted normal's slopes x, y (pre-tanh).
+N_OUT_UNTILTED = 5
+N_OUT_TILTED = 7
 #: The view direction's inputs (x, y, z).
 VIEW_INPUTS = 3
 #: Largest first uniform variate used for the GGX radius ``sqrt(u / (1 - u))``:
@@ -101,6 +113,11 @@ class SamplerConfig:
         density, ``alpha_max`` keeps the lobe a lobe).
     max_offset
         largest slope offset of the GGX lobe's centre (1 = 45 degrees of tilt).
+    tilt
+        the cosine lobe is around a learned, tilted normal (7 outputs); False:
+        around the geometric normal (5 outputs, the files before the tilt).
+    max_tilt
+        largest slope of the tilted normal (1 = 45 degrees).
     seed
         seed of the initial weights.
     """
@@ -111,6 +128,8 @@ class SamplerConfig:
     alpha_min: float = 0.02
     alpha_max: float = 1.0
     max_offset: float = 1.0
+    tilt: bool = True
+    max_tilt: float = 1.5
     seed: int = 0
 
     def __post_init__(self):
@@ -129,23 +148,35 @@ class SamplerConfig:
             bad("alpha_max", f"must be in ({self.alpha_min}, 4]")
         if not (math.isfinite(self.max_offset) and 0 <= self.max_offset <= 4):
             bad("max_offset", "must be in [0, 4]")
+        if not isinstance(self.tilt, bool):
+            bad("tilt", "must be true or false")
+        if not (math.isfinite(self.max_tilt) and 0 <= self.max_tilt <= 4):
+            bad("max_tilt", "must be in [0, 4]")
+
+    @property
+    def n_out(self) -> int:
+        return N_OUT_TILTED if self.tilt else N_OUT_UNTILTED
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
 
     @classmethod
     def from_dict(cls, d: dict) -> "SamplerConfig":
+        if "tilt" not in d:           # written before the tilted lobe: 5 outputs
+            d = {**d, "tilt": False}
         return from_fields(cls, d, "sampler configuration")
 
 
 @dataclass
 class Lobes:
     """The mixture's parameters per query (Dr.Jit Floats): see module doc."""
-    cos_weight: object     # c + (1 - c) w: the whole cosine share
+    plain: float           # c: the fixed share of the plain cosine
+    tilt_weight: object    # (1 - c) w: the share of the tilted cosine lobe
     ax: object
     ay: object
     ox: object
     oy: object
+    normal: object         # the tilted lobe's unit normal (Vector3f)
 
 
 class LobeSampler:
@@ -154,20 +185,22 @@ class LobeSampler:
     def __init__(self, cfg: SamplerConfig, n_features: int):
         self.cfg = cfg
         self.n_in = int(n_features) + VIEW_INPUTS
-        self.structure = mlp.mlp_structure(self.n_in, cfg.hidden, cfg.depth, N_OUT, "relu")
+        self.structure = mlp.mlp_structure(self.n_in, cfg.hidden, cfg.depth, cfg.n_out, "relu")
         self.net = None
 
     @classmethod
     def create(cls, cfg: SamplerConfig, n_features: int) -> "LobeSampler":
         """Freshly initialised: PyTorch's ReLU init, the output layer scaled by 0.1 so
-        every query starts at the output biases (w = 1/2, alpha = 0.3, no offset)."""
+        every query starts at the output biases (w = 1/2, alpha = 0.3, no offset or tilt)."""
         s = cls(cfg, n_features)
         rng = np.random.default_rng(cfg.seed)
-        layers = mlp.init_layers(s.n_in, cfg.hidden, cfg.depth, N_OUT, "relu", 30.0, rng)
+        layers = mlp.init_layers(s.n_in, cfg.hidden, cfg.depth, cfg.n_out, "relu", 30.0, rng)
         w, _ = layers[-1]
         t = (0.3 - cfg.alpha_min) / (cfg.alpha_max - cfg.alpha_min)
         a0 = math.log(t / (1 - t)) if 0 < t < 1 else 0.0
-        layers[-1] = (0.1 * w, np.array([0.0, a0, a0, 0.0, 0.0], np.float32))
+        bias = np.zeros(cfg.n_out, np.float32)
+        bias[1:3] = a0
+        layers[-1] = (0.1 * w, bias)
         s.set_layers(layers)
         return s
 
@@ -178,11 +211,11 @@ class LobeSampler:
         return mlp.unpack_layers(self.net)
 
     def layer_sizes(self):
-        return mlp.layer_sizes(self.n_in, self.cfg.hidden, self.cfg.depth, N_OUT)
+        return mlp.layer_sizes(self.n_in, self.cfg.hidden, self.cfg.depth, self.cfg.n_out)
 
     @property
     def float_count(self) -> int:
-        return mlp.parameter_count(self.n_in, self.cfg.hidden, self.cfg.depth, N_OUT)
+        return mlp.parameter_count(self.n_in, self.cfg.hidden, self.cfg.depth, self.cfg.n_out)
 
     def __call__(self, features: list, view) -> Lobes:
         """The lobes for decoder features ``features`` and unit view ``view``."""
@@ -190,13 +223,19 @@ class LobeSampler:
         c, lo, hi, k = (self.cfg.cosine_share, self.cfg.alpha_min, self.cfg.alpha_max,
                         self.cfg.max_offset)
         sig = lambda x: dr.rcp(1.0 + dr.exp(-x))
-        return Lobes(cos_weight=dr.fma(1.0 - c, sig(o[0]), c),
+        if self.cfg.tilt:
+            t = self.cfg.max_tilt
+            normal = dr.normalize(mi.Vector3f(t * dr.tanh(o[5]), t * dr.tanh(o[6]), 1.0))
+        else:
+            normal = mi.Vector3f(0.0, 0.0, 1.0)
+        return Lobes(plain=c, tilt_weight=(1.0 - c) * sig(o[0]),
                      ax=dr.fma(hi - lo, sig(o[1]), lo), ay=dr.fma(hi - lo, sig(o[2]), lo),
-                     ox=k * dr.tanh(o[3]), oy=k * dr.tanh(o[4]))
+                     ox=k * dr.tanh(o[3]), oy=k * dr.tanh(o[4]), normal=normal)
 
     def __repr__(self):
-        return (f"LobeSampler[MLP {self.n_in}->{self.cfg.depth}x{self.cfg.hidden}->{N_OUT}, "
-                f"cosine share {self.cfg.cosine_share}]")
+        return (f"LobeSampler[MLP {self.n_in}->{self.cfg.depth}x{self.cfg.hidden}->"
+                f"{self.cfg.n_out}, cosine share {self.cfg.cosine_share}"
+                f"{', tilted' if self.cfg.tilt else ''}]")
 
 
 def lobes_at(model, uv, view, lod, active=True, parallax: bool = True, features=None) -> Lobes:
@@ -224,29 +263,42 @@ def ggx_pdf(lobes: Lobes, view, light):
     return h.z * inv_len / (2.0 * math.pi * lobes.ax * lobes.ay * dr.square(q))
 
 
+def tilted_pdf(lobes: Lobes, light):
+    """Density ``max(0, n . wi) / pi`` of the cosine lobe around the tilted normal ``n``
+    (over the whole sphere; the part below the horizon is invalid samples)."""
+    return dr.maximum(dr.dot(lobes.normal, light), 0.0) * INV_PI
+
+
 def pdf(lobes: Lobes, view, light):
     """Mixture density of sampling ``light`` for ``view``: 0 unless both are above the horizon."""
     ok = (view.z > 0) & (light.z > 0)
-    p = dr.fma(lobes.cos_weight, light.z * INV_PI, (1.0 - lobes.cos_weight) *
-               ggx_pdf(lobes, view, light))
+    glossy = 1.0 - lobes.plain - lobes.tilt_weight
+    p = dr.fma(lobes.plain, light.z * INV_PI,
+               dr.fma(lobes.tilt_weight, tilted_pdf(lobes, light),
+                      glossy * ggx_pdf(lobes, view, light)))
     return dr.select(ok & dr.isfinite(p), p, 0.0)
 
 
 def sample(lobes: Lobes, view, sample1, sample2):
     """A light direction for ``view`` and its density ``(light, pdf)``.
 
-    ``sample1`` picks the lobe (cosine below ``cos_weight``), ``sample2`` the
-    direction in it. ``pdf`` is :func:`pdf` of the result: 0 for reflections
-    below the horizon (invalid samples).
+    ``sample1`` picks the lobe (the plain cosine below ``plain``, the tilted one
+    below ``plain + tilt_weight``, else GGX), ``sample2`` the direction in it.
+    ``pdf`` is :func:`pdf` of the result: 0 for directions below the horizon
+    (invalid samples).
     """
     cosine = mi.warp.square_to_cosine_hemisphere(sample2)
+    # Frame3f(n) of n = (0, 0, 1) is the identity, so an untilted sampler's
+    # tilted lobe draws exactly the plain cosine's direction.
+    tilted = mi.Frame3f(lobes.normal).to_world(cosine)
     r = dr.sqrt(dr.minimum(sample2.x, U_MAX) / (1.0 - dr.minimum(sample2.x, U_MAX)))
     sin_phi, cos_phi = dr.sincos(2.0 * math.pi * sample2.y)
     sx = dr.fma(lobes.ax * r, cos_phi, lobes.ox)
     sy = dr.fma(lobes.ay * r, sin_phi, lobes.oy)
     m = dr.normalize(mi.Vector3f(-sx, -sy, 1.0))
     glossy = dr.fma(2.0 * dr.dot(view, m), m, -view)
-    light = dr.normalize(dr.select(sample1 < lobes.cos_weight, cosine, glossy))
+    light = dr.select(sample1 < lobes.plain + lobes.tilt_weight, tilted, glossy)
+    light = dr.normalize(dr.select(sample1 < lobes.plain, cosine, light))
     # A non-finite view (a NaN input) reflects to NaN: hand back a finite
     # direction; its pdf is 0 (the view is not above the horizon).
     light = dr.select(dr.isfinite(dr.squared_norm(light)), light, mi.Vector3f(0, 0, 1))

@@ -14,6 +14,12 @@ Carlo estimate with directions drawn from a proposal ``q`` is (Müller et al.
 
     loss = -mean( detach(f / q) * log p_theta(wi) ),   wi ~ q
 
+The Pearson chi^2 divergence (the variance of ``f / p`` itself; Müller et al.
+2019, Sec. 4: ``loss = -mean(detach(f^2 / (p q)) log p)``) was tried in its place
+and gave the same samplers: relative variance of ``f / p`` 2.22x against 2.07x
+fewer samples on ``bumps``, 5.56x / 5.47x on ``grooves``, 1.43x / 1.44x on
+``bricks`` (1,500 steps each), so KL stays.
+
 ``q`` is a defensive mixture ``q = m * p_detached + (1 - m) * cos / pi``
 (:attr:`SamplerOptions.proposal_share` = m): directions from the current
 sampler refine the lobe where it already is, the cosine share keeps finding

@@ -20,7 +20,11 @@ grazing, ``max_depth`` 2, ``--res``² pixels, rendered by the wavefront driver
   of ``--spp``-sample renders, averaged over ``--seeds`` seeds;
 * time: seconds per sample, from renders of ``--time-spp`` samples (the fastest
   of ``--repeats``, interleaved between the strategies, after compiling renders:
-  on a shared machine the fastest run is the least disturbed one). At equal
+  on a shared machine the fastest run is the least disturbed one). ``--clock
+  process`` times the CPU seconds of this process instead of the wall clock: with
+  other jobs on every core the wall clock measures the other jobs as much as the
+  render (measured: learned/cosine wall ratios from 0.92 to 1.21 in one run), CPU
+  seconds much less. At equal
   time the learned sampler gets ``t_cosine / t_learned`` times the samples, and
   the MSE of an unbiased estimator falls as 1/spp, so
   ``relMSE_equal_time(learned) = relMSE(learned, spp) * t_learned / t_cosine``.
@@ -91,10 +95,16 @@ def rel_mse(img, ref) -> float:
     return float(np.mean((img - ref) ** 2 / (ref ** 2 + 1e-2)))
 
 
-def render_np(scene, spp: int, seed: int):
+def render_np(scene, spp: int, seed: int, clock: str = "wall"):
+    """``(image as float64 array, seconds)``: wall-clock seconds of the render, or with
+    ``clock="process"`` the CPU seconds of this process (every thread) it took."""
+    import time
     import numpy as np
     from neubtf_mi.render.render import render
+    cpu = time.process_time()
     image, seconds = render(scene, spp=spp, seed=seed)
+    if clock == "process":
+        seconds = time.process_time() - cpu
     return np.asarray(image, dtype=np.float64), seconds
 
 
@@ -160,7 +170,7 @@ def measure(scenes: dict, ref_scenes: list, args, oracle=None) -> dict:
         out[name]["seconds_all"] = []
     for _ in range(args.repeats):          # interleaved, so load changes hit both alike
         for name, scene in scenes.items():
-            out[name]["seconds_all"].append(render_np(scene, args.time_spp, 777)[1])
+            out[name]["seconds_all"].append(render_np(scene, args.time_spp, 777, args.clock)[1])
     for name in scenes:                    # seconds per render of --spp samples
         out[name]["seconds"] = min(out[name]["seconds_all"]) * args.spp / args.time_spp
     return out
@@ -178,6 +188,8 @@ def main(argv=None) -> int:
     p.add_argument("--seeds", type=int, default=4)
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--time-spp", type=int, default=64, help="samples of a timing render")
+    p.add_argument("--clock", choices=("wall", "process"), default="wall",
+                   help="time renders by the wall clock or by this process's CPU seconds")
     p.add_argument("--threads", type=int, default=None)
     p.add_argument("--stock", action="store_true",
                    help="also the stock roughplastic (alpha 0.2) and diffuse baselines")
@@ -235,7 +247,7 @@ def main(argv=None) -> int:
             rows.append({"material": name, "light": "env", "integrator": "path", "own": r})
             print(f"{name:26s} env path rel.MSE {r['rel_mse']:.3e}; s/render {r['seconds']:.3f}")
     settings = {k: getattr(args, k) for k in ("res", "spp", "ref_spp", "seeds", "repeats",
-                                              "time_spp", "threads")}
+                                              "clock", "time_spp", "threads")}
     from neubtf_mi.atomic import atomic_target
     with atomic_target(args.json) as tmp:
         Path(tmp).write_text(json.dumps({"settings": settings, "rows": rows}, indent=1))

@@ -8,7 +8,9 @@ For every material and kind of data it generates the dataset (the generator's
 defaults: 64², 256 images per level, levels 0-6, 8 spp; kind ``img`` = one pair per
 image, ``texel`` = ``--per-texel``, ``img1024`` = 1,024 pairs per image, 4x the
 samples), trains configuration 4 at ``neubtf train``'s default budget (kinds
-``img_mse`` and ``texel_mse``: the same data, ``--loss mse``), and measures:
+``img_mse`` and ``texel_mse``: the same data, ``--loss mse``; ``texel_mse_4x``: that
+at 4x the steps; ``texel_mse_wide``: with 8 channels per level and a 64-wide MLP),
+and measures:
 
 * held-out BTF error on one common test set: the per-texel dataset's held-out images,
   whose pairs are the per-image dataset's held-out pairs (same seed), so every kind is
@@ -46,7 +48,10 @@ GLOSSY_BASES = ("roughplastic", "roughconductor", "conductor", "plastic")
 KINDS = {"img": ("img", [], []), "texel": ("texel", ["--per-texel"], []),
          "img1024": ("img1024", ["--directions", "1024"], []),
          "img_mse": ("img", [], ["--loss", "mse"]),
-         "texel_mse": ("texel", ["--per-texel"], ["--loss", "mse"])}
+         "texel_mse": ("texel", ["--per-texel"], ["--loss", "mse"]),
+         "texel_mse_4x": ("texel", ["--per-texel"], ["--loss", "mse", "--steps", "20000"]),
+         "texel_mse_wide": ("texel", ["--per-texel"],
+                            ["--loss", "mse", "--channels", "8", "--hidden", "64"])}
 
 
 def glossy_inputs(folder: Path) -> list[str]:

@@ -1,11 +1,13 @@
 """Train the materials shipped in scenes/materials/ (rendered by scenes/gallery.xml).
 
 For each preset: generate its dataset with the generator's defaults (64² texels,
-256 pairs, every level 0-6 down to one texel, 8 spp; under out/shipped/data,
+256 pairs per level (1,024 for bumps, a glossy plastic; per texel for grooves, a
+conductor), every level 0-6 down to one texel, 8 spp; under out/shipped/data,
 skipped if present), then train configuration 4 with `neubtf train`'s default
-budget and write scenes/materials/<preset>.npz: one job per preset on the job
-runner (neubtf_mi.train.jobs), in this process or on Ray with --ray. A finished
-file of the same run is kept; a checkpoint makes an interrupted run resume.
+budget (and the preset's :data:`RECIPES`) and write scenes/materials/<preset>.npz:
+one job per preset on the job runner (neubtf_mi.train.jobs), in this process or on
+Ray with --ray. A finished file of the same run is kept; a checkpoint makes an
+interrupted run resume.
 
     python benchmarks/shipped_materials.py --threads 1
     python benchmarks/shipped_materials.py --presets rocks --steps 3000
@@ -36,6 +38,11 @@ from neubtf_mi.train.jobs import Job, add_runner_arguments, run_jobs, runner_opt
 from neubtf_mi.train.trainer import TrainOptions
 
 PRESETS = ("bumps", "bricks", "leather", "weave", "grooves")
+#: Per preset, model overrides and training options beyond configuration 4's defaults.
+#: grooves: its glints need the MSE loss and a wider model: 35.15 dB at the default
+#: view on the plane against 33.41 (mse alone), 34.13 (mse, 4x the steps) and 33.09
+#: (the defaults), all on per-texel data (docs/results/texel_directions.md).
+RECIPES = {"grooves": ({"channels": 8, "hidden": 64}, {"loss": "mse"})}
 
 
 def main(argv=None) -> int:
@@ -72,9 +79,12 @@ def main(argv=None) -> int:
             if rc:
                 return rc
         # neubtf train's defaults: its budget, evaluation and checkpoints every 100 steps.
-        opts = TrainOptions() if args.steps is None else TrainOptions(steps=args.steps)
+        overrides, train = RECIPES.get(name, ({}, {}))
+        steps = {} if args.steps is None else {"steps": args.steps}
+        opts = TrainOptions(**train, **steps)
         jobs.append(Job.make(data, Path(args.out) / f"{name}.npz", 4, name=name, options=opts,
-                             threads=int(args.threads), eval_every=100, checkpoint_every=100))
+                             overrides=overrides, threads=int(args.threads), eval_every=100,
+                             checkpoint_every=100))
     rows = run_jobs(jobs, **runner_options(args))
     return 1 if any(r["status"] == "failed" for r in rows) else 0
 

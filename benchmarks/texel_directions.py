@@ -24,7 +24,8 @@ Materials: the presets, and ``glossy`` (a photographic height map and albedo on
 roughplastic GGX alpha 0.2, docs/fidelity.md; its inputs are made under ``--out``).
 ``--reuse-shipped``: for presets, kind ``img`` is the shipped scenes/materials/<name>.npz
 (trained on exactly that data by benchmarks/shipped_materials.py) instead of a new
-run. Finished steps are reused (a dataset with meta.json, a weights file, a cached
+run, where that file was trained on per-image data (not ``grooves`` any more).
+Finished steps are reused (a dataset with meta.json, a weights file, a cached
 validate report), so the command can be rerun to finish or to re-report. Writes
 ``<out>/texel_directions.{md,json}`` and copies them to ``--docs``.
 """
@@ -45,9 +46,9 @@ import numpy as np
 MIRROR_VIEW = (40.0, 30.0)
 GLOSSY_BASES = ("roughplastic", "roughconductor", "conductor", "plastic")
 #: kind: (its data, generator arguments of that data, training arguments)
-KINDS = {"img": ("img", [], []), "texel": ("texel", ["--per-texel"], []),
-         "img1024": ("img1024", ["--directions", "1024"], []),
-         "img_mse": ("img", [], ["--loss", "mse"]),
+KINDS = {"img": ("img", ["--per-image"], []), "texel": ("texel", ["--per-texel"], []),
+         "img1024": ("img1024", ["--directions", "1024", "--per-image"], []),
+         "img_mse": ("img", ["--per-image"], ["--loss", "mse"]),
          "texel_mse": ("texel", ["--per-texel"], ["--loss", "mse"]),
          "texel_mse_4x": ("texel", ["--per-texel"], ["--loss", "mse", "--steps", "20000"]),
          "texel_mse_wide": ("texel", ["--per-texel"],
@@ -68,6 +69,19 @@ def glossy_inputs(folder: Path) -> list[str]:
         im.imsave(a, img)
     return ["--height", str(h), "--albedo", str(a), "--height-scale", "0.06",
             "--interreflections", "1", "--bsdf", "roughplastic", "--roughness", "0.2"]
+
+
+def shipped_per_image(args, name: str) -> bool:
+    """``--reuse-shipped`` applies: the shipped <name>.npz was trained on per-image data
+    (since the generator's default went per texel for conductors, ``grooves`` is not)."""
+    if not args.reuse_shipped or name == "glossy":
+        return False
+    path = Path(args.materials_dir) / f"{name}.npz"
+    if not path.is_file():
+        return False
+    from neubtf_mi.model import weights as weights_io
+    meta = weights_io.read(path)[0].get("info", {}).get("dataset", {}).get("meta", {})
+    return meta.get("directions", "per image") == "per image"
 
 
 def scores(pred: np.ndarray, ref: np.ndarray) -> dict:
@@ -121,7 +135,7 @@ def run_material(name: str, args, neubtf) -> dict:
         data_kind, gen_args, _ = KINDS[kind]
         data = folder / f"data_{data_kind}"
         if not args.report and not (data / "meta.json").is_file() and not (
-                kind == "img" and args.reuse_shipped and name != "glossy"):
+                kind == "img" and shipped_per_image(args, name)):
             neubtf(t + ["generate", *source, *gen_args, "--out", str(data),
                         "--no-progress", "--overwrite"])
     common = load_dataset(folder / "data_texel", check_values=False)
@@ -131,7 +145,7 @@ def run_material(name: str, args, neubtf) -> dict:
         data_kind, _, train_args = KINDS[kind]
         data = folder / f"data_{data_kind}"
         weights = folder / f"{kind}.npz"
-        if kind == "img" and args.reuse_shipped and name != "glossy":
+        if kind == "img" and shipped_per_image(args, name):
             weights = Path(args.materials_dir) / f"{name}.npz"
         elif not weights.is_file():
             if args.report:

@@ -281,3 +281,28 @@ def test_directions_auto_follows_the_base_bsdf(tmp_path, capsys):
         _cli("generate", "--preset", "bumps", "--directions", "many", "--out",
              str(tmp_path / "x"))
     assert "neither 'auto' nor a number" in capsys.readouterr().err
+
+
+def test_per_texel_auto_follows_the_base_bsdf(tmp_path):
+    """Conductors get per-texel data by default, plastics and diffuse bases per image;
+    explicit pairs stay per image, and --per-image overrides the choice."""
+    h = np.zeros((4, 4), np.float32)
+    a = np.full((4, 4, 3), 0.5, np.float32)
+    kw = dict(height_scale=0.0, lods=1, spp=1, interreflections=0, progress=False,
+              directions=8)
+    metal = load_dataset(generate(h, a, tmp_path / "m", bsdf="roughconductor", **kw))
+    plastic = load_dataset(generate(h, a, tmp_path / "p", bsdf="roughplastic", **kw))
+    assert metal.per_texel and not plastic.per_texel
+    pairs = tuple(np.tile(np.float32([[0, 0, 1]]), (4, 1)) for _ in range(2))
+    explicit = load_dataset(generate(h, a, tmp_path / "e", bsdf="roughconductor",
+                                     **{**kw, "directions": pairs}))
+    assert not explicit.per_texel
+    _write_png(tmp_path / "h.png", np.full((4, 4), 128, np.uint8))
+    for flag, per_texel in (("--per-image", False), ("--per-texel", True)):
+        out = tmp_path / flag.strip("-")
+        assert _cli("generate", "--height", str(tmp_path / "h.png"), "--bsdf", "roughconductor",
+                    "--directions", "8", "--lods", "1", "--spp", "1", flag,
+                    "--no-progress", "--out", str(out)) == 0
+        assert load_dataset(out).per_texel is per_texel
+    with pytest.raises(ValueError, match="per_texel must be"):
+        generate(h, a, tmp_path / "bad", per_texel="yes", **kw)

@@ -79,11 +79,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                           "designs with --per-texel; auto (default): by the base BSDF, 1024 "
                           "for glossy plastics (roughplastic alpha <= 0.3: their highlights "
                           "need them, docs/fidelity.md), else 256")
-    smp.add_argument("--per-texel", dest="per_texel", action="store_true",
+    how = smp.add_mutually_exclusive_group()
+    how.add_argument("--per-texel", dest="per_texel", action="store_const", const=True,
+                     default="auto",
                      help="every texel of every training image draws its own (wi, wo) (a "
                           "Latin hypercube per texel; dataset version 2): millions of "
                           "distinct pairs for the same samples; held-out images keep fixed "
-                          "pairs (the ones the per-image dataset of this seed holds out)")
+                          "pairs (the ones the per-image dataset of this seed holds out). "
+                          "Default: per texel for the roughconductor base "
+                          "(docs/fidelity.md), per image otherwise")
+    how.add_argument("--per-image", dest="per_texel", action="store_const", const=False,
+                     help="one (wi, wo) pair per image, whatever the base BSDF")
     smp.add_argument("--distribution", choices=DISTRIBUTIONS + tuple(ALIASES),
                      default="stratified",
                      help="stratified: Latin hypercube over both hemispheres (theta <= 80 "

@@ -39,6 +39,20 @@ SPECULAR_CAP_DEG = 30.0
 DEFAULT_PAIRS, GLOSSY_PAIRS, GLOSSY_ALPHA = 256, 1024, 0.3
 
 
+#: ``per_texel="auto"`` (the generator's default): bases whose data is per texel.
+#: Conductors: on ``grooves`` (roughconductor alpha 0.25, config 4, default budget)
+#: per-texel data gave 33.1 dB at the default view against 29.5 per image (25.9
+#: against 23.2 at the mirror view); 1,024 pairs per image lost 4.3 dB there. The
+#: plastics and diffuse bases stay per image: per texel cost ``weave`` 1.7 dB and
+#: the glossy photographic plastic 2.4 dB at the default view (docs/fidelity.md).
+PER_TEXEL_BASES = ("roughconductor",)
+
+
+def default_per_texel(bsdf: str) -> bool:
+    """``per_texel="auto"``: True for the bases in :data:`PER_TEXEL_BASES`."""
+    return bsdf in PER_TEXEL_BASES
+
+
 def default_pairs(bsdf: str, roughness: float) -> int:
     """Pairs per image for ``directions="auto"``: :data:`GLOSSY_PAIRS` for a rough
     plastic base of GGX alpha <= :data:`GLOSSY_ALPHA`, else 256."""

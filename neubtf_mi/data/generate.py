@@ -21,8 +21,9 @@ Effects (each a switch; one that is off is not computed at all):
 ``interreflections``  number of indirect bounces (0 = direct light only).
 ``prefilter``         levels k > 0 rendered with their 2^k footprint. Off: level 0 only.
 
-Directions (``per_texel``): by default every image is one (wi, wo) pair for all its
-texels (:func:`direction_pairs`). With ``per_texel=True`` every texel of every training
+Directions (``per_texel``): every image is one (wi, wo) pair for all its texels
+(:func:`direction_pairs`; the default for plastics and diffuse bases). With
+``per_texel=True`` (the default for roughconductor) every texel of every training
 image draws its own pair (:func:`texel_direction_pairs`, a Latin hypercube per texel),
 as NeuMIP's synthetic data does, so 256 images x 7 levels x 64^2 texels hold millions
 of distinct pairs instead of 256, for the same samples and spp; the held-out images
@@ -49,7 +50,8 @@ from ..render.passes import SEED_STRIDE
 from ..variant import ensure_variant
 from .dataset import DatasetWriter, split_by_pair
 from .directions import (DISTRIBUTIONS, canonical, default_pairs,  # noqa: F401 (re-exported)
-                         direction_pairs, texel_direction_pairs, ubo_directions)
+                         default_per_texel, direction_pairs, texel_direction_pairs,
+                         ubo_directions)
 from .geometry import (ALBEDO_FILE, HEIGHT_FILE, bsdf_dict, geometry_record, make_mesh,
                        mesh_arrays, surface_z)
 
@@ -259,17 +261,19 @@ def generate(height: np.ndarray, albedo: np.ndarray, out, *, height_scale: float
              interreflections=True, prefilter: bool = True, dtype: str = "float16",
              test_fraction: float = 0.1, overwrite: bool = False, progress: bool = True,
              batch_samples: int = 1 << 20, meta: dict | None = None,
-             per_texel: bool = False) -> Path:
+             per_texel="auto") -> Path:
     """Render a BTF dataset of a height-field patch into directory ``out``.
 
     ``height`` [h, w] in [0, 1] and ``albedo`` [h, w, 3] (linear) are resampled
     (periodically) to ``resolution`` if given. ``directions`` is a pair count or an
     explicit ``(wi, wo)`` tuple of [n, 3] arrays: the images per level; ``"auto"``
     (default): :func:`~neubtf_mi.data.directions.default_pairs` of the base BSDF
-    (1,024 for glossy plastics, 256 otherwise). ``per_texel``:
+    (1,024 for glossy plastics, 256 otherwise). ``per_texel=True``:
     the training images draw one pair per texel (:func:`texel_direction_pairs`, same
     ``distribution``); the held-out images keep the fixed pairs that the per-image
-    dataset of the same arguments holds out. ``lods``: a count, a list of
+    dataset of the same arguments holds out. ``"auto"`` (default):
+    :func:`~neubtf_mi.data.directions.default_per_texel` of the base BSDF (per texel
+    for roughconductor) unless ``directions`` is an explicit tuple. ``lods``: a count, a list of
     levels, or ``None`` (default) for every level down to one texel (so a
     renderer's footprint lod never has to leave the trained range). ``interreflections``: number of
     indirect bounces (True = 1, False = 0). Returns the dataset path.
@@ -289,6 +293,10 @@ def generate(height: np.ndarray, albedo: np.ndarray, out, *, height_scale: float
     effects = _effects(parallax, shadows, interreflections, prefilter)
     H, W = height.shape
     levels = _lod_list(lods, min(H, W), effects.prefilter)
+    if per_texel not in (True, False, "auto"):
+        raise ValueError(f"per_texel must be True, False or 'auto', got {per_texel!r}")
+    if per_texel == "auto":
+        per_texel = not isinstance(directions, tuple) and default_per_texel(bsdf)
     if isinstance(directions, tuple):
         wi, wo = (np.asarray(a, np.float32).reshape(-1, 3) for a in directions)
         distribution = "explicit"

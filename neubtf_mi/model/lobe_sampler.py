@@ -48,7 +48,7 @@ finds the lobes the best trade at equal time on a budget like ours):
     they sample exactly as they did. The tilt was added because the first
     design (no tilt) gained nothing on the shipped ``bumps`` although a perfect
     sampler would gain ~7x there (``benchmarks/bench_sampling.py --oracle``);
-    with it, 1.5x (docs/rendering.md).
+    with it, 1.6x (docs/rendering.md).
 
 Sampling the GGX lobe: slopes ``s = (alpha_x r cos phi, alpha_y r sin phi) + o``
 with ``r = sqrt(u / (1 - u))``, ``phi = 2 pi v`` (the unit GGX slope

@@ -84,9 +84,9 @@ cosine-weighted on the upper hemisphere (as NeuMIP and the poster); ``sample``
 returns the weight ``eval / pdf = rho cos(theta_wo) / (cos(theta_wo) / pi) = pi *
 rho``, computed without the division, so it is bounded at grazing angles in either
 mode. ``learned`` draws from the sampler's mixture of a cosine lobe around a
-tilted normal and a GGX lobe, which keeps a fixed share ``c`` of the plain cosine: the weight ``rho * cos / pdf`` is at most
-``pi rho / c`` (:func:`~neubtf_mi.model.lobe_sampler.cos_over_pdf`). ``pdf`` and
-``eval_pdf`` return the density of the sampling in use. The sampler is
+tilted normal and a GGX lobe, which keeps a fixed share ``c`` of the plain
+cosine: the weight ``rho * cos / pdf`` is at most ``pi rho / c``
+(:func:`~neubtf_mi.model.lobe_sampler.cos_over_pdf`). ``pdf`` and ``eval_pdf`` return the density of the sampling in use. The sampler is
 conditioned on the view, so it samples the light side: with
 ``TransportMode.Importance`` (``ptracer``), where the sampled direction is the
 sensor side, the material samples the cosine whatever ``sampling`` says, and

@@ -73,7 +73,7 @@ class SamplerOptions:
     """How the sampler is trained (with the BTF and the seed, these fix the result)."""
     steps: int = 1500
     batch_size: int = 1 << 13
-    lr: float = 1e-2             # 3e-3 before the tilted lobe: 2.07x against 2.27x on bumps
+    lr: float = 1e-2               # 3e-3 before: f/pdf variance gain 2.07x, now 2.27x (bumps)
     lr_final: float = 0.1          # cosine decay to lr * lr_final
     proposal_share: float = 0.5    # m: share of proposals from the current sampler
     seed: int = 0

@@ -130,12 +130,13 @@ def run_material(name: str, args, neubtf) -> dict:
         raise SystemExit(f"--materials: {name!r} is neither 'glossy' nor a preset "
                          f"({', '.join(sorted(PRESETS))})")
     t = ["--threads", str(args.threads)]
+    shipped = shipped_per_image(args, name)     # kind img is the shipped file
     result = {"material": name, "kinds": {}}
     for kind in args.kinds:
         data_kind, gen_args, _ = KINDS[kind]
         data = folder / f"data_{data_kind}"
         if not args.report and not (data / "meta.json").is_file() and not (
-                kind == "img" and shipped_per_image(args, name)):
+                kind == "img" and shipped):
             neubtf(t + ["generate", *source, *gen_args, "--out", str(data),
                         "--no-progress", "--overwrite"])
     common = load_dataset(folder / "data_texel", check_values=False)
@@ -145,7 +146,7 @@ def run_material(name: str, args, neubtf) -> dict:
         data_kind, _, train_args = KINDS[kind]
         data = folder / f"data_{data_kind}"
         weights = folder / f"{kind}.npz"
-        if kind == "img" and shipped_per_image(args, name):
+        if kind == "img" and shipped:
             weights = Path(args.materials_dir) / f"{name}.npz"
         elif not weights.is_file():
             if args.report:

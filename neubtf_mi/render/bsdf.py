@@ -158,6 +158,15 @@ def resolve_weights(path: str) -> Path:
     return resolved
 
 
+
+def _bsdf_sample(wo, pdf) -> "mi.BSDFSample3f":
+    """The BSDFSample3f of a sampled ``wo``: diffuse reflection, component 0, eta 1."""
+    bs = dr.zeros(mi.BSDFSample3f)
+    bs.wo, bs.pdf, bs.eta = wo, pdf, 1.0
+    bs.sampled_type = mi.UInt32(+mi.BSDFFlags.DiffuseReflection)
+    bs.sampled_component = mi.UInt32(0)
+    return bs
+
 class NeuBTF(mi.BSDF):
     """Mitsuba BSDF backed by a :class:`neubtf_mi.model.NeuralBTF` (see module doc)."""
 
@@ -289,12 +298,7 @@ class NeuBTF(mi.BSDF):
             return self._sample_learned(ctx, si, features, sample1, sample2, active)
         wo = mi.warp.square_to_cosine_hemisphere(sample2)
         pdf = self.pdf(ctx, si, wo, active)
-        bs = dr.zeros(mi.BSDFSample3f)
-        bs.wo = wo
-        bs.pdf = pdf
-        bs.eta = 1.0
-        bs.sampled_type = mi.UInt32(+mi.BSDFFlags.DiffuseReflection)
-        bs.sampled_component = mi.UInt32(0)
+        bs = _bsdf_sample(wo, pdf)
         rho = self._rho(ctx, si, wo, active & (pdf > 0))
         # eval / pdf = rho cos(theta_wo) / (cos(theta_wo) / pi) = pi rho in
         # either mode, without dividing by a cosine near 0.
@@ -304,10 +308,7 @@ class NeuBTF(mi.BSDF):
         lobes = self.model.sampler(features, si.wi)
         wo, pdf = lobe_sampler.sample(lobes, si.wi, sample1, sample2)
         pdf = dr.select(self._enabled(ctx, active) & (mi.Frame3f.cos_theta(si.wi) > 0), pdf, 0.0)
-        bs = dr.zeros(mi.BSDFSample3f)
-        bs.wo, bs.pdf, bs.eta = wo, pdf, 1.0
-        bs.sampled_type = mi.UInt32(+mi.BSDFFlags.DiffuseReflection)
-        bs.sampled_component = mi.UInt32(0)
+        bs = _bsdf_sample(wo, pdf)
         rho = self._rho(ctx, si, wo, active & (pdf > 0), features)
         # eval / pdf = rho cos / pdf <= pi rho / c: bounded, no division by ~0
         # (Radiance mode: wo is the light, cos(theta_wo) the light's cosine).

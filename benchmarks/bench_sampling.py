@@ -61,13 +61,18 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 LIGHTS = ("env", "env+emitter")
 INTEGRATORS = ("path", "neubtf_path")
+#: ``--integrators bsdf_only``: Mitsuba's ``direct`` with BSDF samples only (no emitter
+#: sampling, no MIS), the sampler's own gain without the environment's uniform-sphere
+#: samples that ``path`` combines with it.
+BSDF_ONLY = {"type": "direct", "emitter_samples": 0, "bsdf_samples": 1}
 
 
 def scene_dict(bsdf: dict, light: str, integrator: str, res: int):
     import mitsuba as mi
     T = mi.ScalarTransform4f
     d = {"type": "scene",
-         "integrator": {"type": integrator, "max_depth": 2},
+         "integrator": (dict(BSDF_ONLY) if integrator == "bsdf_only"
+                        else {"type": integrator, "max_depth": 2}),
          "sensor": {"type": "perspective", "fov": 35,
                     "to_world": T().look_at(origin=[0, -2.0, 1.7], target=[0, 0, 0],
                                             up=[0, 0, 1]),
@@ -181,7 +186,9 @@ def main(argv=None) -> int:
     p.add_argument("--materials", default="bumps,grooves,bricks",
                    help="names in scenes/materials/ (or .npz paths) carrying a sampler")
     p.add_argument("--lights", default=",".join(LIGHTS))
-    p.add_argument("--integrators", default=",".join(INTEGRATORS))
+    p.add_argument("--integrators", default=",".join(INTEGRATORS),
+                   help="comma-separated: path, neubtf_path, and bsdf_only (BSDF sampling "
+                        "alone, no MIS: what the sampler gains by itself)")
     p.add_argument("--res", type=int, default=64)
     p.add_argument("--spp", type=int, default=16)
     p.add_argument("--ref-spp", type=int, default=2048)

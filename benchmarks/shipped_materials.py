@@ -18,7 +18,7 @@ interrupted run resume.
 ``--sampler`` trains nothing of the BTF: it adds (or replaces) the learned
 importance sampler of existing weights files in place
 (``neubtf train-sampler X.npz -o X.npz``; no dataset needed), with the default
-budget. Rerun it after retraining a material.
+budget and the preset's :data:`SAMPLER_RECIPES`. Rerun it after retraining a material.
 
 ``--restamp`` trains nothing: it rewrites the dataset record of existing weights
 files (name + meta.json of the dataset under --data, see
@@ -43,6 +43,11 @@ PRESETS = ("bumps", "bricks", "leather", "weave", "grooves")
 #: view on the plane against 33.41 (mse alone), 34.13 (mse, 4x the steps) and 33.09
 #: (the defaults), all on per-texel data (docs/results/texel_directions.md).
 RECIPES = {"grooves": ({"channels": 8, "hidden": 64}, {"loss": "mse"})}
+#: Per preset, ``neubtf train-sampler`` options beyond its defaults (a 4 x 4 histogram).
+#: grooves: its glints are narrower than a bin, and the lobe mixture's GGX lobe holds
+#: them better: 5.36x at equal spp under the environment against 3.53x for the
+#: histogram (docs/rendering.md, "Sampling").
+SAMPLER_RECIPES = {"grooves": ["--kind", "lobes", "--steps", "1500"]}
 
 
 def main(argv=None) -> int:
@@ -62,7 +67,7 @@ def main(argv=None) -> int:
         for name in args.presets.split(","):
             path = str(Path(args.out) / f"{name}.npz")
             rc = neubtf(["--threads", args.threads, "train-sampler", path, "-o", path,
-                         "--no-progress"])
+                         "--no-progress", *SAMPLER_RECIPES.get(name, [])])
             if rc:
                 return rc
         return 0

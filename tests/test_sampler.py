@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 from mitsuba.chi2 import ChiSquareTest, SphericalDomain
 
-from neubtf_mi.model import NeuralBTF, lobe_sampler, poster_config, weights
+from neubtf_mi.model import NeuralBTF, histogram_sampler, lobe_sampler, poster_config, weights
+from neubtf_mi.model.histogram_sampler import HistogramConfig, HistogramSampler
 from neubtf_mi.model.lobe_sampler import LobeSampler, SamplerConfig
 from neubtf_mi.train.sampler_fit import (SamplerOptions, fit_sampler, relative_variance,
                                          sampler_checkpoint_path)
@@ -37,13 +38,40 @@ def glossy_sampler(model, seed=0, **cfg):
     return model
 
 
-@pytest.fixture
-def sampled_model():
-    return glossy_sampler(NeuralBTF.create(poster_config(4, resolution=16, hidden=16, seed=5)))
+def histogram(model, seed=0, bins=8, **cfg):
+    """A histogram sampler whose bin masses vary over the texture and the view, with
+    peaks ~e^4 times the flattest bins, so the chi^2 test sees a far-from-cosine density."""
+    s = HistogramSampler.create(HistogramConfig(seed=seed, bins=bins, **cfg),
+                                model.cfg.features)
+    layers = s.layers()
+    w, b = layers[-1]
+    rng = np.random.default_rng(seed)
+    layers[-1] = ((w * 20).astype(np.float32), rng.normal(0, 1.5, b.shape).astype(np.float32))
+    s.set_layers(layers)
+    model.sampler = s
+    return model
 
 
-def _chi2(bsdf, view, uv=(0.3, 0.6), sample_count=400_000):
+def fresh_model():
+    return NeuralBTF.create(poster_config(4, resolution=16, hidden=16, seed=5))
+
+
+@pytest.fixture(params=["lobes", "histogram"])
+def sampled_model(request):
+    """A small material with a sampler of either kind."""
+    return (glossy_sampler if request.param == "lobes" else histogram)(fresh_model())
+
+
+def kind(bsdf):
+    return bsdf.model.sampler.cfg.kind
+
+
+def _chi2(bsdf, view, uv=(0.3, 0.6), sample_count=400_000, ires=None):
     """Mitsuba's chi^2 test of ``bsdf.sample`` against ``bsdf.pdf`` at one query.
+
+    ``ires``: quadrature points per cell side integrating the pdf; a histogram's
+    density jumps at bin edges inside the test's cells, which 4 points miss by
+    several percent (the test then rejects a correct sampler), so it gets 16.
 
     The stock BSDFAdapter drops samples of zero weight; a shadowed texel has
     zero BTF where the sampler does put density, so here a sample counts
@@ -62,36 +90,74 @@ def _chi2(bsdf, view, uv=(0.3, 0.6), sample_count=400_000):
 
     test = ChiSquareTest(domain=SphericalDomain(), sample_func=sample_functor,
                          pdf_func=pdf_functor, sample_dim=3, sample_count=sample_count,
-                         res=71, ires=4)
+                         res=71, ires=ires or (16 if kind(bsdf) == "histogram" else 4))
     return test.run(significance_level=0.01, quiet=True), test
 
 
 @pytest.mark.parametrize("view", [[0, 0, 1.0], [0.6, -0.3, 0.7416198], GRAZING],
                          ids=["normal", "oblique", "grazing"])
-def test_chi2_passes_on_the_learned_mixture(sampled_model, view):
+def test_chi2_passes_on_the_learned_density(sampled_model, view):
     ok, test = _chi2(make_bsdf(sampled_model), np.float32(view))
     assert ok, test.messages
-    # the lobe sends mass below the horizon (invalid samples), never more than 1 in total
+    # a lobe sends mass below the horizon (invalid samples), never more than 1 in total;
+    # a histogram is all on the hemisphere
     assert 0.3 < test.pdf_sum[0] <= 1.01
+    if sampled_model.sampler.cfg.kind == "histogram":
+        assert test.pdf_sum[0] > 0.97
 
 
 def test_chi2_passes_on_an_untilted_sampler():
     """A sampler of the first design (5 outputs, the cosine lobe on the normal)."""
-    model = glossy_sampler(NeuralBTF.create(poster_config(4, resolution=16, hidden=16, seed=5)),
-                           tilt=False)
+    model = glossy_sampler(fresh_model(), tilt=False)
     assert model.sampler.cfg.n_out == 5
     ok, test = _chi2(make_bsdf(model), np.float32([0.6, -0.3, 0.7416198]))
     assert ok, test.messages
 
 
 @pytest.mark.parametrize("lobe", ["ggx_pdf", "tilted_pdf"])
-def test_chi2_rejects_a_lobe_pdf_off_by_20_percent(sampled_model, monkeypatch, lobe):
+def test_chi2_rejects_a_lobe_pdf_off_by_20_percent(monkeypatch, lobe):
     """The test has power: the GGX or the tilted lobe's density scaled by 1.2 is rejected."""
-    bsdf = make_bsdf(sampled_model)
+    bsdf = make_bsdf(glossy_sampler(fresh_model()))
     real = getattr(lobe_sampler, lobe)
     monkeypatch.setattr(lobe_sampler, lobe, lambda *a: 1.2 * real(*a))
     ok, test = _chi2(bsdf, np.float32([0.6, -0.3, 0.7416198]))
     assert not ok
+
+
+@pytest.mark.parametrize("bins", [1, 3])
+def test_chi2_passes_on_other_bin_counts(bins):
+    """One bin is the cosine itself; an odd count puts bin edges off the square's centre."""
+    ok, test = _chi2(make_bsdf(histogram(fresh_model(), seed=2, bins=bins)),
+                     np.float32([0.6, -0.3, 0.7416198]), sample_count=200_000)
+    assert ok, test.messages
+
+
+def test_chi2_rejects_histogram_masses_off_by_20_percent(monkeypatch):
+    """The test has power on the histogram too: its bins' density scaled by 1.2 in ``pdf``
+    (sampling unchanged) is rejected."""
+    bsdf = make_bsdf(histogram(fresh_model()))
+    real = histogram_sampler.select_bin
+    monkeypatch.setattr(histogram_sampler, "select_bin", lambda *a: 1.2 * real(*a))
+    ok, test = _chi2(bsdf, np.float32([0.6, -0.3, 0.7416198]))
+    assert not ok
+
+
+def test_histogram_pdf_is_the_bin_mass_relative_to_the_cosine():
+    """At a bin's centre the density is cos/pi (c + (1 - c) N^2 P_b), P_b the softmax of the
+    logits, recomputed here with numpy."""
+    model = histogram(fresh_model(), bins=4)
+    s = model.sampler
+    n = 4
+    centres = np.float32([[(i + 0.5) / n, (j + 0.5) / n] for j in range(n) for i in range(n)])
+    light = mi.warp.square_to_cosine_hemisphere(pt2(centres))
+    view = vec3(np.repeat([[0.2, 0.1, 0.9747]], n * n, 0))
+    feats = model.lookup(pt2(np.full((n * n, 2), 0.4)), view)
+    logits = np.stack([to_np(x) for x in s.logits(feats, view)], 1)[0]
+    p = np.exp(logits - logits.max())
+    p /= p.sum()
+    got = to_np(s.pdf(s(feats, view), view, light))
+    z = to_np(light)[:, 2]
+    np.testing.assert_allclose(got, z / math.pi * (0.1 + 0.9 * n * n * p), rtol=1e-5)
 
 
 def _queries(n, seed):
@@ -111,7 +177,9 @@ def test_weight_times_pdf_is_eval_and_pdf_is_consistent(sampled_model):
     np.testing.assert_allclose(bs_pdf, to_np(bsdf.pdf(CTX, si, bs.wo)), rtol=1e-5, atol=1e-7)
     np.testing.assert_allclose(pdf, bs_pdf, rtol=1e-5, atol=1e-7)
     ok = bs_pdf > 0
-    assert 0.5 < ok.mean() < 1.0 and np.any(np.abs(value[ok]) > 0)   # some invalid, many not
+    assert 0.5 < ok.mean() and np.any(np.abs(value[ok]) > 0)
+    if sampled_model.sampler.cfg.kind == "lobes":
+        assert ok.mean() < 1.0          # GGX reflections below the horizon: invalid samples
     np.testing.assert_allclose(weight[ok] * bs_pdf[ok, None], value[ok], rtol=1e-3, atol=1e-6)
     assert np.all(weight[~ok] == 0)
     # the sampling is the mixture's, not the cosine's
@@ -200,7 +268,7 @@ def test_weights_file_round_trip_and_version_1(sampled_model, small_model, tmp_p
     with np.load(path5) as npz:
         arrays5 = dict(npz)
     header5 = json.loads(arrays5["header"].tobytes())
-    del header5["sampler"]["tilt"], header5["sampler"]["max_tilt"]
+    del header5["sampler"]["tilt"], header5["sampler"]["max_tilt"], header5["sampler"]["kind"]
     arrays5["header"] = np.frombuffer(json.dumps(header5).encode(), np.uint8)
     np.savez(path5, **arrays5)
     loaded5 = weights.load(path5)
@@ -226,10 +294,11 @@ def test_bad_sampler_settings_are_named():
 
 
 def test_training_lowers_the_estimator_variance(small_model):
-    """Trained, the sampler beats its initial state on ``Var[f/p]`` and nears the cosine's."""
+    """Trained, the lobe sampler beats its initial state on ``Var[f/p]`` and nears the cosine's."""
     small_model.sampler = LobeSampler.create(SamplerConfig(seed=1), small_model.cfg.features)
     before = relative_variance(small_model, 64, 128)
-    fit_sampler(small_model, SamplerOptions(steps=80, batch_size=2048, lr=1e-2, seed=1))
+    fit_sampler(small_model, SamplerOptions(steps=80, batch_size=2048, lr=1e-2, seed=1),
+                SamplerConfig(seed=1))
     after = relative_variance(small_model, 64, 128)
     assert after["cosine"] == pytest.approx(before["cosine"])     # the BTF is frozen
     assert after["learned"] < 0.8 * before["learned"], (before, after)
@@ -237,7 +306,27 @@ def test_training_lowers_the_estimator_variance(small_model):
     assert after["learned"] < 1.1 * after["cosine"], after
 
 
+def test_histogram_training_beats_the_cosine_on_a_directional_btf():
+    """A random BTF with a strong light dependence (a decoder whose output layer is scaled
+    up): the trained histogram sampler needs fewer samples than the cosine, and more
+    steps need fewer still."""
+    model = fresh_model()
+    layers = model.decoder.layers()
+    w, b = layers[-1]
+    layers[-1] = (w * 6, b)
+    model.decoder.set_layers(layers)
+    cfg = HistogramConfig(bins=4, seed=1)
+    fit_sampler(model, SamplerOptions(steps=5, batch_size=2048, seed=1), cfg)
+    short = relative_variance(model, 64, 128)
+    fit_sampler(model, SamplerOptions(steps=100, batch_size=2048, seed=1), cfg)
+    long = relative_variance(model, 64, 128)
+    assert long["cosine"] == pytest.approx(short["cosine"])       # the BTF is frozen
+    assert long["learned"] < 0.7 * long["cosine"], long
+    assert long["learned"] < 0.8 * short["learned"], (short, long)
+
+
 def test_interrupted_training_resumes_exactly(small_model, tmp_path):
+    """For the default (histogram) sampler; the lobes' batches take the same checkpoint path."""
     opts = SamplerOptions(steps=6, batch_size=1024, seed=2)
     out_a, out_b = tmp_path / "a.npz", tmp_path / "b.npz"
     fit_sampler(small_model, opts, output=out_a)
@@ -276,7 +365,12 @@ def test_cli_adds_a_sampler_without_data_and_never_clobbers(small_model, tmp_pat
     assert main(args) == 1                                  # an existing output is refused
     assert "already exists" in capsys.readouterr().err
     assert main(["info", str(out)]) == 0
-    assert "sampler: learned lobes" in capsys.readouterr().out
+    assert "sampler: learned histogram (4 × 4 bins)" in capsys.readouterr().out
+    lobes = tmp_path / "m_l.npz"
+    assert main(args[:3] + [str(lobes)] + args[4:] + ["--kind", "lobes"]) == 0
+    assert weights.load(lobes).sampler.cfg.kind == "lobes"
+    assert main(["info", str(lobes)]) == 0
+    assert "sampler: learned lobes (tilted cosine + GGX)" in capsys.readouterr().out
 
 
 def test_renders_with_the_learned_sampler(sampled_model):

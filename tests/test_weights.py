@@ -32,7 +32,7 @@ def test_file_is_plain_arrays_without_pickle(small_model, tmp_path):
     with np.load(path, allow_pickle=False) as npz:
         header = json.loads(npz["header"].tobytes())
         assert all(npz[k].dtype != object for k in npz.files)
-    assert header["format"] == "neubtf-weights" and header["version"] == 2
+    assert header["format"] == "neubtf-weights" and header["version"] == weights.FORMAT_VERSION == 3
     assert header["config"]["sampling"] == "cat"
 
 

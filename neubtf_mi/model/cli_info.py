@@ -29,9 +29,13 @@ def run(args) -> int:
     lo, hi = d["lod_range"]
     print(f"  trained lod range: {lo:g} .. {hi:g} (render-time lookups are clamped to it)")
     s = d["sampler"]
-    print("  sampler: " + (f"learned lobes, MLP {s['depth']} × {s['hidden']}, cosine share "
-                           f"{s['cosine_share']:g} (the BSDF's default sampling)" if s else
-                           "none (the BSDF samples the cosine; add one: neubtf train-sampler)"))
+    if s:
+        kind = s.get("kind", "lobes")
+        shape = f"{s['bins']} × {s['bins']} bins" if kind == "histogram" else "tilted cosine + GGX"
+        print(f"  sampler: learned {kind} ({shape}), MLP {s['depth']} × {s['hidden']}, cosine "
+              f"share {s['cosine_share']:g} (the BSDF's default sampling)")
+    else:
+        print("  sampler: none (the BSDF samples the cosine; add one: neubtf train-sampler)")
     for key, value in d["info"].items():
         if key == "dataset":
             name, meta = trained_on(d["info"])

@@ -98,6 +98,8 @@ VIEW_INPUTS = 3
 #: Largest first uniform variate used for the GGX radius ``sqrt(u / (1 - u))``:
 #: the radius stays finite (4096) instead of infinite at ``u = 1 - 2^-24``.
 U_MAX = 1.0 - 2.0 ** -24
+#: The kind name in a weights file's sampler header (files without one are lobes).
+KIND = "lobes"
 
 
 @dataclass(frozen=True)
@@ -121,6 +123,8 @@ class SamplerConfig:
         largest slope of the tilted normal (1 = 45 degrees).
     seed
         seed of the initial weights.
+    kind
+        ``"lobes"`` (:mod:`neubtf_mi.model.samplers` tells the sampler kinds apart).
     """
 
     hidden: int = 16
@@ -132,6 +136,7 @@ class SamplerConfig:
     tilt: bool = True
     max_tilt: float = 1.5
     seed: int = 0
+    kind: str = KIND
 
     def __post_init__(self):
         def bad(name, why):
@@ -153,6 +158,8 @@ class SamplerConfig:
             bad("tilt", "must be true or false")
         if not (math.isfinite(self.max_tilt) and 0 <= self.max_tilt <= 4):
             bad("max_tilt", "must be in [0, 4]")
+        if self.kind != KIND:
+            bad("kind", f"must be {KIND!r}")
 
     @property
     def n_out(self) -> int:
@@ -232,6 +239,17 @@ class LobeSampler:
         return Lobes(plain=c, tilt_weight=(1.0 - c) * sig(o[0]),
                      ax=dr.fma(hi - lo, sig(o[1]), lo), ay=dr.fma(hi - lo, sig(o[2]), lo),
                      ox=k * dr.tanh(o[3]), oy=k * dr.tanh(o[4]), normal=normal)
+
+    @property
+    def cosine_share(self) -> float:
+        return self.cfg.cosine_share
+
+    # The sampler interface the BSDF and the training use (module functions below).
+    def pdf(self, lobes: Lobes, view, light):
+        return pdf(lobes, view, light)
+
+    def sample(self, lobes: Lobes, view, sample1, sample2):
+        return sample(lobes, view, sample1, sample2)
 
     def __repr__(self):
         return (f"LobeSampler[MLP {self.n_in}->{self.cfg.depth}x{self.cfg.hidden}->"

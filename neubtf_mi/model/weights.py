@@ -1,15 +1,15 @@
 """The weights file: a trained neural BTF as plain arrays plus its configuration.
 
-Format ``neubtf-weights`` version 2: one uncompressed ``.npz`` (a zip of
+Format ``neubtf-weights`` version 3: one uncompressed ``.npz`` (a zip of
 ``.npy`` files, readable with ``numpy.load(path, allow_pickle=False)``):
 
 ``header``
     a UTF-8 JSON document stored as a ``uint8`` array::
 
-        {"format": "neubtf-weights", "version": 2,
+        {"format": "neubtf-weights", "version": 3,
          "config": {...ModelConfig fields...},
          "lod_range": [lo, hi],
-         "sampler": {...SamplerConfig fields...} or null,
+         "sampler": {"kind": "histogram" | "lobes", ...its config fields...} or null,
          "info": {...free-form: data it was trained on, steps, PSNR...}}
 
     ``info["dataset"]`` (written by ``neubtf train``) is the provenance:
@@ -31,10 +31,11 @@ Format ``neubtf-weights`` version 2: one uncompressed ``.npz`` (a zip of
     Linear layer ``j``: ``float32 [out, in]`` and ``[out]``; ``y = W x + b``.
 ``sampler.mlp.<j>.weight`` / ``sampler.mlp.<j>.bias``
     only when ``header["sampler"]`` is set: the learned importance sampler's
-    layers (:mod:`neubtf_mi.model.lobe_sampler`, ``neubtf train-sampler``).
+    layers (:mod:`neubtf_mi.model.samplers`, ``neubtf train-sampler``).
 
-Versions: 2 added the optional ``sampler``. Version 1 files (no sampler) load
-as before, and the BSDF samples their cosine.
+Versions: 2 added the optional ``sampler``; 3 its ``kind`` (the histogram
+sampler; a version 2 sampler record has no ``kind`` and is a lobe sampler).
+Version 1 files (no sampler) load as before, and the BSDF samples their cosine.
 
 Loading checks the format and version, every array's presence, dtype and
 shape against the configuration, and that all values are finite. Saving is
@@ -52,14 +53,14 @@ import numpy as np
 
 from ..atomic import atomic_savez, atomic_target
 from . import mlp
+from . import samplers
 from .config import ModelConfig
-from .lobe_sampler import LobeSampler, SamplerConfig
 from .neural_btf import NeuralBTF
 
 FORMAT_NAME = "neubtf-weights"
-FORMAT_VERSION = 2
-#: Versions this code reads (1: before the learned sampler).
-READABLE_VERSIONS = (1, 2)
+FORMAT_VERSION = 3
+#: Versions this code reads (1: before the learned sampler; 2: before its kinds).
+READABLE_VERSIONS = (1, 2, 3)
 
 
 class WeightsError(ValueError):
@@ -81,11 +82,11 @@ def to_arrays(model: NeuralBTF) -> dict[str, np.ndarray]:
     return arrays
 
 
-def expected_shapes(cfg: ModelConfig, sampler: SamplerConfig | None = None) -> dict[str, tuple]:
+def expected_shapes(cfg: ModelConfig, sampler=None) -> dict[str, tuple]:
     model = NeuralBTF(cfg)   # structure only: no allocation
     shapes = {}
     if sampler is not None:
-        for j, (i, o) in enumerate(LobeSampler(sampler, cfg.features).layer_sizes()):
+        for j, (i, o) in enumerate(samplers.structure(sampler, cfg.features).layer_sizes()):
             shapes[f"sampler.mlp.{j}.weight"] = (o, i)
             shapes[f"sampler.mlp.{j}.bias"] = (o,)
     for name, m in model.modules().items():
@@ -139,7 +140,7 @@ def read(path) -> tuple[dict, dict[str, np.ndarray]]:
     sampler = header.get("sampler")
     if sampler is not None:
         try:
-            sampler = SamplerConfig.from_dict(sampler)
+            sampler = samplers.config_from_dict(sampler)
         except (TypeError, ValueError, AttributeError) as exc:
             raise WeightsError(f"{path}: bad sampler configuration: {exc}") from None
     expected = expected_shapes(cfg, sampler)
@@ -194,7 +195,7 @@ def load(path) -> NeuralBTF:
         m.set_layers([(arrays[f"{name}.mlp.{j}.weight"], arrays[f"{name}.mlp.{j}.bias"])
                       for j in range(n_layers)])
     if header["sampler"] is not None:
-        model.sampler = LobeSampler(header["sampler"], cfg.features)
+        model.sampler = samplers.structure(header["sampler"], cfg.features)
         model.sampler.set_layers([(arrays[f"sampler.mlp.{j}.weight"],
                                    arrays[f"sampler.mlp.{j}.bias"])
                                   for j in range(header["sampler"].depth + 1)])

@@ -39,9 +39,9 @@
  * - sampling
    - |string|
    - How ``sample`` draws the light direction: ``learned``, the material's
-     own lobe mixture (a weights file with a sampler, ``neubtf train-sampler``;
-     :mod:`neubtf_mi.model.lobe_sampler`), or ``cosine`` (cosine-weighted
-     hemisphere). ``learned`` on a file without a sampler is an error.
+     own learned density (a weights file with a sampler, ``neubtf train-sampler``;
+     a histogram or a lobe mixture, :mod:`neubtf_mi.model.samplers`), or
+     ``cosine`` (cosine-weighted hemisphere). ``learned`` on a file without a sampler is an error.
      (Default: ``learned`` when the file has a sampler, else ``cosine``)
  * - to_uv
    - |transform|
@@ -83,10 +83,12 @@ Sampling: the direction being sampled is always Mitsuba's ``wo`` (the light in
 cosine-weighted on the upper hemisphere (as NeuMIP and the poster); ``sample``
 returns the weight ``eval / pdf = rho cos(theta_wo) / (cos(theta_wo) / pi) = pi *
 rho``, computed without the division, so it is bounded at grazing angles in either
-mode. ``learned`` draws from the sampler's mixture of a cosine lobe around a
-tilted normal and a GGX lobe, which keeps a fixed share ``c`` of the plain
-cosine: the weight ``rho * cos / pdf`` is at most ``pi rho / c``
-(:func:`~neubtf_mi.model.lobe_sampler.cos_over_pdf`). ``pdf`` and ``eval_pdf`` return the density of the sampling in use. The sampler is
+mode. ``learned`` draws from the sampler's density (a histogram of ``N x N``
+bins on the cosine-warped square, or a mixture of a tilted cosine lobe and a
+GGX lobe), which keeps a fixed share ``c`` of the plain cosine: the weight
+``rho * cos / pdf`` is at most ``pi rho / c``
+(:func:`~neubtf_mi.model.lobe_sampler.cos_over_pdf`). ``pdf`` and ``eval_pdf``
+return the density of the sampling in use. The sampler is
 conditioned on the view, so it samples the light side: with
 ``TransportMode.Importance`` (``ptracer``), where the sampled direction is the
 sensor side, the material samples the cosine whatever ``sampling`` says, and
@@ -115,7 +117,7 @@ from pathlib import Path
 import drjit as dr
 import mitsuba as mi
 
-from ..model import lobe_sampler
+from ..model.lobe_sampler import cos_over_pdf
 from .lod import DEFAULT_AXIS, LOD_AXES, footprint_lod
 from .uv_transform import UVTransform
 
@@ -265,8 +267,9 @@ class NeuBTF(mi.BSDF):
         ``features`` (Radiance mode only: ``si.wi`` = view, ``wo`` = light) the
         learned mixture's."""
         ok = self._enabled(ctx, active) & (mi.Frame3f.cos_theta(si.wi) > 0)
+        sampler = self.model.sampler
         pdf = (mi.warp.square_to_cosine_hemisphere_pdf(wo) if features is None else
-               lobe_sampler.pdf(self.model.sampler(features, si.wi), si.wi, wo))
+               sampler.pdf(sampler(features, si.wi), si.wi, wo))
         return dr.select(ok & (pdf > 0), pdf, 0.0)
 
     # -- BSDF interface ------------------------------------------------------
@@ -305,15 +308,14 @@ class NeuBTF(mi.BSDF):
         return bs, dr.select(pdf > 0, rho * math.pi, 0.0)
 
     def _sample_learned(self, ctx, si, features, sample1, sample2, active):
-        lobes = self.model.sampler(features, si.wi)
-        wo, pdf = lobe_sampler.sample(lobes, si.wi, sample1, sample2)
+        sampler = self.model.sampler
+        wo, pdf = sampler.sample(sampler(features, si.wi), si.wi, sample1, sample2)
         pdf = dr.select(self._enabled(ctx, active) & (mi.Frame3f.cos_theta(si.wi) > 0), pdf, 0.0)
         bs = _bsdf_sample(wo, pdf)
         rho = self._rho(ctx, si, wo, active & (pdf > 0), features)
         # eval / pdf = rho cos / pdf <= pi rho / c: bounded, no division by ~0
         # (Radiance mode: wo is the light, cos(theta_wo) the light's cosine).
-        ratio = lobe_sampler.cos_over_pdf(mi.Frame3f.cos_theta(wo), pdf,
-                                          self.model.sampler.cfg.cosine_share)
+        ratio = cos_over_pdf(mi.Frame3f.cos_theta(wo), pdf, sampler.cosine_share)
         return bs, rho * ratio
 
     # -- parameters ----------------------------------------------------------

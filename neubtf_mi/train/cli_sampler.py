@@ -11,22 +11,32 @@ import json
 import sys
 from pathlib import Path
 
+from ..model.histogram_sampler import HistogramConfig
 from ..model.lobe_sampler import SamplerConfig
+from ..model.samplers import DEFAULT_KIND, KINDS
 from .sampler_fit import SamplerOptions
 
 
 def add_sampler_arguments(parser, prefix: str = "") -> None:
     """The sampler's size and budget (``prefix`` = ``sampler-`` inside ``neubtf train``)."""
-    c, o = SamplerConfig(), SamplerOptions()
+    c, h, o = SamplerConfig(), HistogramConfig(), SamplerOptions()
     g = parser.add_argument_group("learned sampler")
+    g.add_argument(f"--{prefix}kind", dest="sampler_kind", choices=sorted(KINDS),
+                   default=DEFAULT_KIND,
+                   help="histogram: N x N bins on the cosine-warped square (measured best, "
+                        "docs/rendering.md); lobes: a tilted cosine lobe and a GGX lobe")
+    g.add_argument(f"--{prefix}bins", dest="sampler_bins", type=int, default=h.bins,
+                   help="histogram sampler: N, for N x N bins (N^2 network outputs)")
     g.add_argument(f"--{prefix}steps", dest="sampler_steps", type=int, default=o.steps,
                    help="Adam steps of the sampler")
     g.add_argument(f"--{prefix}batch", dest="sampler_batch", type=int, default=o.batch_size,
-                   help="queries per sampler step")
+                   help="BTF evaluations per sampler step (lobes: one per query; histogram: "
+                        "one per bin, so batch / N^2 queries)")
     g.add_argument(f"--{prefix}lr", dest="sampler_lr", type=float, default=o.lr,
                    help="peak learning rate (cosine decay)")
-    g.add_argument(f"--{prefix}hidden", dest="sampler_hidden", type=int, default=c.hidden,
-                   help="sampler MLP hidden width")
+    g.add_argument(f"--{prefix}hidden", dest="sampler_hidden", type=int, default=None,
+                   help=f"sampler MLP hidden width (default: histogram {h.hidden}, "
+                        f"lobes {c.hidden})")
     g.add_argument("--cosine-share", type=float, default=c.cosine_share,
                    help="fixed share of plain cosine sampling (bounds the sample weight by "
                         "pi rho / share)")
@@ -35,7 +45,12 @@ def add_sampler_arguments(parser, prefix: str = "") -> None:
 def sampler_settings(args, seed: int) -> tuple[SamplerOptions, SamplerConfig]:
     opts = SamplerOptions(steps=args.sampler_steps, batch_size=args.sampler_batch,
                           lr=args.sampler_lr, seed=seed)
-    cfg = SamplerConfig(hidden=args.sampler_hidden, cosine_share=args.cosine_share, seed=seed)
+    sizes = {} if args.sampler_hidden is None else {"hidden": args.sampler_hidden}
+    if args.sampler_kind == "histogram":
+        cfg = HistogramConfig(bins=args.sampler_bins, cosine_share=args.cosine_share, seed=seed,
+                              **sizes)
+    else:
+        cfg = SamplerConfig(cosine_share=args.cosine_share, seed=seed, **sizes)
     return opts, cfg
 
 

@@ -50,9 +50,9 @@ from pathlib import Path
 import drjit as dr
 import mitsuba as mi
 
-from ..model import gemm_backward, lobe_sampler
+from ..model import gemm_backward, histogram_sampler, lobe_sampler, samplers
 from ..model import weights as weights_io
-from ..model.lobe_sampler import LobeSampler, SamplerConfig
+from ..model.histogram_sampler import HistogramConfig
 from .checkpoint import resume_state, save_checkpoint
 from .fit import batch_rng
 from .trainer import _DeferredInterrupt
@@ -71,7 +71,7 @@ def sampler_checkpoint_path(output) -> Path:
 @dataclass(frozen=True)
 class SamplerOptions:
     """How the sampler is trained (with the BTF and the seed, these fix the result)."""
-    steps: int = 1500
+    steps: int = 2000               # 1,500 before the histogram sampler
     batch_size: int = 1 << 13
     lr: float = 1e-2               # 3e-3 before: f/pdf variance gain 2.07x, now 2.27x (bumps)
     lr_final: float = 0.1          # cosine decay to lr * lr_final
@@ -140,6 +140,73 @@ def draw(model, opts: SamplerOptions, step: int) -> Queries:
     return batch
 
 
+@dataclass
+class BinQueries:
+    """A histogram sampler's batch: queries and the BTF at one jittered direction per bin."""
+    view: mi.Vector3f
+    features: list        # the decoder's features at the query (the sampler's input)
+    targets: list         # per bin b: rho (mean of RGB) at bin b's direction, per query
+    norm: mi.Float        # the sum of every target of the batch (the loss's scale)
+
+
+def draw_bins(model, opts: SamplerOptions, step: int) -> BinQueries:
+    """Batch ``step`` of a histogram sampler: ``batch_size // N^2`` queries (at least one),
+    each with one direction per bin, jittered uniformly inside it.
+
+    On the cosine-warped square the BTF's share of bin ``b`` is the integral of
+    ``pi rho`` over the bin (equal areas are equal cosine measure), so one
+    uniform point per bin is an unbiased, stratified estimate of every bin's
+    mass at once: no proposal from the current sampler is needed, and no bin
+    goes unseen.
+    """
+    n = model.sampler.cfg.bins
+    bins = n * n
+    queries = max(1, opts.batch_size // bins)
+    rng = batch_rng(opts.seed, step, queries)
+    nxt = rng.next_float32
+    uv = mi.Point2f(nxt(), nxt())
+    view = mi.warp.square_to_uniform_hemisphere(mi.Point2f(nxt(), nxt()))
+    lo, hi = model.lod_range
+    lod = lo if hi == lo else dr.fma(hi - lo, nxt(), lo)
+    with dr.suspend_grad():
+        features = model.lookup(uv, view, lod)
+        lane = dr.arange(mi.UInt32, queries * bins)
+        q, b = lane // bins, lane % bins
+        jitter = batch_rng(opts.seed + 1, step, queries * bins)
+        point = mi.Point2f((mi.Float(b % n) + jitter.next_float32()) / n,
+                           (mi.Float(b // n) + jitter.next_float32()) / n)
+        light = mi.warp.square_to_cosine_hemisphere(point)
+        per_lane = lambda x: x if isinstance(x, float) else dr.gather(type(x), x, q)
+        rho, _ = model.reflectance(per_lane(uv), light, per_lane(view), per_lane(lod),
+                                   features=[per_lane(x) for x in features])
+        rho = (rho.x + rho.y + rho.z) / 3.0
+        first = dr.arange(mi.UInt32, queries) * bins
+        targets = [dr.gather(mi.Float, rho, first + k) for k in range(bins)]
+        norm = dr.maximum(dr.sum(dr.sum(targets)), 1e-30)
+    batch = BinQueries(view, features, targets, norm)
+    dr.eval(batch.view, *batch.features, *batch.targets, batch.norm)
+    return batch
+
+
+def histogram_loss(model, batch: BinQueries):
+    """``-sum_q sum_b T_qb log P_qb / sum T``: the forward KL of the bin masses.
+
+    Per query it is the cross-entropy of the softmax ``P`` against the
+    estimated masses ``T_q`` (minimised by ``P_b = T_qb / sum_b T_qb``), weighted
+    by the query's total ``sum_b T_qb`` (the Monte Carlo KL estimator's weight,
+    as :func:`kl_loss`'s ``f / q``): bright queries, whose noise dominates an
+    image's error, count more. The GEMM backward as in :func:`kl_loss`.
+    """
+    with gemm_backward.enabled():
+        logits = model.sampler.logits(batch.features, batch.view)
+    top = dr.detach(logits[0])
+    for x in logits[1:]:
+        top = dr.maximum(top, dr.detach(x))
+    log_total = dr.log(dr.sum([dr.exp(x - top) for x in logits])) + top
+    cross = dr.sum([t * (x - log_total) for t, x in zip(batch.targets, logits)])
+    return -dr.sum(cross) / batch.norm
+
+
 def kl_loss(model, batch: Queries):
     """``-mean(weight * log p_theta(light))``; differentiable in the sampler's weights.
 
@@ -181,8 +248,9 @@ def relative_variance(model, queries: int = 256, directions: int = 256, seed: in
         cos = mi.warp.square_to_cosine_hemisphere(s2)
         strategies = {"cosine": (cos, mi.warp.square_to_cosine_hemisphere_pdf(cos))}
         if model.sampler is not None:
-            strategies["learned"] = lobe_sampler.sample(
-                lobe_sampler.lobes_at(model, uv, view, lod), view, s1, s2)
+            sampler = model.sampler
+            strategies["learned"] = sampler.sample(sampler(model.lookup(uv, view, lod), view),
+                                                   view, s1, s2)
         for name, (light, p) in strategies.items():
             f = model.eval(uv, light, view, lod)
             f = (f.x + f.y + f.z) / 3.0
@@ -202,7 +270,7 @@ def material_digest(model) -> str:
     return h.hexdigest()
 
 
-def fit_sampler(model, options: SamplerOptions | None = None, config: SamplerConfig | None = None,
+def fit_sampler(model, options: SamplerOptions | None = None, config=None,
                 *, output=None, resume="auto", checkpoint_every: int = 100,
                 progress: bool = False, callback=None, log_every: int = 50,
                 info: dict | None = None):
@@ -226,10 +294,11 @@ def fit_sampler(model, options: SamplerOptions | None = None, config: SamplerCon
     Returns ``{"model", "info", "history"}``.
     """
     opts = options or SamplerOptions()
-    cfg = config or SamplerConfig(seed=opts.seed)
+    cfg = config or HistogramConfig(seed=opts.seed)
     if not isinstance(checkpoint_every, int) or checkpoint_every < 1:
         raise ValueError(f"checkpoint_every={checkpoint_every!r}: must be a positive integer")
-    model.sampler = LobeSampler.create(cfg, model.cfg.features)
+    model.sampler = samplers.create(cfg, model.cfg.features)
+    histogram = cfg.kind == histogram_sampler.KIND
     opt = dr.opt.Adam(lr=opts.lr)
     opt[KEY] = model.sampler.net["weights"]
     run = {"options": opts.to_dict(), "material": material_digest(model)}
@@ -254,8 +323,10 @@ def fit_sampler(model, options: SamplerOptions | None = None, config: SamplerCon
             for step in range(start, opts.steps):
                 opt.set_learning_rate(opts.learning_rate(step))
                 model.sampler.net["weights"] = opt[KEY]      # in place: the packed views follow
-                batch = draw(model, opts, step)
-                loss = kl_loss(model, batch)
+                if histogram:
+                    loss = histogram_loss(model, draw_bins(model, opts, step))
+                else:
+                    loss = kl_loss(model, draw(model, opts, step))
                 dr.backward(loss)
                 opt.step()
                 done = step + 1

@@ -1,0 +1,234 @@
+"""The learned histogram sampler: an MLP that predicts a piecewise-constant density per query.
+
+The lobe mixture (:mod:`neubtf_mi.model.lobe_sampler`) gains 1.6x on ``bumps``
+where a perfect sampler gains ~7x (``benchmarks/bench_sampling.py --oracle``):
+one tilted cosine lobe and one GGX lobe cannot hold a relief texel lit from two
+grazing sides. NeuSample (Xu et al. 2023) names the other families: normalising
+flows and histograms. A histogram is the one that is exact in the limit, cheap to
+sample without iterations, and has a closed-form density.
+
+**The domain.** Mitsuba's cosine warp (Shirley and Chiu's concentric map,
+``mi.warp.square_to_cosine_hemisphere``) takes the unit square to the
+hemisphere with density ``cos(theta)/pi``: equal areas of the square are equal
+shares of the cosine measure. The square is cut into ``N x N`` bins; the
+network gives bin ``b`` a probability ``P_b`` (a softmax), and the density of
+a light direction ``wi`` whose square point lands in bin ``b`` is::
+
+    pdf(wi | wo) = cos(theta_i)/pi * (c + (1 - c) N^2 P_b)
+
+- ``c`` (:attr:`HistogramConfig.cosine_share`): the fixed share of plain cosine
+  sampling, so every direction where the BTF is non-zero keeps a density, and
+  the sample weight stays bounded: ``eval / pdf = pi rho / (c + (1 - c) N^2 P_b)
+  <= pi rho / c``, the plain cosine's weight ``pi rho`` divided by the
+  histogram's *relative* density -- nothing divides by a cosine near 0.
+- Why the concentric square, not polar bins (rings of ``1 - cos^2`` by sectors
+  of ``phi``)? Measured with the best histogram each family can hold (the bin
+  masses of the BTF itself, 128 random queries, 8 x 8 bins, variance of
+  ``f / p`` against the cosine's): concentric 14.3x / 17.4x / 25.6x on
+  bumps / bricks / grooves, polar 11.2x / 12.3x / 12.6x; the lobe mixture's
+  trained network reaches 2.7x / 1.9x / 9.3x there, and 4 x 4 concentric bins
+  would already hold 5.4x / 6.2x / 8.7x.
+
+**The network**: ``features + 3 -> hidden x depth -> N^2``, ReLU; it reads what
+the lobe sampler reads (the decoder's features at the query's ``uv'``, and the
+view). Outputs are the bins' logits ``l_b``; ``P_b = exp(l_b - max l) / S``.
+
+**Sampling** (``sample1`` picks the strategy, then the bin; ``sample2`` the point in
+the bin): below ``c`` the plain cosine of ``sample2``; else ``u = (sample1 - c) /
+(1 - c)`` walks the cumulative masses to the first bin ``b`` whose cumulative
+mass exceeds ``u S`` (an unrolled loop over the bins, selects only), and
+``(ix + s2.x, iy + s2.y) / N`` is warped to the hemisphere. The returned pdf is
+:func:`HistogramSampler.pdf` of the returned direction (its bin found again by the
+inverse warp), so ``bs.pdf == pdf(bs.wo)`` holds by construction.
+
+Training (:mod:`neubtf_mi.train.sampler_fit`): the forward KL, with one
+jittered direction per bin as the proposal (a stratified cosine sample), so
+every bin's mass is estimated at every step.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+
+from . import mlp
+from .config import from_fields
+
+INV_PI = 1.0 / math.pi
+#: The view direction's inputs (x, y, z).
+VIEW_INPUTS = 3
+#: The kind name in a weights file's sampler header.
+KIND = "histogram"
+
+
+@dataclass(frozen=True)
+class HistogramConfig:
+    """Sizes and constants of a :class:`HistogramSampler` (see module doc).
+
+    bins
+        ``N``: the square is cut into ``N x N`` bins (``N^2`` network outputs).
+    hidden, depth
+        width and number of hidden layers of the MLP.
+    cosine_share
+        ``c``: the fixed share of plain cosine sampling, in (0, 1]. Bounds the
+        sample weight by ``pi rho / c``.
+    seed
+        seed of the initial weights.
+    """
+
+    bins: int = 4
+    hidden: int = 16
+    depth: int = 2
+    cosine_share: float = 0.1
+    seed: int = 0
+    kind: str = KIND
+
+    def __post_init__(self):
+        def bad(name, why):
+            raise ValueError(f"sampler configuration: {name}={getattr(self, name)!r} {why}")
+        for name in ("bins", "hidden", "depth"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+                bad(name, "must be a positive integer")
+        if self.bins > 32:
+            bad("bins", "must be at most 32 (the sampler walks all N^2 bins per query)")
+        if not (math.isfinite(self.cosine_share) and 0 < self.cosine_share <= 1):
+            bad("cosine_share", "must be in (0, 1] (a zero share would leave directions "
+                                "where the BTF is non-zero unsampled)")
+        if self.kind != KIND:
+            bad("kind", f"must be {KIND!r}")
+
+    @property
+    def n_out(self) -> int:
+        return self.bins * self.bins
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "HistogramConfig":
+        return from_fields(cls, d, "sampler configuration")
+
+
+@dataclass
+class Histogram:
+    """One query's bin masses (Dr.Jit Floats): ``mass[b] / total = P_b``."""
+    mass: list
+    total: object
+
+
+def square_bin(point, n: int):
+    """Bin ``(ix, iy)`` (UInt32) of a point of the unit square; the edge ``1.0`` joins the last bin."""
+    ix = mi.UInt32(dr.clip(dr.floor(point.x * n), 0, n - 1))
+    iy = mi.UInt32(dr.clip(dr.floor(point.y * n), 0, n - 1))
+    return ix, iy
+
+
+def select_bin(values: list, index):
+    """``values[index]`` per lane, for a Python list of Floats (an unrolled select chain)."""
+    out = values[0]
+    for b in range(1, len(values)):
+        out = dr.select(index == b, values[b], out)
+    return out
+
+
+class HistogramSampler:
+    """The histogram sampler of a material whose decoder hands it ``n_features`` features."""
+
+    def __init__(self, cfg: HistogramConfig, n_features: int):
+        self.cfg = cfg
+        self.n_in = int(n_features) + VIEW_INPUTS
+        self.structure = mlp.mlp_structure(self.n_in, cfg.hidden, cfg.depth, cfg.n_out, "relu")
+        self.net = None
+
+    @classmethod
+    def create(cls, cfg: HistogramConfig, n_features: int) -> "HistogramSampler":
+        """Freshly initialised: PyTorch's ReLU init, the output layer scaled by 0.1 so
+        every query starts near the uniform histogram (the cosine)."""
+        s = cls(cfg, n_features)
+        rng = np.random.default_rng(cfg.seed)
+        layers = mlp.init_layers(s.n_in, cfg.hidden, cfg.depth, cfg.n_out, "relu", 30.0, rng)
+        w, _ = layers[-1]
+        layers[-1] = (0.1 * w, np.zeros(cfg.n_out, np.float32))
+        s.set_layers(layers)
+        return s
+
+    def set_layers(self, layers):
+        self.net = mlp.pack_layers(self.structure, layers)
+
+    def layers(self):
+        return mlp.unpack_layers(self.net)
+
+    def layer_sizes(self):
+        return mlp.layer_sizes(self.n_in, self.cfg.hidden, self.cfg.depth, self.cfg.n_out)
+
+    @property
+    def float_count(self) -> int:
+        return mlp.parameter_count(self.n_in, self.cfg.hidden, self.cfg.depth, self.cfg.n_out)
+
+    @property
+    def cosine_share(self) -> float:
+        return self.cfg.cosine_share
+
+    def logits(self, features: list, view) -> list:
+        """The bins' logits for decoder features ``features`` and unit view ``view``."""
+        return mlp.evaluate(self.net, list(features) + [view.x, view.y, view.z])
+
+    def __call__(self, features: list, view) -> Histogram:
+        """The bin masses ``exp(l_b - max l)`` and their sum (never 0: the largest is 1)."""
+        o = self.logits(features, view)
+        top = o[0]
+        for x in o[1:]:
+            top = dr.maximum(top, x)
+        # A non-finite logit (a NaN input) would make every mass NaN: such a
+        # query gets the uniform histogram, whose density is the cosine's.
+        ok = dr.isfinite(top)
+        mass = [dr.select(ok, dr.exp(x - top), 1.0) for x in o]
+        total = mass[0]
+        for m in mass[1:]:
+            total = total + m
+        return Histogram(mass, total)
+
+    # -- density and sampling --------------------------------------------------
+    def relative_density(self, hist: Histogram, light):
+        """``c + (1 - c) N^2 P_b``: the density of ``light`` relative to the cosine's."""
+        n, c = self.cfg.bins, self.cfg.cosine_share
+        ix, iy = square_bin(mi.warp.cosine_hemisphere_to_square(light), n)
+        p = select_bin(hist.mass, iy * n + ix) / hist.total
+        return dr.fma((1.0 - c) * n * n, p, c)
+
+    def pdf(self, hist: Histogram, view, light):
+        """Density of sampling ``light`` for ``view``: 0 unless both are above the horizon."""
+        ok = (view.z > 0) & (light.z > 0)
+        p = light.z * INV_PI * self.relative_density(hist, light)
+        return dr.select(ok & dr.isfinite(p), p, 0.0)
+
+    def sample(self, hist: Histogram, view, sample1, sample2):
+        """A light direction for ``view`` and its density ``(light, pdf)`` (module doc)."""
+        n, c = self.cfg.bins, self.cfg.cosine_share
+        u = (sample1 - c) / (1.0 - c) * hist.total if c < 1 else 0.0 * sample1
+        # The first bin whose cumulative mass exceeds u (the last one if
+        # rounding leaves u at the total).
+        chosen = mi.UInt32(n * n - 1)
+        found = mi.Bool(False)
+        cum = mi.Float(0.0)
+        for b, m in enumerate(hist.mass):
+            cum = cum + m
+            hit = ~found & (u < cum)
+            chosen = dr.select(hit, b, chosen)
+            found |= hit
+        iy, ix = chosen // n, chosen % n
+        point = mi.Point2f((mi.Float(ix) + sample2.x) / n, (mi.Float(iy) + sample2.y) / n)
+        point = dr.select(sample1 < c, sample2, point)
+        light = mi.warp.square_to_cosine_hemisphere(point)
+        return light, self.pdf(hist, view, light)
+
+    def __repr__(self):
+        return (f"HistogramSampler[MLP {self.n_in}->{self.cfg.depth}x{self.cfg.hidden}->"
+                f"{self.cfg.n_out} ({self.cfg.bins}x{self.cfg.bins} bins), "
+                f"cosine share {self.cfg.cosine_share}]")

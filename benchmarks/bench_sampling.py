@@ -113,6 +113,24 @@ def render_np(scene, spp: int, seed: int, clock: str = "wall"):
     return np.asarray(image, dtype=np.float64), seconds
 
 
+def pixel_hits(scene, spp: int, seed: int):
+    """``((w, h), si, bsdf, rng)``: ``spp`` uniform pixel samples per pixel, their camera
+    rays' hits, and the PCG32 stream per pixel sample (PCG32's default sequence, one
+    state per seed) the oracles draw on after the pixel positions."""
+    import drjit as dr
+    import mitsuba as mi
+    sensor = scene.sensors()[0]
+    w, h = sensor.film().crop_size()
+    n = int(w * h * spp)
+    pixel = dr.arange(mi.UInt32, n) // spp
+    rng = mi.PCG32(size=n, initstate=mi.UInt64(seed) * 0x5851F42D4C957F2D + 0x14057B7EF767814F)
+    pos = mi.Point2f((mi.Float(pixel % w) + rng.next_float32()) / w,
+                     (mi.Float(pixel // w) + rng.next_float32()) / h)
+    ray, _ = sensor.sample_ray(0.0, 0.5, pos, mi.Point2f(0.5))
+    si = scene.ray_intersect(ray)
+    return (w, h), si, si.bsdf(ray), rng
+
+
 def oracle_image(scene, spp: int, seed: int, k: int):
     """Per pixel the mean over ``spp`` pixel samples of the directional albedo ``A(uv)``.
 
@@ -126,19 +144,8 @@ def oracle_image(scene, spp: int, seed: int, k: int):
     import drjit as dr
     import mitsuba as mi
     import numpy as np
-    sensor = scene.sensors()[0]
-    w, h = sensor.film().crop_size()
-    n = int(w * h * spp)
+    (w, h), si, bsdf, rng = pixel_hits(scene, spp, seed)
     s = max(1, int(round(k ** 0.5)))
-    idx = dr.arange(mi.UInt32, n)
-    pixel = idx // spp
-    # one stream per pixel sample (PCG32's default sequence), one state per seed
-    rng = mi.PCG32(size=n, initstate=mi.UInt64(seed) * 0x5851F42D4C957F2D + 0x14057B7EF767814F)
-    pos = mi.Point2f((mi.Float(pixel % w) + rng.next_float32()) / w,
-                     (mi.Float(pixel // w) + rng.next_float32()) / h)
-    ray, _ = sensor.sample_ray(0.0, 0.5, pos, mi.Point2f(0.5))
-    si = scene.ray_intersect(ray)
-    bsdf = si.bsdf(ray)
     ctx = mi.BSDFContext()
     acc = mi.Color3f(0.0)
     dr.eval(si, acc)
@@ -152,6 +159,83 @@ def oracle_image(scene, spp: int, seed: int, k: int):
     value = dr.select(si.is_valid(), acc / (s * s), mi.Color3f(1.0))
     a = np.stack([np.asarray(c, dtype=np.float64) for c in (value.x, value.y, value.z)], -1)
     return a.reshape(h, w, spp, 3).mean(axis=2)
+
+
+def oracle_mis_image(scene, spp: int, seed: int, grid: int):
+    """``path``'s estimator under a constant environment with a near-perfect BSDF sampler.
+
+    Per pixel sample the BTF is tabulated on a ``grid``² jittered grid of the
+    cosine-warped square (as the histogram sampler's bins, :mod:`neubtf_mi.model.
+    histogram_sampler`, but with each bin's mass taken from the BTF itself and no
+    cosine share); one BSDF sample is drawn from that histogram and one environment
+    sample uniformly on the sphere (what Mitsuba's ``constant`` emitter draws), and
+    the two are combined with the power heuristic, as ``path`` (max depth 2) does.
+    Its error, against the cosine's under ``path``, is about the most any BSDF
+    sampler can gain under ``path``'s MIS in this scene (the tabulated density
+    being close to, not exactly, proportional to the BTF). Evaluated here, not by
+    an integrator; the histogram walk in numpy.
+    """
+    import math
+    import drjit as dr
+    import mitsuba as mi
+    import numpy as np
+    (w, h), si, bsdf, rng = pixel_hits(scene, spp, seed)
+    n = int(w * h * spp)
+    g = int(grid)
+    ctx = mi.BSDFContext()
+    valid = si.is_valid()
+    dr.eval(si)
+
+    def f_cos(wo):
+        """``bsdf.eval`` (f cos, RGB) per pixel sample, as numpy ``[n, 3]``."""
+        f = mi.Color3f(bsdf.eval(ctx, si, wo, valid))
+        dr.eval(f)
+        return np.stack([np.asarray(c, dtype=np.float64) for c in (f.x, f.y, f.z)], 1)
+
+    # masses: pi rho ~ f cos / (cos / pi) (mean of RGB) at one jittered point per bin
+    mass = np.empty((n, g * g))
+    for b in range(g * g):
+        u = mi.Point2f((b % g + rng.next_float32()) / g, (b // g + rng.next_float32()) / g)
+        wo = mi.warp.square_to_cosine_hemisphere(u)
+        mass[:, b] = f_cos(wo).mean(1) / np.maximum(np.asarray(wo.z, np.float64) / math.pi,
+                                                   1e-12)
+    mass = np.maximum(mass, 0.0)
+    total = mass.sum(1)
+    flat = total <= 0
+    mass[flat] = 1.0                          # nothing to follow: the cosine
+    total = mass.sum(1)
+    gen = np.random.default_rng(seed)
+
+    def pdf_b(wo_np):
+        """The tabulated density of directions (numpy [n, 3], upper hemisphere)."""
+        q = mi.warp.cosine_hemisphere_to_square(mi.Vector3f(*wo_np.T.astype(np.float32)))
+        ix = np.clip((np.asarray(q.x) * g).astype(int), 0, g - 1)
+        iy = np.clip((np.asarray(q.y) * g).astype(int), 0, g - 1)
+        rel = mass[np.arange(n), iy * g + ix] / total * g * g
+        return np.where(wo_np[:, 2] > 0, wo_np[:, 2] / math.pi * rel, 0.0)
+
+    # the BSDF sample: a bin by its mass, a uniform point in it
+    cum = np.cumsum(mass, 1)
+    b = np.minimum((cum < (gen.random(n) * total)[:, None]).sum(1), g * g - 1)
+    u = np.stack([(b % g + gen.random(n)) / g, (b // g + gen.random(n)) / g], 1)
+    wo = mi.warp.square_to_cosine_hemisphere(mi.Point2f(*u.T.astype(np.float32)))
+    wo_np = np.stack([np.asarray(c, np.float64) for c in (wo.x, wo.y, wo.z)], 1)
+    pb = pdf_b(wo_np)
+    pe = 1.0 / (4.0 * math.pi)
+    value = f_cos(wo)
+    wb = np.where(pb > 0, pb / (pb ** 2 + pe ** 2), 0.0)      # w_b / p_b, power heuristic
+    bsdf_part = value * wb[:, None]
+    # the environment sample: uniform on the sphere (radiance 1, pdf 1 / 4 pi)
+    z = 1.0 - 2.0 * gen.random(n)
+    phi = 2.0 * math.pi * gen.random(n)
+    r = np.sqrt(np.maximum(0.0, 1.0 - z * z))
+    we_np = np.stack([r * np.cos(phi), r * np.sin(phi), z], 1)
+    we = mi.Vector3f(*we_np.T.astype(np.float32))
+    pbe = pdf_b(we_np)
+    we_w = np.where(z > 0, pe / (pe ** 2 + pbe ** 2), 0.0)    # w_e / p_e
+    env_part = f_cos(we) * we_w[:, None]
+    value = np.where(np.asarray(valid)[:, None], bsdf_part + env_part, 1.0)
+    return value.reshape(h, w, spp, 3).mean(axis=2)
 
 
 def measure(scenes: dict, ref_scenes: list, args, oracle=None) -> dict:
@@ -170,6 +254,11 @@ def measure(scenes: dict, ref_scenes: list, args, oracle=None) -> dict:
                   for seed in range(args.seeds)]
         out["oracle"] = {"rel_mse": statistics.mean(errors), "rel_mse_seeds": errors,
                          "k": args.oracle_k}
+        if args.oracle_mis:
+            # one seed: 256 decoder evaluations per pixel sample take minutes
+            errors = [rel_mse(oracle_mis_image(oracle, args.spp, 0, args.oracle_mis_grid), ref)]
+            out["oracle_mis"] = {"rel_mse": statistics.mean(errors), "rel_mse_seeds": errors,
+                                 "grid": args.oracle_mis_grid}
     for name, scene in scenes.items():     # compile the timing renders' kernels
         render_np(scene, args.time_spp, 776)
         out[name]["seconds_all"] = []
@@ -204,6 +293,11 @@ def main(argv=None) -> int:
                    help="also the oracle bound (env, path): the error of a perfect sampler")
     p.add_argument("--oracle-k", type=int, default=256,
                    help="directions per pixel sample of the oracle (a square number)")
+    p.add_argument("--oracle-mis", action="store_true",
+                   help="with --oracle: also path's MIS estimator with a BSDF sampler "
+                        "tabulated from the BTF itself (oracle_mis_image)")
+    p.add_argument("--oracle-mis-grid", type=int, default=16,
+                   help="bins per side of that tabulated sampler")
     p.add_argument("--json", default=str(ROOT / "docs/results/bench_sampling.json"))
     p.add_argument("--plot", default=str(ROOT / "docs/results/bench_sampling.png"))
     args = p.parse_args(argv)
@@ -237,6 +331,9 @@ def main(argv=None) -> int:
                 if oracle is not None:
                     row["oracle"] = r["oracle"]
                     row["bound_equal_spp"] = c["rel_mse"] / r["oracle"]["rel_mse"]
+                if "oracle_mis" in r:
+                    row["oracle_mis"] = r["oracle_mis"]
+                    row["bound_mis_equal_spp"] = c["rel_mse"] / r["oracle_mis"]["rel_mse"]
                 rows.append(row)
                 print(f"{path.stem:8s} {light:12s} {integ:12s} rel.MSE cosine {c['rel_mse']:.3e} "
                       f"learned {l['rel_mse']:.3e} (equal time {eq_time:.3e}); gain "
@@ -245,6 +342,10 @@ def main(argv=None) -> int:
                 if oracle is not None:
                     print(f"{'':34s} oracle {r['oracle']['rel_mse']:.3e}: no sampler gains more "
                           f"than {row['bound_equal_spp']:.2f}x at equal spp", flush=True)
+                if "oracle_mis" in r:
+                    print(f"{'':34s} tabulated BSDF sampler under path's MIS "
+                          f"{r['oracle_mis']['rel_mse']:.3e}: "
+                          f"{row['bound_mis_equal_spp']:.2f}x at equal spp", flush=True)
     if args.stock:
         for name, bsdf in (("stock roughplastic a=0.2", {"type": "roughplastic", "alpha": 0.2,
                                                           "distribution": "ggx"}),

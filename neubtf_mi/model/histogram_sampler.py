@@ -56,12 +56,10 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
-from . import mlp
 from .config import from_fields
+from .sampler_mlp import SamplerMLP
 
 INV_PI = 1.0 / math.pi
-#: The view direction's inputs (x, y, z).
-VIEW_INPUTS = 3
 #: The kind name in a weights file's sampler header.
 KIND = "histogram"
 
@@ -137,47 +135,18 @@ def select_bin(values: list, index):
     return out
 
 
-class HistogramSampler:
+class HistogramSampler(SamplerMLP):
     """The histogram sampler of a material whose decoder hands it ``n_features`` features."""
-
-    def __init__(self, cfg: HistogramConfig, n_features: int):
-        self.cfg = cfg
-        self.n_in = int(n_features) + VIEW_INPUTS
-        self.structure = mlp.mlp_structure(self.n_in, cfg.hidden, cfg.depth, cfg.n_out, "relu")
-        self.net = None
 
     @classmethod
     def create(cls, cfg: HistogramConfig, n_features: int) -> "HistogramSampler":
-        """Freshly initialised: PyTorch's ReLU init, the output layer scaled by 0.1 so
-        every query starts near the uniform histogram (the cosine)."""
-        s = cls(cfg, n_features)
-        rng = np.random.default_rng(cfg.seed)
-        layers = mlp.init_layers(s.n_in, cfg.hidden, cfg.depth, cfg.n_out, "relu", 30.0, rng)
-        w, _ = layers[-1]
-        layers[-1] = (0.1 * w, np.zeros(cfg.n_out, np.float32))
-        s.set_layers(layers)
-        return s
-
-    def set_layers(self, layers):
-        self.net = mlp.pack_layers(self.structure, layers)
-
-    def layers(self):
-        return mlp.unpack_layers(self.net)
-
-    def layer_sizes(self):
-        return mlp.layer_sizes(self.n_in, self.cfg.hidden, self.cfg.depth, self.cfg.n_out)
-
-    @property
-    def float_count(self) -> int:
-        return mlp.parameter_count(self.n_in, self.cfg.hidden, self.cfg.depth, self.cfg.n_out)
-
-    @property
-    def cosine_share(self) -> float:
-        return self.cfg.cosine_share
+        """Freshly initialised (:meth:`SamplerMLP.initial`): every query starts near the
+        uniform histogram (the cosine)."""
+        return cls(cfg, n_features).initial(np.zeros(cfg.n_out))
 
     def logits(self, features: list, view) -> list:
         """The bins' logits for decoder features ``features`` and unit view ``view``."""
-        return mlp.evaluate(self.net, list(features) + [view.x, view.y, view.z])
+        return self.outputs(features, view)
 
     def __call__(self, features: list, view) -> Histogram:
         """The bin masses ``exp(l_b - max l)`` and their sum (never 0: the largest is 1)."""

@@ -85,16 +85,14 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
-from . import mlp
 from .config import from_fields
+from .sampler_mlp import SamplerMLP
 
 INV_PI = 1.0 / math.pi
 #: MLP outputs: w logit, alpha_x, alpha_y (pre-sigmoid), offset x, y (pre-tanh),
 #: and with ``SamplerConfig.tilt`` the tilted normal's slopes x, y (pre-tanh).
 N_OUT_UNTILTED = 5
 N_OUT_TILTED = 7
-#: The view direction's inputs (x, y, z).
-VIEW_INPUTS = 3
 #: Largest first uniform variate used for the GGX radius ``sqrt(u / (1 - u))``:
 #: the radius stays finite (4096) instead of infinite at ``u = 1 - 2^-24``.
 U_MAX = 1.0 - 2.0 ** -24
@@ -187,47 +185,22 @@ class Lobes:
     normal: object         # the tilted lobe's unit normal (Vector3f)
 
 
-class LobeSampler:
+class LobeSampler(SamplerMLP):
     """The sampler MLP of a material whose decoder hands it ``n_features`` features."""
-
-    def __init__(self, cfg: SamplerConfig, n_features: int):
-        self.cfg = cfg
-        self.n_in = int(n_features) + VIEW_INPUTS
-        self.structure = mlp.mlp_structure(self.n_in, cfg.hidden, cfg.depth, cfg.n_out, "relu")
-        self.net = None
 
     @classmethod
     def create(cls, cfg: SamplerConfig, n_features: int) -> "LobeSampler":
-        """Freshly initialised: PyTorch's ReLU init, the output layer scaled by 0.1 so
-        every query starts at the output biases (w = 1/2, alpha = 0.3, no offset or tilt)."""
-        s = cls(cfg, n_features)
-        rng = np.random.default_rng(cfg.seed)
-        layers = mlp.init_layers(s.n_in, cfg.hidden, cfg.depth, cfg.n_out, "relu", 30.0, rng)
-        w, _ = layers[-1]
+        """Freshly initialised (:meth:`SamplerMLP.initial`): every query starts at the output
+        biases (w = 1/2, alpha = 0.3, no offset or tilt)."""
         t = (0.3 - cfg.alpha_min) / (cfg.alpha_max - cfg.alpha_min)
         a0 = math.log(t / (1 - t)) if 0 < t < 1 else 0.0
         bias = np.zeros(cfg.n_out, np.float32)
         bias[1:3] = a0
-        layers[-1] = (0.1 * w, bias)
-        s.set_layers(layers)
-        return s
-
-    def set_layers(self, layers):
-        self.net = mlp.pack_layers(self.structure, layers)
-
-    def layers(self):
-        return mlp.unpack_layers(self.net)
-
-    def layer_sizes(self):
-        return mlp.layer_sizes(self.n_in, self.cfg.hidden, self.cfg.depth, self.cfg.n_out)
-
-    @property
-    def float_count(self) -> int:
-        return mlp.parameter_count(self.n_in, self.cfg.hidden, self.cfg.depth, self.cfg.n_out)
+        return cls(cfg, n_features).initial(bias)
 
     def __call__(self, features: list, view) -> Lobes:
         """The lobes for decoder features ``features`` and unit view ``view``."""
-        o = mlp.evaluate(self.net, list(features) + [view.x, view.y, view.z])
+        o = self.outputs(features, view)
         c, lo, hi, k = (self.cfg.cosine_share, self.cfg.alpha_min, self.cfg.alpha_max,
                         self.cfg.max_offset)
         sig = lambda x: dr.rcp(1.0 + dr.exp(-x))
@@ -239,10 +212,6 @@ class LobeSampler:
         return Lobes(plain=c, tilt_weight=(1.0 - c) * sig(o[0]),
                      ax=dr.fma(hi - lo, sig(o[1]), lo), ay=dr.fma(hi - lo, sig(o[2]), lo),
                      ox=k * dr.tanh(o[3]), oy=k * dr.tanh(o[4]), normal=normal)
-
-    @property
-    def cosine_share(self) -> float:
-        return self.cfg.cosine_share
 
     # The sampler interface the BSDF and the training use (module functions below).
     def pdf(self, lobes: Lobes, view, light):

@@ -111,15 +111,20 @@ class Queries:
     features: list        # the decoder's features at the query (the sampler's input)
 
 
-def draw(model, opts: SamplerOptions, step: int) -> Queries:
-    """Batch ``step``: random queries, directions from ``q``, their weights ``f / q``."""
-    n = opts.batch_size
-    rng = batch_rng(opts.seed, step, n)
-    nxt = rng.next_float32
+def random_queries(model, opts: SamplerOptions, step: int, n: int):
+    """``(next_float32, uv, view, lod)`` of ``n`` random queries of batch ``step`` (see the
+    module doc), and the batch's stream for what else the batch draws."""
+    nxt = batch_rng(opts.seed, step, n).next_float32
     uv = mi.Point2f(nxt(), nxt())
     view = mi.warp.square_to_uniform_hemisphere(mi.Point2f(nxt(), nxt()))
     lo, hi = model.lod_range
     lod = lo if hi == lo else dr.fma(hi - lo, nxt(), lo)
+    return nxt, uv, view, lod
+
+
+def draw(model, opts: SamplerOptions, step: int) -> Queries:
+    """Batch ``step``: random queries, directions from ``q``, their weights ``f / q``."""
+    nxt, uv, view, lod = random_queries(model, opts, step, opts.batch_size)
     pick, s1, s2 = nxt(), nxt(), mi.Point2f(nxt(), nxt())
     m = opts.proposal_share
     with dr.suspend_grad():
@@ -162,12 +167,7 @@ def draw_bins(model, opts: SamplerOptions, step: int) -> BinQueries:
     n = model.sampler.cfg.bins
     bins = n * n
     queries = max(1, opts.batch_size // bins)
-    rng = batch_rng(opts.seed, step, queries)
-    nxt = rng.next_float32
-    uv = mi.Point2f(nxt(), nxt())
-    view = mi.warp.square_to_uniform_hemisphere(mi.Point2f(nxt(), nxt()))
-    lo, hi = model.lod_range
-    lod = lo if hi == lo else dr.fma(hi - lo, nxt(), lo)
+    _, uv, view, lod = random_queries(model, opts, step, queries)
     with dr.suspend_grad():
         features = model.lookup(uv, view, lod)
         lane = dr.arange(mi.UInt32, queries * bins)

@@ -187,47 +187,6 @@ def test_weight_times_pdf_is_eval_and_pdf_is_consistent(sampled_model):
     assert np.abs(bs_pdf[ok] - wo[ok, 2] / math.pi).max() > 0.1
 
 
-@pytest.mark.parametrize("sampling", ["learned", "cosine"])
-@pytest.mark.parametrize("mode", ["radiance", "importance"])
-def test_eval_pdf_sample_is_eval_pdf_then_sample(sampled_model, sampling, mode):
-    """The one-call path (one lookup, one sampler MLP) gives the two calls' results."""
-    bsdf = make_bsdf(sampled_model, sampling=sampling)
-    ctx = mi.BSDFContext(mi.TransportMode.Radiance if mode == "radiance"
-                         else mi.TransportMode.Importance)
-    si, s1, s2 = _queries(2048, 11)
-    wo = vec3(random_dirs(2048, 12))
-    value, pdf, bs, weight = bsdf.eval_pdf_sample(ctx, si, wo, s1, s2)
-    value2, pdf2 = bsdf.eval_pdf(ctx, si, wo)
-    bs2, weight2 = bsdf.sample(ctx, si, s1, s2)
-    for a, b in ((value, value2), (pdf, pdf2), (bs.wo, bs2.wo), (bs.pdf, bs2.pdf),
-                 (weight, weight2)):
-        np.testing.assert_allclose(to_np(a), to_np(b), rtol=1e-5, atol=1e-7)
-    assert np.any(to_np(pdf) > 0) and np.any(to_np(weight) > 0)
-
-
-def test_neubtf_path_calls_the_one_call_path(sampled_model, monkeypatch):
-    """Mitsuba's vectorised call would run eval_pdf and sample; neubtf_path dispatches to
-    the plugin's own eval_pdf_sample (and the image stays the same: test_renders_...)."""
-    from neubtf_mi.render import bsdf as bsdf_module
-    from neubtf_mi.render.bsdf import in_memory
-    from neubtf_mi.render.render import render
-    calls = []
-    real = bsdf_module.NeuBTF.eval_pdf_sample
-    monkeypatch.setattr(bsdf_module.NeuBTF, "eval_pdf_sample",
-                        lambda self, *a: calls.append(1) or real(self, *a))
-    scene = mi.load_dict({
-        "type": "scene", "integrator": {"type": "neubtf_path", "max_depth": 2},
-        "sensor": {"type": "perspective", "film": {"type": "hdrfilm", "width": 4, "height": 4},
-                   "to_world": mi.ScalarTransform4f().look_at(origin=[0, -1, 2],
-                                                               target=[0, 0, 0], up=[0, 0, 1]),
-                   "sampler": {"type": "independent", "sample_count": 2}},
-        "env": {"type": "constant"},
-        "plane": {"type": "rectangle",
-                  "bsdf": {"type": "neubtf", "weights": in_memory(sampled_model)}}})
-    image, _ = render(scene)
-    assert calls and np.all(np.isfinite(np.asarray(image)))
-
-
 def test_learned_is_the_default_and_cosine_a_choice(sampled_model):
     si, s1, s2 = _queries(512, 3)
     learned = make_bsdf(sampled_model)

@@ -248,28 +248,19 @@ class NeuBTF(mi.BSDF):
                                         features=features)
         return rho
 
-    def _view_features(self, ctx, si, active):
-        """The decoder's features for the view ``si.wi`` (``TransportMode.Radiance``), else None.
-
-        In Radiance mode ``si.wi`` is the BTF's view for every ``wo`` of the call
-        (btf_directions), and the features depend on the view only: one lookup
-        serves every ``eval`` of the call, and the sampler.
-        """
-        if ctx.mode != mi.TransportMode.Radiance:
-            return None
-        ok = self._enabled(ctx, active) & (mi.Frame3f.cos_theta(si.wi) > 0)
-        return self.model.lookup(self._uv(si), si.wi, self._lod(si), ok, self.parallax)
-
     def _features(self, ctx, si, active):
         """The decoder's features at this query, when the learned sampler reads them.
 
         None (sample the cosine) unless ``sampling == "learned"`` and the mode is
         ``TransportMode.Radiance``: there the sampled direction ``wo`` is the
-        BTF's light and ``si.wi`` its view, which the sampler is conditioned on.
+        BTF's light and ``si.wi`` its view (btf_directions), which the sampler
+        is conditioned on. The features depend on the view only: one lookup
+        serves the sampler and every ``eval`` of the same call.
         """
-        if self.sampling != "learned":
+        if self.sampling != "learned" or ctx.mode != mi.TransportMode.Radiance:
             return None
-        return self._view_features(ctx, si, active)
+        ok = self._enabled(ctx, active) & (mi.Frame3f.cos_theta(si.wi) > 0)
+        return self.model.lookup(self._uv(si), si.wi, self._lod(si), ok, self.parallax)
 
     def _pdf(self, ctx, si, wo, active, features):
         """Density of ``wo`` given ``si.wi`` (either mode): the cosine's, or with
@@ -307,46 +298,18 @@ class NeuBTF(mi.BSDF):
     def sample(self, ctx, si, sample1, sample2, active=True):
         features = self._features(ctx, si, active)
         if features is not None:
-            sampler = self.model.sampler
-            return self._sample_learned(ctx, si, features, sampler(features, si.wi),
-                                        sample1, sample2, active)
-        return self._sample_cosine(ctx, si, sample2, active)
-
-    def eval_pdf_sample(self, ctx, si, wo, sample1, sample2, active=True):
-        """``eval_pdf(wo)`` and ``sample`` in one call: one decoder lookup, one sampler MLP.
-
-        Mitsuba's own integrators never call a Python ``eval_pdf_sample`` (their
-        vectorised call goes to the C++ default, ``eval_pdf`` then ``sample``);
-        ``neubtf_path`` does, through ``dr.dispatch`` (render/integrator.py). The
-        result is the two calls' (tests/test_sampler.py checks it).
-        """
-        features = self._view_features(ctx, si, active)
-        value = self._rho(ctx, si, wo, active, features) * mi.Frame3f.cos_theta(wo)
-        if self.sampling == "learned" and features is not None:
-            sampler = self.model.sampler
-            params = sampler(features, si.wi)
-            ok = self._enabled(ctx, active) & (mi.Frame3f.cos_theta(si.wi) > 0)
-            pdf = sampler.pdf(params, si.wi, wo)
-            pdf = dr.select(ok & (pdf > 0), pdf, 0.0)
-            bs, weight = self._sample_learned(ctx, si, features, params, sample1, sample2,
-                                              active)
-        else:
-            pdf = self._pdf(ctx, si, wo, active, None)
-            bs, weight = self._sample_cosine(ctx, si, sample2, active, features)
-        return value, pdf, bs, weight
-
-    def _sample_cosine(self, ctx, si, sample2, active, features=None):
+            return self._sample_learned(ctx, si, features, sample1, sample2, active)
         wo = mi.warp.square_to_cosine_hemisphere(sample2)
-        pdf = self._pdf(ctx, si, wo, active, None)      # the cosine's density
+        pdf = self.pdf(ctx, si, wo, active)
         bs = _bsdf_sample(wo, pdf)
-        rho = self._rho(ctx, si, wo, active & (pdf > 0), features)
+        rho = self._rho(ctx, si, wo, active & (pdf > 0))
         # eval / pdf = rho cos(theta_wo) / (cos(theta_wo) / pi) = pi rho in
         # either mode, without dividing by a cosine near 0.
         return bs, dr.select(pdf > 0, rho * math.pi, 0.0)
 
-    def _sample_learned(self, ctx, si, features, params, sample1, sample2, active):
+    def _sample_learned(self, ctx, si, features, sample1, sample2, active):
         sampler = self.model.sampler
-        wo, pdf = sampler.sample(params, si.wi, sample1, sample2)
+        wo, pdf = sampler.sample(sampler(features, si.wi), si.wi, sample1, sample2)
         pdf = dr.select(self._enabled(ctx, active) & (mi.Frame3f.cos_theta(si.wi) > 0), pdf, 0.0)
         bs = _bsdf_sample(wo, pdf)
         rho = self._rho(ctx, si, wo, active & (pdf > 0), features)

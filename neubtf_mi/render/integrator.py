@@ -81,20 +81,6 @@ from .registry import register_once
 PLUGIN_NAME = "neubtf_path"
 
 _ADIntegrator = mi.ad.integrators.common.ADIntegrator
-
-
-def _eval_pdf_sample(bsdf, ctx, si, wo, sample1, sample2, active):
-    """``bsdf.eval_pdf_sample`` on one instance, for ``dr.dispatch``.
-
-    Called through the vectorised ``BSDFPtr``, ``eval_pdf_sample`` always runs
-    Mitsuba's C++ default (``eval_pdf``, then ``sample``), even for a Python
-    BSDF that overrides it. ``dr.dispatch`` hands this function each instance
-    itself, so a Python plugin's override runs: ``neubtf``'s shares one decoder
-    lookup and one sampler evaluation between the two (render/bsdf.py).
-    """
-    return bsdf.eval_pdf_sample(ctx, si, wo, sample1, sample2, active)
-
-
 #: Mitsuba's power heuristic (0 where undefined), the one its ``prb`` uses.
 mis_weight = mi.ad.integrators.common.mis_weight
 
@@ -224,9 +210,8 @@ class NeuBTFPath(_ADIntegrator):
             # One call evaluates the emitter direction and samples the next one
             # (as Mitsuba's C++ path does): in wavefront mode every BSDF call is
             # its own dispatch over all instances, so two calls cost two.
-            bsdf_val, bsdf_pdf, bs, bsdf_weight = dr.dispatch(
-                bsdf, _eval_pdf_sample, bsdf_ctx, si, wo, sampler.next_1d(),
-                sampler.next_2d(), active_next)
+            bsdf_val, bsdf_pdf, bs, bsdf_weight = bsdf.eval_pdf_sample(
+                bsdf_ctx, si, wo, sampler.next_1d(), sampler.next_2d(), active_next)
             mis_em = dr.select(ds.delta, 1.0, mis_weight(ds.pdf, bsdf_pdf))
             L += dr.select(active_em, β * mis_em * bsdf_val * em_weight, 0.0)
 

@@ -295,12 +295,14 @@ def main(argv=None) -> int:
                    help="directions per pixel sample of the oracle (a square number)")
     p.add_argument("--oracle-mis", action="store_true",
                    help="with --oracle: also path's MIS estimator with a BSDF sampler "
-                        "tabulated from the BTF itself (oracle_mis_image)")
+                        "tabulated from the BTF itself (oracle_mis_image; one seed)")
     p.add_argument("--oracle-mis-grid", type=int, default=16,
                    help="bins per side of that tabulated sampler")
     p.add_argument("--json", default=str(ROOT / "docs/results/bench_sampling.json"))
     p.add_argument("--plot", default=str(ROOT / "docs/results/bench_sampling.png"))
     args = p.parse_args(argv)
+    if args.oracle_mis and not args.oracle:
+        p.error("--oracle-mis needs --oracle (both are measured in the env / path case)")
 
     import neubtf_mi
     neubtf_mi.set_variant()

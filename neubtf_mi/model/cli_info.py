@@ -14,6 +14,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args) -> int:
     from .config import ModelConfig, config_name
+    from .samplers import config_from_dict
     from .weights import info, trained_on
 
     d = info(args.weights)
@@ -30,10 +31,9 @@ def run(args) -> int:
     print(f"  trained lod range: {lo:g} .. {hi:g} (render-time lookups are clamped to it)")
     s = d["sampler"]
     if s:
-        kind = s.get("kind", "lobes")
-        shape = f"{s['bins']} × {s['bins']} bins" if kind == "histogram" else "tilted cosine + GGX"
-        print(f"  sampler: learned {kind} ({shape}), MLP {s['depth']} × {s['hidden']}, cosine "
-              f"share {s['cosine_share']:g} (the BSDF's default sampling)")
+        c = config_from_dict(s)
+        print(f"  sampler: learned {c.kind} ({c.shape}), MLP {c.depth} × {c.hidden}, cosine "
+              f"share {c.cosine_share:g} (the BSDF's default sampling)")
     else:
         print("  sampler: none (the BSDF samples the cosine; add one: neubtf train-sampler)")
     for key, value in d["info"].items():

@@ -57,7 +57,7 @@ import mitsuba as mi
 import numpy as np
 
 from .config import from_fields
-from .sampler_mlp import SamplerMLP
+from .sampler_mlp import SamplerMLP, check_common, config_error, maximum
 
 INV_PI = 1.0 / math.pi
 #: The kind name in a weights file's sampler header.
@@ -87,23 +87,19 @@ class HistogramConfig:
     kind: str = KIND
 
     def __post_init__(self):
-        def bad(name, why):
-            raise ValueError(f"sampler configuration: {name}={getattr(self, name)!r} {why}")
-        for name in ("bins", "hidden", "depth"):
-            v = getattr(self, name)
-            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
-                bad(name, "must be a positive integer")
+        check_common(self, KIND, ("bins", "hidden", "depth"))
         if self.bins > 32:
-            bad("bins", "must be at most 32 (the sampler walks all N^2 bins per query)")
-        if not (math.isfinite(self.cosine_share) and 0 < self.cosine_share <= 1):
-            bad("cosine_share", "must be in (0, 1] (a zero share would leave directions "
-                                "where the BTF is non-zero unsampled)")
-        if self.kind != KIND:
-            bad("kind", f"must be {KIND!r}")
+            raise config_error(self, "bins", "must be at most 32 (the sampler walks all N^2 "
+                                             "bins per query)")
 
     @property
     def n_out(self) -> int:
         return self.bins * self.bins
+
+    @property
+    def shape(self) -> str:
+        """The density's shape, in words (``neubtf info``)."""
+        return f"{self.bins} × {self.bins} bins"
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -151,9 +147,7 @@ class HistogramSampler(SamplerMLP):
     def __call__(self, features: list, view) -> Histogram:
         """The bin masses ``exp(l_b - max l)`` and their sum (never 0: the largest is 1)."""
         o = self.logits(features, view)
-        top = o[0]
-        for x in o[1:]:
-            top = dr.maximum(top, x)
+        top = maximum(o)
         # A non-finite logit (a NaN input) would make every mass NaN: such a
         # query gets the uniform histogram, whose density is the cosine's.
         ok = dr.isfinite(top)

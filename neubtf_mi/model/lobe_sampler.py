@@ -86,7 +86,7 @@ import mitsuba as mi
 import numpy as np
 
 from .config import from_fields
-from .sampler_mlp import SamplerMLP
+from .sampler_mlp import SamplerMLP, check_common, config_error
 
 INV_PI = 1.0 / math.pi
 #: MLP outputs: w logit, alpha_x, alpha_y (pre-sigmoid), offset x, y (pre-tanh),
@@ -137,15 +137,10 @@ class SamplerConfig:
     kind: str = KIND
 
     def __post_init__(self):
+        check_common(self, KIND)
+
         def bad(name, why):
-            raise ValueError(f"sampler configuration: {name}={getattr(self, name)!r} {why}")
-        for name in ("hidden", "depth"):
-            v = getattr(self, name)
-            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
-                bad(name, "must be a positive integer")
-        if not (math.isfinite(self.cosine_share) and 0 < self.cosine_share <= 1):
-            bad("cosine_share", "must be in (0, 1] (a zero share would leave directions "
-                                "where the BTF is non-zero unsampled)")
+            raise config_error(self, name, why)
         if not (math.isfinite(self.alpha_min) and 0 < self.alpha_min):
             bad("alpha_min", "must be a positive number")
         if not (math.isfinite(self.alpha_max) and self.alpha_min < self.alpha_max <= 4):
@@ -156,12 +151,15 @@ class SamplerConfig:
             bad("tilt", "must be true or false")
         if not (math.isfinite(self.max_tilt) and 0 <= self.max_tilt <= 4):
             bad("max_tilt", "must be in [0, 4]")
-        if self.kind != KIND:
-            bad("kind", f"must be {KIND!r}")
 
     @property
     def n_out(self) -> int:
         return N_OUT_TILTED if self.tilt else N_OUT_UNTILTED
+
+    @property
+    def shape(self) -> str:
+        """The density's shape, in words (``neubtf info``)."""
+        return "tilted cosine + GGX" if self.tilt else "cosine + GGX"
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)

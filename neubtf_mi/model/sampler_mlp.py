@@ -9,12 +9,42 @@ needs), weights are allocated by :meth:`SamplerMLP.set_layers` or :meth:`Sampler
 
 from __future__ import annotations
 
+import math
+
+import drjit as dr
 import numpy as np
 
 from . import mlp
 
 #: The view direction's inputs (x, y, z).
 VIEW_INPUTS = 3
+
+
+def config_error(cfg, name: str, why: str) -> ValueError:
+    """The error naming a bad field ``name`` of a sampler configuration ``cfg``."""
+    return ValueError(f"sampler configuration: {name}={getattr(cfg, name)!r} {why}")
+
+
+def check_common(cfg, kind: str, integers=("hidden", "depth")) -> None:
+    """The checks every sampler configuration shares: its positive integer sizes
+    ``integers``, the cosine share in (0, 1], and its ``kind``."""
+    for name in integers:
+        v = getattr(cfg, name)
+        if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+            raise config_error(cfg, name, "must be a positive integer")
+    if not (math.isfinite(cfg.cosine_share) and 0 < cfg.cosine_share <= 1):
+        raise config_error(cfg, "cosine_share", "must be in (0, 1] (a zero share would leave "
+                                                "directions where the BTF is non-zero unsampled)")
+    if cfg.kind != kind:
+        raise config_error(cfg, "kind", f"must be {kind!r}")
+
+
+def maximum(values: list):
+    """The lane-wise largest of a Python list of Floats (a softmax's shift)."""
+    top = values[0]
+    for x in values[1:]:
+        top = dr.maximum(top, x)
+    return top
 
 
 class SamplerMLP:

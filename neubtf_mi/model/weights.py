@@ -52,8 +52,7 @@ from pathlib import Path
 import numpy as np
 
 from ..atomic import atomic_savez, atomic_target
-from . import mlp
-from . import samplers
+from . import mlp, samplers
 from .config import ModelConfig
 from .neural_btf import NeuralBTF
 

@@ -53,6 +53,7 @@ import mitsuba as mi
 from ..model import gemm_backward, histogram_sampler, lobe_sampler, samplers
 from ..model import weights as weights_io
 from ..model.histogram_sampler import HistogramConfig
+from ..model.sampler_mlp import maximum
 from .checkpoint import resume_state, save_checkpoint
 from .fit import batch_rng
 from .trainer import _DeferredInterrupt
@@ -199,9 +200,7 @@ def histogram_loss(model, batch: BinQueries):
     """
     with gemm_backward.enabled():
         logits = model.sampler.logits(batch.features, batch.view)
-    top = dr.detach(logits[0])
-    for x in logits[1:]:
-        top = dr.maximum(top, dr.detach(x))
+    top = maximum([dr.detach(x) for x in logits])
     log_total = dr.log(dr.sum([dr.exp(x - top) for x in logits])) + top
     cross = dr.sum([t * (x - log_total) for t, x in zip(batch.targets, logits)])
     return -dr.sum(cross) / batch.norm
@@ -221,6 +220,14 @@ def kl_loss(model, batch: Queries):
     # p >= c cos / pi > 0 wherever weight > 0; the select keeps log(0) out of the graph.
     logp = dr.log(dr.select(batch.weight > 0, p, 1.0))
     return -dr.mean(batch.weight * logp)
+
+
+#: Per sampler kind, the loss of training batch ``step``: ``loss(model, opts, step)``.
+STEP_LOSSES = {
+    histogram_sampler.KIND: lambda model, opts, step: histogram_loss(
+        model, draw_bins(model, opts, step)),
+    lobe_sampler.KIND: lambda model, opts, step: kl_loss(model, draw(model, opts, step)),
+}
 
 
 def relative_variance(model, queries: int = 256, directions: int = 256, seed: int = 7) -> dict:
@@ -298,7 +305,7 @@ def fit_sampler(model, options: SamplerOptions | None = None, config=None,
     if not isinstance(checkpoint_every, int) or checkpoint_every < 1:
         raise ValueError(f"checkpoint_every={checkpoint_every!r}: must be a positive integer")
     model.sampler = samplers.create(cfg, model.cfg.features)
-    histogram = cfg.kind == histogram_sampler.KIND
+    step_loss = STEP_LOSSES[cfg.kind]
     opt = dr.opt.Adam(lr=opts.lr)
     opt[KEY] = model.sampler.net["weights"]
     run = {"options": opts.to_dict(), "material": material_digest(model)}
@@ -323,10 +330,7 @@ def fit_sampler(model, options: SamplerOptions | None = None, config=None,
             for step in range(start, opts.steps):
                 opt.set_learning_rate(opts.learning_rate(step))
                 model.sampler.net["weights"] = opt[KEY]      # in place: the packed views follow
-                if histogram:
-                    loss = histogram_loss(model, draw_bins(model, opts, step))
-                else:
-                    loss = kl_loss(model, draw(model, opts, step))
+                loss = step_loss(model, opts, step)
                 dr.backward(loss)
                 opt.step()
                 done = step + 1

@@ -43,7 +43,7 @@ PRESETS = ("bumps", "bricks", "leather", "weave", "grooves")
 #: view on the plane against 33.41 (mse alone), 34.13 (mse, 4x the steps) and 33.09
 #: (the defaults), all on per-texel data (docs/results/texel_directions.md).
 RECIPES = {"grooves": ({"channels": 8, "hidden": 64}, {"loss": "mse"})}
-#: Per preset, ``neubtf train-sampler`` options beyond its defaults (a 4 x 4 histogram).
+#: Per preset, ``neubtf train-sampler`` options beyond its defaults (separable 8 x 8 bins).
 #: grooves: its glints are narrower than a bin, and the lobe mixture's GGX lobe holds
 #: them better: 5.36x at equal spp under the environment against 3.53x for the
 #: histogram (docs/rendering.md, "Sampling").

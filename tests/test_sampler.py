@@ -10,7 +10,8 @@ import pytest
 from mitsuba.chi2 import ChiSquareTest, SphericalDomain
 
 from neubtf_mi.model import NeuralBTF, histogram_sampler, lobe_sampler, poster_config, weights
-from neubtf_mi.model.histogram_sampler import HistogramConfig, HistogramSampler
+from neubtf_mi.model.histogram_sampler import (HistogramConfig, HistogramSampler,
+                                               SeparableConfig, SeparableSampler)
 from neubtf_mi.model.lobe_sampler import LobeSampler, SamplerConfig
 from neubtf_mi.train.sampler_fit import (SamplerOptions, fit_sampler, relative_variance,
                                          sampler_checkpoint_path)
@@ -38,11 +39,13 @@ def glossy_sampler(model, seed=0, **cfg):
     return model
 
 
-def histogram(model, seed=0, bins=8, **cfg):
+def histogram(model, seed=0, bins=8, separable=False, **cfg):
     """A histogram sampler whose bin masses vary over the texture and the view, with
-    peaks ~e^4 times the flattest bins, so the chi^2 test sees a far-from-cosine density."""
-    s = HistogramSampler.create(HistogramConfig(seed=seed, bins=bins, **cfg),
-                                model.cfg.features)
+    peaks ~e^4 times the flattest bins, so the chi^2 test sees a far-from-cosine density.
+    ``separable``: the row-times-column kind (:class:`SeparableSampler`)."""
+    config, cls = ((SeparableConfig, SeparableSampler) if separable
+                   else (HistogramConfig, HistogramSampler))
+    s = cls.create(config(seed=seed, bins=bins, **cfg), model.cfg.features)
     layers = s.layers()
     w, b = layers[-1]
     rng = np.random.default_rng(seed)
@@ -56,10 +59,12 @@ def fresh_model():
     return NeuralBTF.create(poster_config(4, resolution=16, hidden=16, seed=5))
 
 
-@pytest.fixture(params=["lobes", "histogram"])
+@pytest.fixture(params=["lobes", "histogram", "separable"])
 def sampled_model(request):
-    """A small material with a sampler of either kind."""
-    return (glossy_sampler if request.param == "lobes" else histogram)(fresh_model())
+    """A small material with a sampler of each kind."""
+    if request.param == "lobes":
+        return glossy_sampler(fresh_model())
+    return histogram(fresh_model(), separable=request.param == "separable")
 
 
 def kind(bsdf):
@@ -90,7 +95,7 @@ def _chi2(bsdf, view, uv=(0.3, 0.6), sample_count=400_000, ires=None):
 
     test = ChiSquareTest(domain=SphericalDomain(), sample_func=sample_functor,
                          pdf_func=pdf_functor, sample_dim=3, sample_count=sample_count,
-                         res=71, ires=ires or (16 if kind(bsdf) == "histogram" else 4))
+                         res=71, ires=ires or (4 if kind(bsdf) == "lobes" else 16))
     return test.run(significance_level=0.01, quiet=True), test
 
 
@@ -102,7 +107,7 @@ def test_chi2_passes_on_the_learned_density(sampled_model, view):
     # a lobe sends mass below the horizon (invalid samples), never more than 1 in total;
     # a histogram is all on the hemisphere
     assert 0.3 < test.pdf_sum[0] <= 1.01
-    if sampled_model.sampler.cfg.kind == "histogram":
+    if sampled_model.sampler.cfg.kind != "lobes":
         assert test.pdf_sum[0] > 0.97
 
 
@@ -124,28 +129,30 @@ def test_chi2_rejects_a_lobe_pdf_off_by_20_percent(monkeypatch, lobe):
     assert not ok
 
 
-@pytest.mark.parametrize("bins", [1, 3])
-def test_chi2_passes_on_other_bin_counts(bins):
+@pytest.mark.parametrize("bins,separable", [(1, False), (3, False), (3, True)])
+def test_chi2_passes_on_other_bin_counts(bins, separable):
     """One bin is the cosine itself; an odd count puts bin edges off the square's centre."""
-    ok, test = _chi2(make_bsdf(histogram(fresh_model(), seed=2, bins=bins)),
+    ok, test = _chi2(make_bsdf(histogram(fresh_model(), seed=2, bins=bins, separable=separable)),
                      np.float32([0.6, -0.3, 0.7416198]), sample_count=200_000)
     assert ok, test.messages
 
 
-def test_chi2_rejects_histogram_masses_off_by_20_percent(monkeypatch):
-    """The test has power on the histogram too: its bins' density scaled by 1.2 in ``pdf``
-    (sampling unchanged) is rejected."""
-    bsdf = make_bsdf(histogram(fresh_model()))
+@pytest.mark.parametrize("separable", [False, True], ids=["histogram", "separable"])
+def test_chi2_rejects_histogram_masses_off_by_20_percent(monkeypatch, separable):
+    """The test has power on the histograms too: their bins' density scaled by 1.2 in
+    ``pdf`` (sampling unchanged; the separable one scales both factors) is rejected."""
+    bsdf = make_bsdf(histogram(fresh_model(), separable=separable))
     real = histogram_sampler.select_bin
     monkeypatch.setattr(histogram_sampler, "select_bin", lambda *a: 1.2 * real(*a))
     ok, test = _chi2(bsdf, np.float32([0.6, -0.3, 0.7416198]))
     assert not ok
 
 
-def test_histogram_pdf_is_the_bin_mass_relative_to_the_cosine():
+@pytest.mark.parametrize("separable", [False, True], ids=["histogram", "separable"])
+def test_histogram_pdf_is_the_bin_mass_relative_to_the_cosine(separable):
     """At a bin's centre the density is cos/pi (c + (1 - c) N^2 P_b), P_b the softmax of the
-    logits, recomputed here with numpy."""
-    model = histogram(fresh_model(), bins=4)
+    logits (separable: a row's softmax times a column's), recomputed here with numpy."""
+    model = histogram(fresh_model(), bins=4, separable=separable)
     s = model.sampler
     n = 4
     centres = np.float32([[(i + 0.5) / n, (j + 0.5) / n] for j in range(n) for i in range(n)])
@@ -153,8 +160,15 @@ def test_histogram_pdf_is_the_bin_mass_relative_to_the_cosine():
     view = vec3(np.repeat([[0.2, 0.1, 0.9747]], n * n, 0))
     feats = model.lookup(pt2(np.full((n * n, 2), 0.4)), view)
     logits = np.stack([to_np(x) for x in s.logits(feats, view)], 1)[0]
-    p = np.exp(logits - logits.max())
-    p /= p.sum()
+
+    def softmax(x):
+        e = np.exp(x - x.max())
+        return e / e.sum()
+    # bin b = iy n + ix, the order of `centres`
+    p = np.outer(softmax(logits[:n]), softmax(logits[n:])).ravel() if separable \
+        else softmax(logits)
+    np.testing.assert_allclose(np.exp([to_np(x)[0] for x in s.log_probs(feats, view)]), p,
+                               rtol=1e-5)
     got = to_np(s.pdf(s(feats, view), view, light))
     z = to_np(light)[:, 2]
     np.testing.assert_allclose(got, z / math.pi * (0.1 + 0.9 * n * n * p), rtol=1e-5)
@@ -306,7 +320,9 @@ def test_training_lowers_the_estimator_variance(small_model):
     assert after["learned"] < 1.1 * after["cosine"], after
 
 
-def test_histogram_training_beats_the_cosine_on_a_directional_btf():
+@pytest.mark.parametrize("config", [HistogramConfig, SeparableConfig],
+                         ids=["histogram", "separable"])
+def test_histogram_training_beats_the_cosine_on_a_directional_btf(config):
     """A random BTF with a strong light dependence (a decoder whose output layer is scaled
     up): the trained histogram sampler needs fewer samples than the cosine, and more
     steps need fewer still."""
@@ -315,7 +331,7 @@ def test_histogram_training_beats_the_cosine_on_a_directional_btf():
     w, b = layers[-1]
     layers[-1] = (w * 6, b)
     model.decoder.set_layers(layers)
-    cfg = HistogramConfig(bins=4, seed=1)
+    cfg = config(bins=4, seed=1)
     fit_sampler(model, SamplerOptions(steps=5, batch_size=2048, seed=1), cfg)
     short = relative_variance(model, 64, 128)
     fit_sampler(model, SamplerOptions(steps=100, batch_size=2048, seed=1), cfg)
@@ -326,7 +342,7 @@ def test_histogram_training_beats_the_cosine_on_a_directional_btf():
 
 
 def test_interrupted_training_resumes_exactly(small_model, tmp_path):
-    """For the default (histogram) sampler; the lobes' batches take the same checkpoint path."""
+    """For the default (separable) sampler; the others' batches take the same checkpoint path."""
     opts = SamplerOptions(steps=6, batch_size=1024, seed=2)
     out_a, out_b = tmp_path / "a.npz", tmp_path / "b.npz"
     fit_sampler(small_model, opts, output=out_a)
@@ -365,12 +381,20 @@ def test_cli_adds_a_sampler_without_data_and_never_clobbers(small_model, tmp_pat
     assert main(args) == 1                                  # an existing output is refused
     assert "already exists" in capsys.readouterr().err
     assert main(["info", str(out)]) == 0
-    assert "sampler: learned histogram (4 × 4 bins)" in capsys.readouterr().out
+    assert "sampler: learned separable (8 × 8 bins, row × column)" in capsys.readouterr().out
     lobes = tmp_path / "m_l.npz"
     assert main(args[:3] + [str(lobes)] + args[4:] + ["--kind", "lobes"]) == 0
     assert weights.load(lobes).sampler.cfg.kind == "lobes"
     assert main(["info", str(lobes)]) == 0
     assert "sampler: learned lobes (tilted cosine + GGX)" in capsys.readouterr().out
+    full = tmp_path / "m_h.npz"
+    assert main(args[:3] + [str(full)] + args[4:] + ["--kind", "histogram", "--bins", "6"]) == 0
+    assert weights.load(full).sampler.cfg.n_out == 36
+    assert main(["info", str(full)]) == 0
+    assert "sampler: learned histogram (6 × 6 bins)" in capsys.readouterr().out
+    assert main(args[:3] + [str(tmp_path / "x.npz")] + args[4:] + ["--kind", "lobes",
+                                                                   "--bins", "4"]) == 1
+    assert "--bins" in capsys.readouterr().err
 
 
 def test_renders_with_the_learned_sampler(sampled_model):

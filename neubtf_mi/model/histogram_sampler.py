@@ -51,6 +51,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
+from typing import ClassVar
 
 import drjit as dr
 import mitsuba as mi
@@ -60,8 +61,9 @@ from .config import from_fields
 from .sampler_mlp import SamplerMLP, check_common, config_error, maximum
 
 INV_PI = 1.0 / math.pi
-#: The kind name in a weights file's sampler header.
+#: The kind names in a weights file's sampler header.
 KIND = "histogram"
+SEPARABLE_KIND = "separable"
 
 
 @dataclass(frozen=True)
@@ -85,12 +87,13 @@ class HistogramConfig:
     cosine_share: float = 0.1
     seed: int = 0
     kind: str = KIND
+    KIND: ClassVar[str] = KIND
 
     def __post_init__(self):
-        check_common(self, KIND, ("bins", "hidden", "depth"))
+        check_common(self, self.KIND, ("bins", "hidden", "depth"))
         if self.bins > 32:
-            raise config_error(self, "bins", "must be at most 32 (the sampler walks all N^2 "
-                                             "bins per query)")
+            raise config_error(self, "bins", "must be at most 32 (the sampler walks every "
+                                             "bin per query)")
 
     @property
     def n_out(self) -> int:
@@ -109,6 +112,24 @@ class HistogramConfig:
         return from_fields(cls, d, "sampler configuration")
 
 
+@dataclass(frozen=True)
+class SeparableConfig(HistogramConfig):
+    """A :class:`SeparableSampler`'s: ``N x N`` bins from ``2 N`` outputs (the fields
+    are :class:`HistogramConfig`'s)."""
+
+    bins: int = 8
+    kind: str = SEPARABLE_KIND
+    KIND: ClassVar[str] = SEPARABLE_KIND
+
+    @property
+    def n_out(self) -> int:
+        return 2 * self.bins
+
+    @property
+    def shape(self) -> str:
+        return f"{self.bins} × {self.bins} bins, row × column"
+
+
 @dataclass
 class Histogram:
     """One query's bin masses (Dr.Jit Floats): ``mass[b] / total = P_b``."""
@@ -121,6 +142,53 @@ def square_bin(point, n: int):
     ix = mi.UInt32(dr.clip(dr.floor(point.x * n), 0, n - 1))
     iy = mi.UInt32(dr.clip(dr.floor(point.y * n), 0, n - 1))
     return ix, iy
+
+
+def softmax(logits: list) -> Histogram:
+    """The masses ``exp(l_b - max l)`` and their sum (never 0: the largest is 1)."""
+    top = maximum(logits)
+    # A non-finite logit (a NaN input) would make every mass NaN: such a
+    # query gets the uniform histogram, whose density is the cosine's.
+    ok = dr.isfinite(top)
+    mass = [dr.select(ok, dr.exp(x - top), 1.0) for x in logits]
+    total = mass[0]
+    for m in mass[1:]:
+        total = total + m
+    return Histogram(mass, total)
+
+
+def log_softmax(logits: list) -> list:
+    """``log P_b`` of the softmax of ``logits``, differentiable (training's cross-entropy);
+    the shift is detached, which changes no value and no gradient."""
+    top = maximum([dr.detach(x) for x in logits])
+    log_total = dr.log(dr.sum([dr.exp(x - top) for x in logits])) + top
+    return [x - log_total for x in logits]
+
+
+def walk(hist: Histogram, u):
+    """The bin a uniform ``u`` in [0, 1) picks with probability ``P_b``, and ``u``'s
+    position inside that bin's share, again uniform in [0, 1) (sample reuse).
+
+    The first bin whose cumulative mass exceeds ``u S`` (the last one if rounding
+    leaves ``u`` at the total); an unrolled loop over the bins, selects only.
+    """
+    target = u * hist.total
+    chosen = mi.UInt32(len(hist.mass) - 1)
+    below = mi.Float(0.0)           # the cumulative mass before the chosen bin
+    width = hist.mass[-1]
+    found = mi.Bool(False)
+    cum = mi.Float(0.0)
+    for b, m in enumerate(hist.mass):
+        hit = ~found & (target < cum + m)
+        chosen = dr.select(hit, b, chosen)
+        below = dr.select(hit, cum, below)
+        width = dr.select(hit, m, width)
+        found |= hit
+        cum = cum + m
+    below = dr.select(found, below, cum - width)
+    # width > 0 whenever a bin was found; the last bin's mass may be 0 otherwise.
+    rest = dr.select(width > 0, (target - below) / dr.select(width > 0, width, 1.0), 0.5)
+    return chosen, dr.clip(rest, 0.0, 0.99999994)
 
 
 def select_bin(values: list, index):
@@ -145,25 +213,29 @@ class HistogramSampler(SamplerMLP):
         return self.outputs(features, view)
 
     def __call__(self, features: list, view) -> Histogram:
-        """The bin masses ``exp(l_b - max l)`` and their sum (never 0: the largest is 1)."""
-        o = self.logits(features, view)
-        top = maximum(o)
-        # A non-finite logit (a NaN input) would make every mass NaN: such a
-        # query gets the uniform histogram, whose density is the cosine's.
-        ok = dr.isfinite(top)
-        mass = [dr.select(ok, dr.exp(x - top), 1.0) for x in o]
-        total = mass[0]
-        for m in mass[1:]:
-            total = total + m
-        return Histogram(mass, total)
+        """The bin masses (:func:`softmax`) of a query."""
+        return softmax(self.logits(features, view))
+
+    def log_probs(self, features: list, view) -> list:
+        """``log P_b`` of every bin ``b = iy N + ix``, differentiable (training)."""
+        return log_softmax(self.logits(features, view))
 
     # -- density and sampling --------------------------------------------------
+    def bin_probability(self, hist: Histogram, ix, iy):
+        """``P_b`` of bin ``(ix, iy)``."""
+        return select_bin(hist.mass, iy * self.cfg.bins + ix) / hist.total
+
+    def pick_bin(self, hist: Histogram, u):
+        """The bin ``(ix, iy)`` a uniform ``u`` picks with probability ``P_b``."""
+        chosen, _ = walk(hist, u)
+        n = self.cfg.bins
+        return chosen % n, chosen // n
+
     def relative_density(self, hist: Histogram, light):
         """``c + (1 - c) N^2 P_b``: the density of ``light`` relative to the cosine's."""
         n, c = self.cfg.bins, self.cfg.cosine_share
         ix, iy = square_bin(mi.warp.cosine_hemisphere_to_square(light), n)
-        p = select_bin(hist.mass, iy * n + ix) / hist.total
-        return dr.fma((1.0 - c) * n * n, p, c)
+        return dr.fma((1.0 - c) * n * n, self.bin_probability(hist, ix, iy), c)
 
     def pdf(self, hist: Histogram, view, light):
         """Density of sampling ``light`` for ``view``: 0 unless both are above the horizon."""
@@ -174,24 +246,58 @@ class HistogramSampler(SamplerMLP):
     def sample(self, hist: Histogram, view, sample1, sample2):
         """A light direction for ``view`` and its density ``(light, pdf)`` (module doc)."""
         n, c = self.cfg.bins, self.cfg.cosine_share
-        u = (sample1 - c) / (1.0 - c) * hist.total if c < 1 else 0.0 * sample1
-        # The first bin whose cumulative mass exceeds u (the last one if
-        # rounding leaves u at the total).
-        chosen = mi.UInt32(n * n - 1)
-        found = mi.Bool(False)
-        cum = mi.Float(0.0)
-        for b, m in enumerate(hist.mass):
-            cum = cum + m
-            hit = ~found & (u < cum)
-            chosen = dr.select(hit, b, chosen)
-            found |= hit
-        iy, ix = chosen // n, chosen % n
+        u = dr.clip((sample1 - c) / (1.0 - c), 0.0, 1.0) if c < 1 else 0.0 * sample1
+        ix, iy = self.pick_bin(hist, u)
         point = mi.Point2f((mi.Float(ix) + sample2.x) / n, (mi.Float(iy) + sample2.y) / n)
         point = dr.select(sample1 < c, sample2, point)
         light = mi.warp.square_to_cosine_hemisphere(point)
         return light, self.pdf(hist, view, light)
 
     def __repr__(self):
-        return (f"HistogramSampler[MLP {self.n_in}->{self.cfg.depth}x{self.cfg.hidden}->"
+        return (f"{type(self).__name__}[MLP {self.n_in}->{self.cfg.depth}x{self.cfg.hidden}->"
                 f"{self.cfg.n_out} ({self.cfg.bins}x{self.cfg.bins} bins), "
                 f"cosine share {self.cfg.cosine_share}]")
+
+
+@dataclass
+class Marginals:
+    """A separable query's row and column masses: ``P_b = P_row[iy] P_col[ix]``."""
+    rows: Histogram
+    cols: Histogram
+
+
+class SeparableSampler(HistogramSampler):
+    """The histogram sampler whose ``N x N`` bin probabilities are a product of two
+    marginals, ``P_(ix, iy) = R_iy C_ix`` (each a softmax of ``N`` outputs).
+
+    Why: at the same 16 outputs as the full 4 x 4 histogram, separable 8 x 8
+    bins hold more. The best each can hold (the bins' masses of the BTF itself;
+    for the separable one the product of their marginals, the forward-KL
+    optimum; 128 random queries, variance of ``f / p`` against the cosine's):
+    full 4 x 4 5.35x / 6.24x / 8.67x / 5.67x on bumps / bricks / grooves / a
+    glossy photographic material, separable 8 x 8 7.49x / 12.6x / 14.3x /
+    6.84x, separable 16 x 16 (32 outputs) 9.86x / 19.5x / 19.2x / 8.28x.
+
+    Sampling draws the row from ``u`` and the column from ``u``'s position inside
+    the row's share (:func:`walk`): two walks over ``N`` bins, not one over ``N^2``.
+    """
+
+    def __call__(self, features: list, view) -> Marginals:
+        o = self.logits(features, view)
+        n = self.cfg.bins
+        return Marginals(softmax(o[:n]), softmax(o[n:]))
+
+    def log_probs(self, features: list, view) -> list:
+        o = self.logits(features, view)
+        n = self.cfg.bins
+        rows, cols = log_softmax(o[:n]), log_softmax(o[n:])
+        return [r + k for r in rows for k in cols]
+
+    def bin_probability(self, hist: Marginals, ix, iy):
+        return (select_bin(hist.rows.mass, iy) / hist.rows.total) * \
+            (select_bin(hist.cols.mass, ix) / hist.cols.total)
+
+    def pick_bin(self, hist: Marginals, u):
+        iy, rest = walk(hist.rows, u)
+        ix, _ = walk(hist.cols, rest)
+        return ix, iy

@@ -8,8 +8,11 @@ view) and offer the same interface to the BSDF and to training::
     sampler.sample(params, view, sample1, sample2)   # -> (light, pdf)
     sampler.cosine_share                          # the fixed share c of plain cosine
 
-* ``"histogram"`` (:mod:`.histogram_sampler`, the default since it was
-  measured): ``N x N`` bins on the cosine-warped square;
+* ``"histogram"`` (:mod:`.histogram_sampler`): ``N x N`` bins on the
+  cosine-warped square;
+* ``"separable"`` (:class:`.histogram_sampler.SeparableSampler`, the default
+  since it was measured): ``N x N`` bins whose probabilities are a product of a
+  row and a column softmax;
 * ``"lobes"`` (:mod:`.lobe_sampler`): a tilted cosine lobe and a GGX lobe. A
   sampler record without a ``kind`` is one of these (written before the kinds).
 """
@@ -17,13 +20,15 @@ view) and offer the same interface to the BSDF and to training::
 from __future__ import annotations
 
 from . import histogram_sampler, lobe_sampler
-from .histogram_sampler import HistogramConfig, HistogramSampler
+from .histogram_sampler import (HistogramConfig, HistogramSampler, SeparableConfig,
+                                SeparableSampler)
 from .lobe_sampler import LobeSampler, SamplerConfig
 
 #: kind name -> (configuration class, sampler class)
 KINDS = {histogram_sampler.KIND: (HistogramConfig, HistogramSampler),
+         histogram_sampler.SEPARABLE_KIND: (SeparableConfig, SeparableSampler),
          lobe_sampler.KIND: (SamplerConfig, LobeSampler)}
-DEFAULT_KIND = histogram_sampler.KIND
+DEFAULT_KIND = histogram_sampler.SEPARABLE_KIND
 
 
 def config_from_dict(d: dict):

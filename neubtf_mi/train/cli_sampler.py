@@ -11,7 +11,7 @@ import json
 import sys
 from pathlib import Path
 
-from ..model.histogram_sampler import HistogramConfig
+from ..model.histogram_sampler import HistogramConfig, SeparableConfig
 from ..model.lobe_sampler import SamplerConfig
 from ..model.samplers import DEFAULT_KIND, KINDS
 from .sampler_fit import SamplerOptions
@@ -19,14 +19,18 @@ from .sampler_fit import SamplerOptions
 
 def add_sampler_arguments(parser, prefix: str = "") -> None:
     """The sampler's size and budget (``prefix`` = ``sampler-`` inside ``neubtf train``)."""
-    c, h, o = SamplerConfig(), HistogramConfig(), SamplerOptions()
+    c, h, sep, o = SamplerConfig(), HistogramConfig(), SeparableConfig(), SamplerOptions()
     g = parser.add_argument_group("learned sampler")
     g.add_argument(f"--{prefix}kind", dest="sampler_kind", choices=sorted(KINDS),
                    default=DEFAULT_KIND,
                    help="histogram: N x N bins on the cosine-warped square (measured best, "
-                        "docs/rendering.md); lobes: a tilted cosine lobe and a GGX lobe")
-    g.add_argument(f"--{prefix}bins", dest="sampler_bins", type=int, default=h.bins,
-                   help="histogram sampler: N, for N x N bins (N^2 network outputs)")
+                        "docs/rendering.md); separable: N x N bins whose probabilities are a "
+                        "row's times a column's (2 N outputs); lobes: a tilted cosine lobe and "
+                        "a GGX lobe")
+    g.add_argument(f"--{prefix}bins", dest="sampler_bins", type=int, default=None,
+                   help=f"histogram and separable samplers: N, for N x N bins (default: "
+                        f"histogram {h.bins}, N^2 network outputs; separable {sep.bins}, 2 N "
+                        f"outputs)")
     g.add_argument(f"--{prefix}steps", dest="sampler_steps", type=int, default=o.steps,
                    help="Adam steps of the sampler")
     g.add_argument(f"--{prefix}batch", dest="sampler_batch", type=int, default=o.batch_size,
@@ -46,11 +50,12 @@ def sampler_settings(args, seed: int) -> tuple[SamplerOptions, SamplerConfig]:
     opts = SamplerOptions(steps=args.sampler_steps, batch_size=args.sampler_batch,
                           lr=args.sampler_lr, seed=seed)
     sizes = {} if args.sampler_hidden is None else {"hidden": args.sampler_hidden}
-    if args.sampler_kind == "histogram":
-        cfg = HistogramConfig(bins=args.sampler_bins, cosine_share=args.cosine_share, seed=seed,
-                              **sizes)
-    else:
-        cfg = SamplerConfig(cosine_share=args.cosine_share, seed=seed, **sizes)
+    if args.sampler_bins is not None:
+        if args.sampler_kind == "lobes":
+            raise ValueError("--bins (--sampler-bins): the lobe sampler has no bins; "
+                             "they are for --kind histogram or separable")
+        sizes["bins"] = args.sampler_bins
+    cfg = KINDS[args.sampler_kind][0](cosine_share=args.cosine_share, seed=seed, **sizes)
     return opts, cfg
 
 

@@ -52,8 +52,7 @@ import mitsuba as mi
 
 from ..model import gemm_backward, histogram_sampler, lobe_sampler, samplers
 from ..model import weights as weights_io
-from ..model.histogram_sampler import HistogramConfig
-from ..model.sampler_mlp import maximum
+from ..model.histogram_sampler import SeparableConfig
 from .checkpoint import resume_state, save_checkpoint
 from .fit import batch_rng
 from .trainer import _DeferredInterrupt
@@ -199,10 +198,8 @@ def histogram_loss(model, batch: BinQueries):
     image's error, count more. The GEMM backward as in :func:`kl_loss`.
     """
     with gemm_backward.enabled():
-        logits = model.sampler.logits(batch.features, batch.view)
-    top = maximum([dr.detach(x) for x in logits])
-    log_total = dr.log(dr.sum([dr.exp(x - top) for x in logits])) + top
-    cross = dr.sum([t * (x - log_total) for t, x in zip(batch.targets, logits)])
+        log_p = model.sampler.log_probs(batch.features, batch.view)
+    cross = dr.sum([t * x for t, x in zip(batch.targets, log_p)])
     return -dr.sum(cross) / batch.norm
 
 
@@ -225,6 +222,8 @@ def kl_loss(model, batch: Queries):
 #: Per sampler kind, the loss of training batch ``step``: ``loss(model, opts, step)``.
 STEP_LOSSES = {
     histogram_sampler.KIND: lambda model, opts, step: histogram_loss(
+        model, draw_bins(model, opts, step)),
+    histogram_sampler.SEPARABLE_KIND: lambda model, opts, step: histogram_loss(
         model, draw_bins(model, opts, step)),
     lobe_sampler.KIND: lambda model, opts, step: kl_loss(model, draw(model, opts, step)),
 }
@@ -301,7 +300,7 @@ def fit_sampler(model, options: SamplerOptions | None = None, config=None,
     Returns ``{"model", "info", "history"}``.
     """
     opts = options or SamplerOptions()
-    cfg = config or HistogramConfig(seed=opts.seed)
+    cfg = config or SeparableConfig(seed=opts.seed)
     if not isinstance(checkpoint_every, int) or checkpoint_every < 1:
         raise ValueError(f"checkpoint_every={checkpoint_every!r}: must be a positive integer")
     model.sampler = samplers.create(cfg, model.cfg.features)

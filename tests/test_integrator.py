@@ -31,22 +31,95 @@ def _img(xml, spp, seed=0, **kw):
     return np.array(render(mi.load_string(xml, res="16"), spp=spp, seed=seed, **kw)[0])
 
 
+MIS = '<string name="uniform_env" value="mis"/>'
+
+
 @pytest.mark.parametrize("extra", ["", '<boolean name="hide_emitters" value="true"/>'])
 def test_same_paths_as_stock_path(extra):
-    # Same seed, same sampler consumption: the very same paths as Mitsuba's path.
+    # Same seed, same sampler consumption, and (uniform_env="mis") the
+    # constant environment emitter-sampled too: the very same paths as
+    # Mitsuba's path.
     a = _img(diffuse_preview("path", extra), 16, seed=3)
-    b = _img(diffuse_preview("neubtf_path", extra), 16, seed=3)
+    b = _img(diffuse_preview("neubtf_path", extra + MIS), 16, seed=3)
     assert a.mean() > 0.05
     np.testing.assert_allclose(b, a, atol=1e-5)
 
 
 def test_agrees_with_stock_path_in_expectation():
-    # Independent seeds: the means agree within Monte Carlo noise.
+    # Independent seeds: the means agree within Monte Carlo noise. The preview
+    # has a constant environment and a sun: by default neubtf_path leaves the
+    # environment to BSDF sampling and sends every emitter sample to the sun.
     a = _img(diffuse_preview("path"), 64, seed=1)
     b = _img(diffuse_preview("neubtf_path"), 64, seed=2)
     for c in range(3):
         noise = 4 * np.sqrt(a[..., c].var() / a[..., c].size / 64 * 2)
         assert abs(a[..., c].mean() - b[..., c].mean()) < noise + 1e-3
+
+
+def plane_under(lights: dict, integrator: dict, res=16, spp=4):
+    """A diffuse (albedo 0.5) plane filling the view, under ``lights``."""
+    return mi.load_dict({
+        "type": "scene", "integrator": integrator,
+        "sensor": {"type": "perspective", "fov": 30,
+                   "to_world": T().look_at(origin=[0, -1, 2], target=[0, 0, 0], up=[0, 0, 1]),
+                   "film": {"type": "hdrfilm", "width": res, "height": res,
+                            "rfilter": {"type": "box"}},
+                   "sampler": {"type": "independent", "sample_count": spp}},
+        "plane": {"type": "rectangle", "to_world": T().scale(10),
+                  "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb", "value": 0.5}}},
+        **lights})
+
+
+ENV = {"env": {"type": "constant", "radiance": {"type": "rgb", "value": 2.0}}}
+LAMP = {"lamp": {"type": "sphere", "center": [1.2, 1.2, 0.8], "radius": 0.05,   # out of view
+                 "emitter": {"type": "area", "radiance": {"type": "rgb", "value": 300.0}}}}
+
+
+def test_a_uniform_environment_is_left_to_bsdf_sampling():
+    # Cosine sampling of a diffuse plane under a constant environment has zero
+    # variance: f cos L / pdf = albedo L for every sample. With the
+    # environment's emitter samples mixed in by MIS (uniform_env="mis", what
+    # Mitsuba's path does) it has not.
+    bsdf_only = _img_scene(plane_under(ENV, {"type": "neubtf_path", "max_depth": 2}), 4)
+    np.testing.assert_allclose(bsdf_only, 0.5 * 2.0, rtol=1e-5)
+    mixed = _img_scene(plane_under(ENV, {"type": "neubtf_path", "max_depth": 2,
+                                         "uniform_env": "mis"}), 4)
+    assert mixed.std() > 0.01 and abs(mixed.mean() - 1.0) < 0.02
+    # no emitter at all: black, not an error
+    dark = _img_scene(plane_under({}, {"type": "neubtf_path", "max_depth": 3}), 4)
+    assert np.all(dark == 0)
+
+
+def test_emitter_samples_go_to_the_other_emitters():
+    # Environment plus a small lamp: unbiased against path (independent seeds,
+    # 256 spp), and with every emitter sample on the lamp the error of a
+    # 4-spp render against that reference is lower than with half of them on
+    # the environment.
+    def scene(integrator):
+        return plane_under({**ENV, **LAMP}, integrator, res=24)
+    ref = _img_scene(scene({"type": "path", "max_depth": 2}), 256, seed=9)
+    ours = _img_scene(scene({"type": "neubtf_path", "max_depth": 2}), 256, seed=8)
+    for c in range(3):
+        assert abs(ours[..., c].mean() - ref[..., c].mean()) < 0.01 * ref[..., c].mean()
+
+    def error(uniform_env):
+        integrator = {"type": "neubtf_path", "max_depth": 2, "uniform_env": uniform_env}
+        return np.mean([((_img_scene(scene(integrator), 4, seed=s) - ref) ** 2).mean()
+                        for s in range(3)]) / (ref ** 2).mean()
+    assert error("bsdf") < 0.8 * error("mis")
+
+
+def test_uniform_environment_is_the_constant_emitter():
+    from neubtf_mi.render.emitter_choice import uniform_environment
+    scene = mi.load_dict({"type": "scene", "env": {"type": "constant"},
+                          "sun": {"type": "directional", "direction": [0, 0, -1]},
+                          "lamp": {"type": "sphere", "emitter": {"type": "area"}}})
+    kinds = {e.class_name(): bool(uniform_environment(e.flags())) for e in scene.emitters()}
+    assert kinds == {"ConstantBackgroundEmitter": True, "DirectionalEmitter": False,
+                     "AreaLight": False}
+    bitmap = mi.Bitmap(np.ones((4, 8, 3), np.float32))
+    envmap = mi.load_dict({"type": "scene", "env": {"type": "envmap", "bitmap": bitmap}})
+    assert not uniform_environment(envmap.emitters()[0].flags())
 
 
 def box_filtered(xml: str) -> str:
@@ -147,6 +220,7 @@ def test_registered_and_parameters_checked():
     integrator = mi.load_dict({"type": "neubtf_path", "max_depth": 3, "cone_scale": 0.5})
     assert isinstance(integrator, NeuBTFPath) and integrator.cone_scale == 0.5
     assert "cone_scale = 0.5" in integrator.to_string()
-    for bad in ({"cone_scale": -1.0}, {"cone_scale": float("nan")}, {"max_paths": 0}):
+    for bad in ({"cone_scale": -1.0}, {"cone_scale": float("nan")}, {"max_paths": 0},
+                {"uniform_env": "light"}):
         with pytest.raises(Exception, match=list(bad)[0]):
             mi.load_dict({"type": "neubtf_path", **bad})

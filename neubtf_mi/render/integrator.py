@@ -29,6 +29,14 @@ Footprint-aware path tracer (:monosp:`neubtf_path`)
    - Paths (pixels × samples) per wavefront pass of ``render()``: the samples
      of a pixel are split into passes of at most this many paths, which bounds
      memory. (Default: 2^18)
+ * - uniform_env
+   - |string|
+   - How a uniform environment (Mitsuba's ``constant``) is sampled. ``bsdf``:
+     by BSDF sampling alone; emitter samples go to the other emitters (MIS
+     compensation, :mod:`neubtf_mi.render.emitter_choice`), and a scene lit by
+     a uniform environment alone costs one BSDF evaluation per bounce, not two.
+     ``mis``: as Mitsuba's ``path``, emitter samples on it too, combined with
+     the BSDF's by MIS. (Default: ``bsdf``)
  * - wavefront
    - |bool|
    - Run ``render()`` with Dr.Jit's symbolic loops and calls off, scoped to
@@ -39,7 +47,8 @@ Footprint-aware path tracer (:monosp:`neubtf_path`)
 The estimator is that of Mitsuba's ``path`` (emitter sampling, BSDF sampling,
 multiple importance sampling with the power heuristic, Russian roulette; the
 loop follows Mitsuba's ``prb`` in primal mode), so it agrees with ``path`` in
-expectation for any material. On top of it every path carries a ray cone
+expectation for any material; by default a uniform environment is left to BSDF
+sampling (``uniform_env``). On top of it every path carries a ray cone
 (:mod:`neubtf_mi.render.ray_cone`, Akenine-Möller et al., JCGT 2021):
 
 * it starts with the pixel's width and angular size, from the sensor's ray
@@ -75,10 +84,13 @@ import drjit as dr
 import mitsuba as mi
 
 from .passes import DEFAULT_MAX_PATHS, execution_mode, pass_seed, passes
+from .emitter_choice import EmitterChoice
 from .ray_cone import bounce_spread, project_cone, sensor_cone
 from .registry import register_once
 
 PLUGIN_NAME = "neubtf_path"
+#: ``uniform_env``: BSDF sampling alone, or emitter sampling too (Mitsuba's ``path``).
+UNIFORM_ENV = ("bsdf", "mis")
 
 _ADIntegrator = mi.ad.integrators.common.ADIntegrator
 #: Mitsuba's power heuristic (0 where undefined), the one its ``prb`` uses.
@@ -98,6 +110,10 @@ class NeuBTFPath(_ADIntegrator):
         if self.max_paths < 1:
             raise ValueError(f"neubtf_path: 'max_paths' must be >= 1, got {self.max_paths}")
         self.wavefront = bool(props.get("wavefront", True))
+        self.uniform_env = str(props.get("uniform_env", "bsdf"))
+        if self.uniform_env not in UNIFORM_ENV:
+            raise ValueError(f"neubtf_path: 'uniform_env' must be one of {UNIFORM_ENV}, got "
+                             f"{self.uniform_env!r}")
 
     # -- rendering in passes ---------------------------------------------------
     def render(self, scene, sensor=0, seed=0, spp=0, develop=True, evaluate=True):
@@ -157,6 +173,7 @@ class NeuBTFPath(_ADIntegrator):
             raise NotImplementedError("neubtf_path renders primal images only; use Mitsuba's "
                                       "'prb' integrator for gradients")
         bsdf_ctx = mi.BSDFContext()
+        emitters = EmitterChoice(scene, skip_uniform=self.uniform_env == "bsdf")
         width, spread = sensor_cone(ray, self.cone_scale)
         ray = mi.Ray3f(ray)          # the cone holds what the differentials said
         depth = mi.UInt32(0)
@@ -198,22 +215,29 @@ class NeuBTFPath(_ADIntegrator):
                 active_next &= ~((depth == 0) & ~si.is_valid())
             ds = mi.DirectionSample3f(scene, si=si, ref=prev_si)
             mis = mis_weight(prev_bsdf_pdf,
-                              scene.pdf_emitter_direction(prev_si, ds, ~prev_bsdf_delta))
+                              emitters.pdf_direction(prev_si, ds, ~prev_bsdf_delta))
             L += β * mis * ds.emitter.eval(si, active_next)
 
             # ---- emitter sampling ----
             active_next &= (depth + 1 < self.max_depth) & si.is_valid()
             active_em = active_next & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
-            ds, em_weight = scene.sample_emitter_direction(si, sampler.next_2d(), True, active_em)
-            active_em &= ds.pdf != 0.0
-            wo = si.to_local(ds.d)
-            # One call evaluates the emitter direction and samples the next one
-            # (as Mitsuba's C++ path does): in wavefront mode every BSDF call is
-            # its own dispatch over all instances, so two calls cost two.
-            bsdf_val, bsdf_pdf, bs, bsdf_weight = bsdf.eval_pdf_sample(
-                bsdf_ctx, si, wo, sampler.next_1d(), sampler.next_2d(), active_next)
-            mis_em = dr.select(ds.delta, 1.0, mis_weight(ds.pdf, bsdf_pdf))
-            L += dr.select(active_em, β * mis_em * bsdf_val * em_weight, 0.0)
+            sample_em = sampler.next_2d()      # drawn either way: the same BSDF samples
+            if dr.hint(emitters.empty, mode="scalar"):
+                # Nothing to sample (a uniform environment alone): no emitter
+                # sample, no BSDF evaluation for it.
+                bs, bsdf_weight = bsdf.sample(bsdf_ctx, si, sampler.next_1d(),
+                                              sampler.next_2d(), active_next)
+            else:
+                ds, em_weight = emitters.sample_direction(scene, si, sample_em, active_em)
+                active_em &= ds.pdf != 0.0
+                wo = si.to_local(ds.d)
+                # One call evaluates the emitter direction and samples the next
+                # one (as Mitsuba's C++ path does): in wavefront mode every BSDF
+                # call is its own dispatch over all instances, so two cost two.
+                bsdf_val, bsdf_pdf, bs, bsdf_weight = bsdf.eval_pdf_sample(
+                    bsdf_ctx, si, wo, sampler.next_1d(), sampler.next_2d(), active_next)
+                mis_em = dr.select(ds.delta, 1.0, mis_weight(ds.pdf, bsdf_pdf))
+                L += dr.select(active_em, β * mis_em * bsdf_val * em_weight, 0.0)
 
             # ---- BSDF sampling ----
             ray = si.spawn_ray(si.to_world(bs.wo))
@@ -240,7 +264,7 @@ class NeuBTFPath(_ADIntegrator):
     def to_string(self):
         return (f"NeuBTFPath[max_depth = {self.max_depth}, rr_depth = {self.rr_depth}, "
                 f"cone_scale = {self.cone_scale}, max_paths = {self.max_paths}, "
-                f"wavefront = {self.wavefront}]")
+                f"uniform_env = {self.uniform_env}, wavefront = {self.wavefront}]")
 
 
 def register_plugin() -> None:

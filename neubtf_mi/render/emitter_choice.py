@@ -1,0 +1,87 @@
+"""Which emitters next-event estimation samples: all but the uniform environments.
+
+Mitsuba's ``path`` picks an emitter for every emitter sample (by the emitters'
+``sampling_weight``), the constant environment included, and combines the
+sample with the BSDF's by MIS. A uniform environment's emitter sample is a
+direction uniform on the whole sphere: half of them lie below the surface, and
+the rest follow neither the light (which is the same everywhere) nor the BSDF.
+MIS compensation (Karlík et al. 2019, "MIS compensation: optimizing sampling
+techniques in multiple importance sampling", ACM TOG 38(6)) gives an emitter
+sampling density proportional to ``max(0, L(w) - mean L)`` when it is combined
+with BSDF sampling: for a uniform environment that is 0 everywhere, so its light
+is left to BSDF sampling alone, and the emitter samples go to the other emitters.
+
+Measured on the benchmark plane (``benchmarks/bench_sampling.py``, bumps under a
+constant environment, ``path``, equal spp): the learned BSDF sampler alone gains
+2.67x over the cosine where ``path``'s MIS with the environment's samples lets
+it gain 1.81x, and a render costs half as much (one BTF evaluation per bounce,
+not two, and no shadow ray).
+
+A *uniform environment* is an infinite emitter that is neither a delta
+(``directional``) nor spatially varying (``envmap``): Mitsuba's ``constant``.
+The selection here is otherwise Mitsuba's: each remaining emitter with
+probability ``sampling_weight / sum``.
+"""
+
+from __future__ import annotations
+
+import drjit as dr
+import mitsuba as mi
+
+
+def uniform_environment(flags):
+    """Whether emitter flags ``flags`` (UInt32 or int) name a uniform environment."""
+    return (mi.has_flag(flags, mi.EmitterFlags.Infinite)
+            & ~mi.has_flag(flags, mi.EmitterFlags.SpatiallyVarying)
+            & ~mi.has_flag(flags, mi.EmitterFlags.Delta))
+
+
+class EmitterChoice:
+    """The emitters of ``scene`` that next-event estimation samples, and their probabilities.
+
+    ``sample_direction`` and ``pdf_direction`` are those of ``mi.Scene``, with
+    (``skip_uniform``) every uniform environment's probability set to 0: a BSDF
+    sample that reaches one has MIS weight 1.
+    """
+
+    def __init__(self, scene, skip_uniform: bool = True):
+        emitters = scene.emitters()
+        self.skip_uniform = bool(skip_uniform)
+        weights = [0.0 if self.skip_uniform and uniform_environment(e.flags())
+                   else float(e.sampling_weight()) for e in emitters]
+        self.total = sum(weights)
+        self.emitters = scene.emitters_dr()
+        self.distribution = mi.DiscreteDistribution(weights) if self.total > 0 else None
+
+    @property
+    def empty(self) -> bool:
+        """No emitter to sample (none, or only uniform environments)."""
+        return self.distribution is None
+
+    def sample_direction(self, scene, si, sample, active):
+        """``(ds, weight)`` as ``scene.sample_emitter_direction(si, sample, True, active)``:
+        ``weight`` is the emitted radiance over the direction's density (selection included),
+        0 where the direction is occluded."""
+        if self.empty:
+            return dr.zeros(mi.DirectionSample3f), dr.zeros(mi.Spectrum)
+        index, reused, pmf = self.distribution.sample_reuse_pmf(sample.x, active)
+        emitter = dr.gather(mi.EmitterPtr, self.emitters, index, active)
+        ds, weight = emitter.sample_direction(si, mi.Point2f(reused, sample.y), active)
+        ds.pdf *= pmf
+        weight = dr.select(pmf > 0, weight / pmf, 0.0)
+        active &= ds.pdf != 0.0
+        occluded = scene.ray_test(si.spawn_ray_to(ds.p), active)
+        weight = dr.select(occluded, 0.0, weight)
+        ds.pdf = dr.select(occluded, 0.0, ds.pdf)
+        return ds, weight
+
+    def pdf_direction(self, ref, ds, active):
+        """Density of emitter sampling reaching ``ds`` from ``ref`` (as
+        ``scene.pdf_emitter_direction``): 0 on a uniform environment."""
+        if self.empty:
+            return dr.zeros(mi.Float, dr.width(ds.pdf))
+        emitter = ds.emitter
+        pmf = emitter.sampling_weight() / self.total
+        if self.skip_uniform:
+            pmf = dr.select(uniform_environment(emitter.flags()), 0.0, pmf)
+        return dr.select(pmf > 0, emitter.pdf_direction(ref, ds, active) * pmf, 0.0)

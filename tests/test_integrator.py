@@ -23,8 +23,9 @@ def diffuse_preview(integrator: str, extra: str = "") -> str:
                  lambda m: '<bsdf type="diffuse"' + (' id="btf"' if 'id="btf"' in m.group(1) else "")
                  + '><rgb name="reflectance" value="0.6, 0.4, 0.3"/></bsdf>',
                  PREVIEW.read_text(), flags=re.S)
-    xml = xml.replace('<integrator type="path">', f'<integrator type="{integrator}">{extra}')
-    return xml
+    tag = '<integrator type="neubtf_path">'
+    assert tag in xml, "the preview's integrator is not where this swaps it"
+    return xml.replace(tag, f'<integrator type="{integrator}">{extra}')
 
 
 def _img(xml, spp, seed=0, **kw):

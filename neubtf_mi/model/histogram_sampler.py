@@ -44,6 +44,11 @@ inverse warp), so ``bs.pdf == pdf(bs.wo)`` holds by construction.
 Training (:mod:`neubtf_mi.train.sampler_fit`): the forward KL, with one
 jittered direction per bin as the proposal (a stratified cosine sample), so
 every bin's mass is estimated at every step.
+
+:class:`SeparableSampler` (kind ``"separable"``, the default) keeps the bins
+and the density and makes ``P_b`` a row's softmax times a column's: ``2N``
+outputs for ``N^2`` bins, which holds more than a full histogram of as many
+outputs (its docstring).
 """
 
 from __future__ import annotations

@@ -11,11 +11,13 @@ sampling density proportional to ``max(0, L(w) - mean L)`` when it is combined
 with BSDF sampling: for a uniform environment that is 0 everywhere, so its light
 is left to BSDF sampling alone, and the emitter samples go to the other emitters.
 
-Measured on the benchmark plane (``benchmarks/bench_sampling.py``, bumps under a
-constant environment, ``path``, equal spp): the learned BSDF sampler alone gains
-2.67x over the cosine where ``path``'s MIS with the environment's samples lets
-it gain 1.81x, and a render costs half as much (one BTF evaluation per bounce,
-not two, and no shadow ray).
+Measured (docs/rendering.md, "Uniform environments"): on the benchmark plane
+under a constant environment (``benchmarks/bench_sampling.py``, bumps, equal spp)
+the learned BSDF sampler gains 3.28x over the cosine this way, 1.99x under
+``path``'s MIS with the environment's samples, and a scene lit by the environment
+alone needs one BSDF evaluation per bounce, not two, and no shadow ray. On the
+preview (an environment and a sun; ``benchmarks/bench_uniform_env.py``) the error
+at 16 spp is 8.3x lower: every emitter sample goes to the sun.
 
 A *uniform environment* is an infinite emitter that is neither a delta
 (``directional``) nor spatially varying (``envmap``): Mitsuba's ``constant``.

@@ -83,8 +83,8 @@ import math
 import drjit as dr
 import mitsuba as mi
 
-from .passes import DEFAULT_MAX_PATHS, execution_mode, pass_seed, passes
 from .emitter_choice import EmitterChoice
+from .passes import DEFAULT_MAX_PATHS, execution_mode, pass_seed, passes
 from .ray_cone import bounce_spread, project_cone, sensor_cone
 from .registry import register_once
 

@@ -23,10 +23,10 @@ def add_sampler_arguments(parser, prefix: str = "") -> None:
     g = parser.add_argument_group("learned sampler")
     g.add_argument(f"--{prefix}kind", dest="sampler_kind", choices=sorted(KINDS),
                    default=DEFAULT_KIND,
-                   help="histogram: N x N bins on the cosine-warped square (measured best, "
-                        "docs/rendering.md); separable: N x N bins whose probabilities are a "
-                        "row's times a column's (2 N outputs); lobes: a tilted cosine lobe and "
-                        "a GGX lobe")
+                   help="separable (measured best, docs/rendering.md): N x N bins on the "
+                        "cosine-warped square whose probabilities are a row's times a "
+                        "column's (2 N outputs); histogram: a softmax over all N x N bins; "
+                        "lobes: a tilted cosine lobe and a GGX lobe")
     g.add_argument(f"--{prefix}bins", dest="sampler_bins", type=int, default=None,
                    help=f"histogram and separable samplers: N, for N x N bins (default: "
                         f"histogram {h.bins}, N^2 network outputs; separable {sep.bins}, 2 N "

@@ -219,12 +219,14 @@ def kl_loss(model, batch: Queries):
     return -dr.mean(batch.weight * logp)
 
 
+def _bins_step(model, opts, step):
+    return histogram_loss(model, draw_bins(model, opts, step))
+
+
 #: Per sampler kind, the loss of training batch ``step``: ``loss(model, opts, step)``.
 STEP_LOSSES = {
-    histogram_sampler.KIND: lambda model, opts, step: histogram_loss(
-        model, draw_bins(model, opts, step)),
-    histogram_sampler.SEPARABLE_KIND: lambda model, opts, step: histogram_loss(
-        model, draw_bins(model, opts, step)),
+    histogram_sampler.KIND: _bins_step,
+    histogram_sampler.SEPARABLE_KIND: _bins_step,        # the same bins, two marginals
     lobe_sampler.KIND: lambda model, opts, step: kl_loss(model, draw(model, opts, step)),
 }
 

@@ -57,8 +57,11 @@ def test_agrees_with_stock_path_in_expectation():
         assert abs(a[..., c].mean() - b[..., c].mean()) < noise + 1e-3
 
 
-def plane_under(lights: dict, integrator: dict, res=16, spp=4):
-    """A diffuse (albedo 0.5) plane filling the view, under ``lights``."""
+DIFFUSE = {"type": "diffuse", "reflectance": {"type": "rgb", "value": 0.5}}
+
+
+def plane_under(lights: dict, integrator: dict, res=16, spp=4, bsdf=DIFFUSE):
+    """A plane filling the view (default: diffuse, albedo 0.5), under ``lights``."""
     return mi.load_dict({
         "type": "scene", "integrator": integrator,
         "sensor": {"type": "perspective", "fov": 30,
@@ -66,8 +69,7 @@ def plane_under(lights: dict, integrator: dict, res=16, spp=4):
                    "film": {"type": "hdrfilm", "width": res, "height": res,
                             "rfilter": {"type": "box"}},
                    "sampler": {"type": "independent", "sample_count": spp}},
-        "plane": {"type": "rectangle", "to_world": T().scale(10),
-                  "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb", "value": 0.5}}},
+        "plane": {"type": "rectangle", "to_world": T().scale(10), "bsdf": bsdf},
         **lights})
 
 
@@ -108,6 +110,64 @@ def test_emitter_samples_go_to_the_other_emitters():
         return np.mean([((_img_scene(scene(integrator), 4, seed=s) - ref) ** 2).mean()
                         for s in range(3)]) / (ref ** 2).mean()
     assert error("bsdf") < 0.8 * error("mis")
+
+
+def test_neubtf_takes_its_own_eval_pdf_sample(monkeypatch, small_model):
+    # Under emitter sampling neubtf_path reaches neubtf's one-call override
+    # through dr.dispatch (Mitsuba's vectorised call never does), and the image
+    # is the one of Mitsuba's path, which calls eval_pdf and sample: same seed,
+    # no footprints.
+    from neubtf_mi.render.bsdf import NeuBTF, in_memory
+    import drjit as dr
+    calls = []
+    original = NeuBTF.eval_pdf_sample
+
+    def recording(self, ctx, si, wo, sample1, sample2, active=True):
+        calls.append(bool(dr.any(mi.Bool(active))))
+        return original(self, ctx, si, wo, sample1, sample2, active)
+    monkeypatch.setattr(NeuBTF, "eval_pdf_sample", recording)
+    bsdf = {"type": "neubtf", "weights": in_memory(small_model)}
+
+    def image(integrator):
+        return _img_scene(plane_under({**ENV, **LAMP}, integrator, bsdf=bsdf), 8, seed=4)
+    ours = image({"type": "neubtf_path", "max_depth": 3, "uniform_env": "mis",
+                  "cone_scale": 0.0})
+    assert calls and all(calls), calls
+    stock = image({"type": "path", "max_depth": 3})
+    assert stock.mean() > 0.05
+    np.testing.assert_allclose(ours, stock, rtol=1e-4, atol=1e-5)
+
+
+def test_no_dispatch_when_no_lane_is_active(monkeypatch):
+    # Evaluated-mode dr.dispatch with every pointer null still calls its
+    # function once, on every lane, on some registered instance (to learn the
+    # output types). neubtf_path's eval_pdf_sample makes no such call: zeros.
+    import drjit as dr
+    from neubtf_mi.render import integrator
+    from neubtf_mi.render.passes import execution_mode
+    seen = []
+    original = integrator._own_eval_pdf_sample
+
+    def recording(bsdf, ctx, si, wo, s1, s2, active):
+        seen.append((bsdf.class_name(), dr.width(active)))
+        return original(bsdf, ctx, si, wo, s1, s2, active)
+    monkeypatch.setattr(integrator, "_own_eval_pdf_sample", recording)
+    scene = mi.load_dict({"type": "scene", "a": {"type": "rectangle", "bsdf": DIFFUSE},
+                          "b": {"type": "sphere", "center": [0, 0, 3],
+                                "bsdf": {"type": "roughconductor"}}})
+    ptrs = dr.gather(mi.BSDFPtr, scene.shapes_dr().bsdf(), mi.UInt32([0, 1, 0, 1]))
+    si = dr.zeros(mi.SurfaceInteraction3f, 4)
+    si.wi = mi.Vector3f(0, 0, 1)
+    wo = mi.Vector3f(0.6, 0, 0.8)
+    args = (mi.BSDFContext(), si, wo, mi.Float(0.5), mi.Point2f(0.3, 0.4))
+    with execution_mode("wavefront"):
+        value, pdf, bs, weight = integrator.eval_pdf_sample(ptrs, *args, mi.Bool(False))
+        assert seen == [] and dr.width(pdf) == 4
+        assert np.all(np.asarray(pdf) == 0) and np.all(np.asarray(weight) == 0)
+        value, pdf, bs, weight = integrator.eval_pdf_sample(
+            ptrs, *args, mi.Bool([True, False, False, False]))
+    assert len(seen) == 1 and seen[0][1] == 1, seen        # lane 0's instance, lane 0 only
+    assert np.asarray(pdf)[0] > 0 and np.all(np.asarray(pdf)[1:] == 0)
 
 
 def test_uniform_environment_is_the_constant_emitter():

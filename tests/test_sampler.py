@@ -201,6 +201,25 @@ def test_weight_times_pdf_is_eval_and_pdf_is_consistent(sampled_model):
     assert np.abs(bs_pdf[ok] - wo[ok, 2] / math.pi).max() > 0.1
 
 
+@pytest.mark.parametrize("sampling", ["learned", "cosine"])
+def test_eval_pdf_sample_is_eval_pdf_then_sample(sampled_model, sampling):
+    """The one-call override ``neubtf_path`` dispatches to (one lookup, one sampler
+    evaluation) gives what the two calls give, emitter directions below the horizon
+    included."""
+    bsdf = make_bsdf(sampled_model, sampling=sampling)
+    si, s1, s2 = _queries(4096, 11)
+    wo = random_dirs(4096, 12)
+    wo[::5, 2] *= -1
+    wo = vec3(wo)
+    value, pdf, bs, weight = bsdf.eval_pdf_sample(CTX, si, wo, s1, s2)
+    value2, pdf2 = bsdf.eval_pdf(CTX, si, wo)
+    bs2, weight2 = bsdf.sample(CTX, si, s1, s2)
+    for a, b in ((value, value2), (pdf, pdf2), (bs.wo, bs2.wo), (bs.pdf, bs2.pdf),
+                 (weight, weight2)):
+        np.testing.assert_allclose(to_np(a), to_np(b), rtol=1e-6, atol=1e-7)
+    assert np.any(to_np(pdf) > 0) and np.any(to_np(value) > 0)
+
+
 def test_learned_is_the_default_and_cosine_a_choice(sampled_model):
     si, s1, s2 = _queries(512, 3)
     learned = make_bsdf(sampled_model)

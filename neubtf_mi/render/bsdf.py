@@ -248,28 +248,43 @@ class NeuBTF(mi.BSDF):
                                         features=features)
         return rho
 
+    def _view_features(self, ctx, si, active):
+        """The decoder's features for the view ``si.wi`` (``TransportMode.Radiance``), else None.
+
+        In Radiance mode ``si.wi`` is the BTF's view for every ``wo`` of the call
+        (btf_directions), and the features depend on the view only: one lookup
+        serves every ``eval`` of the call, and the sampler.
+        """
+        if ctx.mode != mi.TransportMode.Radiance:
+            return None
+        ok = self._enabled(ctx, active) & (mi.Frame3f.cos_theta(si.wi) > 0)
+        return self.model.lookup(self._uv(si), si.wi, self._lod(si), ok, self.parallax)
+
     def _features(self, ctx, si, active):
         """The decoder's features at this query, when the learned sampler reads them.
 
         None (sample the cosine) unless ``sampling == "learned"`` and the mode is
         ``TransportMode.Radiance``: there the sampled direction ``wo`` is the
-        BTF's light and ``si.wi`` its view (btf_directions), which the sampler
-        is conditioned on. The features depend on the view only: one lookup
-        serves the sampler and every ``eval`` of the same call.
+        BTF's light and ``si.wi`` its view, which the sampler is conditioned on.
         """
-        if self.sampling != "learned" or ctx.mode != mi.TransportMode.Radiance:
+        if self.sampling != "learned":
             return None
-        ok = self._enabled(ctx, active) & (mi.Frame3f.cos_theta(si.wi) > 0)
-        return self.model.lookup(self._uv(si), si.wi, self._lod(si), ok, self.parallax)
+        return self._view_features(ctx, si, active)
 
-    def _pdf(self, ctx, si, wo, active, features):
+    def _sampler_params(self, features, si):
+        """The learned sampler's parameters at this query (``sampler(features, view)``),
+        or None: sample the cosine (``sampling="cosine"``, or no ``features``)."""
+        if self.sampling != "learned" or features is None:
+            return None
+        return self.model.sampler(features, si.wi)
+
+    def _pdf(self, ctx, si, wo, active, params):
         """Density of ``wo`` given ``si.wi`` (either mode): the cosine's, or with
-        ``features`` (Radiance mode only: ``si.wi`` = view, ``wo`` = light) the
-        learned mixture's."""
+        ``params`` (Radiance mode only: ``si.wi`` = view, ``wo`` = light) the
+        learned sampler's."""
         ok = self._enabled(ctx, active) & (mi.Frame3f.cos_theta(si.wi) > 0)
-        sampler = self.model.sampler
-        pdf = (mi.warp.square_to_cosine_hemisphere_pdf(wo) if features is None else
-               sampler.pdf(sampler(features, si.wi), si.wi, wo))
+        pdf = (mi.warp.square_to_cosine_hemisphere_pdf(wo) if params is None else
+               self.model.sampler.pdf(params, si.wi, wo))
         return dr.select(ok & (pdf > 0), pdf, 0.0)
 
     # -- BSDF interface ------------------------------------------------------
@@ -288,28 +303,53 @@ class NeuBTF(mi.BSDF):
     # btf_directions(si, wo, ctx.mode), and in the mode it was not built for
     # it needs its own lobe or this cosine one.
     def pdf(self, ctx, si, wo, active=True):
-        return self._pdf(ctx, si, wo, active, self._features(ctx, si, active))
+        params = self._sampler_params(self._features(ctx, si, active), si)
+        return self._pdf(ctx, si, wo, active, params)
 
     def eval_pdf(self, ctx, si, wo, active=True):
         features = self._features(ctx, si, active)
         rho = self._rho(ctx, si, wo, active, features)
-        return rho * mi.Frame3f.cos_theta(wo), self._pdf(ctx, si, wo, active, features)
+        params = self._sampler_params(features, si)
+        return rho * mi.Frame3f.cos_theta(wo), self._pdf(ctx, si, wo, active, params)
 
     def sample(self, ctx, si, sample1, sample2, active=True):
         features = self._features(ctx, si, active)
-        if features is not None:
-            return self._sample_learned(ctx, si, features, sample1, sample2, active)
+        return self._sample(ctx, si, features, self._sampler_params(features, si),
+                            sample1, sample2, active)
+
+    def eval_pdf_sample(self, ctx, si, wo, sample1, sample2, active=True):
+        """``eval_pdf(wo)`` and ``sample`` in one call: one decoder lookup, one sampler MLP.
+
+        Mitsuba's own integrators never reach a Python ``eval_pdf_sample`` (their
+        vectorised call runs the C++ default, ``eval_pdf`` then ``sample``);
+        ``neubtf_path`` does, through ``dr.dispatch``
+        (:func:`neubtf_mi.render.integrator.eval_pdf_sample`). The result is the two
+        calls' (tests/test_sampler.py). In Radiance mode the view's features serve
+        the cosine's two evaluations too.
+        """
+        features = self._view_features(ctx, si, active)
+        params = self._sampler_params(features, si)
+        value = self._rho(ctx, si, wo, active, features) * mi.Frame3f.cos_theta(wo)
+        pdf = self._pdf(ctx, si, wo, active, params)
+        bs, weight = self._sample(ctx, si, features, params, sample1, sample2, active)
+        return value, pdf, bs, weight
+
+    def _sample(self, ctx, si, features, params, sample1, sample2, active):
+        """``sample``, given the query's decoder ``features`` (or None) and the sampler's
+        ``params`` (None: the cosine)."""
+        if params is not None:
+            return self._sample_learned(ctx, si, features, params, sample1, sample2, active)
         wo = mi.warp.square_to_cosine_hemisphere(sample2)
-        pdf = self.pdf(ctx, si, wo, active)
+        pdf = self._pdf(ctx, si, wo, active, None)
         bs = _bsdf_sample(wo, pdf)
-        rho = self._rho(ctx, si, wo, active & (pdf > 0))
+        rho = self._rho(ctx, si, wo, active & (pdf > 0), features)
         # eval / pdf = rho cos(theta_wo) / (cos(theta_wo) / pi) = pi rho in
         # either mode, without dividing by a cosine near 0.
         return bs, dr.select(pdf > 0, rho * math.pi, 0.0)
 
-    def _sample_learned(self, ctx, si, features, sample1, sample2, active):
+    def _sample_learned(self, ctx, si, features, params, sample1, sample2, active):
         sampler = self.model.sampler
-        wo, pdf = sampler.sample(sampler(features, si.wi), si.wi, sample1, sample2)
+        wo, pdf = sampler.sample(params, si.wi, sample1, sample2)
         pdf = dr.select(self._enabled(ctx, active) & (mi.Frame3f.cos_theta(si.wi) > 0), pdf, 0.0)
         bs = _bsdf_sample(wo, pdf)
         rho = self._rho(ctx, si, wo, active & (pdf > 0), features)

@@ -93,6 +93,43 @@ PLUGIN_NAME = "neubtf_path"
 UNIFORM_ENV = ("bsdf", "mis")
 
 _ADIntegrator = mi.ad.integrators.common.ADIntegrator
+
+
+def _own_eval_pdf_sample(bsdf, ctx, si, wo, sample1, sample2, active):
+    """``bsdf.eval_pdf_sample`` on one instance, for ``dr.dispatch``."""
+    return bsdf.eval_pdf_sample(ctx, si, wo, sample1, sample2, active)
+
+
+def eval_pdf_sample(bsdf, ctx, si, wo, sample1, sample2, active):
+    """``eval_pdf(wo)`` and ``sample`` of every lane's BSDF, each instance's own method.
+
+    Called through the vectorised ``BSDFPtr``, ``eval_pdf_sample`` always runs
+    Mitsuba's C++ default (``eval_pdf``, then ``sample``), even for a Python BSDF
+    that overrides it; ``dr.dispatch`` hands each instance to a Python function,
+    so ``neubtf``'s override runs: one decoder lookup and one sampler evaluation
+    serve both (render/bsdf.py). Evaluated (wavefront) mode only; symbolic mode
+    records Mitsuba's own call.
+
+    Two Dr.Jit facts shape it (measured, tests/test_integrator.py):
+
+    * ``dr.dispatch`` takes no mask; it skips lanes whose pointer is null, so
+      inactive lanes get a null pointer (what Mitsuba's masked call does).
+    * With *every* pointer null, evaluated-mode ``dr.dispatch`` still calls the
+      function once, on every lane, on some registered instance (to learn the
+      output types; the result is zeros): a wasted evaluation, on a BSDF of any
+      scene alive. That call is not made: such a bounce returns zeros here.
+    """
+    if dr.flag(dr.JitFlag.SymbolicCalls) or dr.flag(dr.JitFlag.SymbolicLoops):
+        return bsdf.eval_pdf_sample(ctx, si, wo, sample1, sample2, active)
+    active = mi.Bool(active)
+    if not dr.any(active):
+        n = max(dr.width(bsdf), dr.width(si), dr.width(active))
+        return (dr.zeros(mi.Spectrum, n), dr.zeros(mi.Float, n), dr.zeros(mi.BSDFSample3f, n),
+                dr.zeros(mi.Spectrum, n))
+    return dr.dispatch(dr.select(active, bsdf, dr.zeros(mi.BSDFPtr)), _own_eval_pdf_sample,
+                       ctx, si, wo, sample1, sample2, active)
+
+
 #: Mitsuba's power heuristic (0 where undefined), the one its ``prb`` uses.
 mis_weight = mi.ad.integrators.common.mis_weight
 
@@ -234,8 +271,8 @@ class NeuBTFPath(_ADIntegrator):
                 # One call evaluates the emitter direction and samples the next
                 # one (as Mitsuba's C++ path does): in wavefront mode every BSDF
                 # call is its own dispatch over all instances, so two cost two.
-                bsdf_val, bsdf_pdf, bs, bsdf_weight = bsdf.eval_pdf_sample(
-                    bsdf_ctx, si, wo, sampler.next_1d(), sampler.next_2d(), active_next)
+                bsdf_val, bsdf_pdf, bs, bsdf_weight = eval_pdf_sample(
+                    bsdf, bsdf_ctx, si, wo, sampler.next_1d(), sampler.next_2d(), active_next)
                 mis_em = dr.select(ds.delta, 1.0, mis_weight(ds.pdf, bsdf_pdf))
                 L += dr.select(active_em, β * mis_em * bsdf_val * em_weight, 0.0)
 

@@ -46,12 +46,13 @@ def test_same_paths_as_stock_path(extra):
     np.testing.assert_allclose(b, a, atol=1e-5)
 
 
-def test_agrees_with_stock_path_in_expectation():
+@pytest.mark.parametrize("extra", ["", '<boolean name="hide_emitters" value="true"/>'])
+def test_agrees_with_stock_path_in_expectation(extra):
     # Independent seeds: the means agree within Monte Carlo noise. The preview
     # has a constant environment and a sun: by default neubtf_path leaves the
     # environment to BSDF sampling and sends every emitter sample to the sun.
-    a = _img(diffuse_preview("path"), 64, seed=1)
-    b = _img(diffuse_preview("neubtf_path"), 64, seed=2)
+    a = _img(diffuse_preview("path", extra), 64, seed=1)
+    b = _img(diffuse_preview("neubtf_path", extra), 64, seed=2)
     for c in range(3):
         noise = 4 * np.sqrt(a[..., c].var() / a[..., c].size / 64 * 2)
         assert abs(a[..., c].mean() - b[..., c].mean()) < noise + 1e-3

@@ -270,7 +270,8 @@ class NeuBTFPath(_ADIntegrator):
                 wo = si.to_local(ds.d)
                 # One call evaluates the emitter direction and samples the next
                 # one (as Mitsuba's C++ path does): in wavefront mode every BSDF
-                # call is its own dispatch over all instances, so two cost two.
+                # call is its own dispatch over all instances, so two cost two;
+                # and each instance's own method runs (neubtf's shares its lookup).
                 bsdf_val, bsdf_pdf, bs, bsdf_weight = eval_pdf_sample(
                     bsdf, bsdf_ctx, si, wo, sampler.next_1d(), sampler.next_2d(), active_next)
                 mis_em = dr.select(ds.delta, 1.0, mis_weight(ds.pdf, bsdf_pdf))

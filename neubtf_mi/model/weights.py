@@ -9,7 +9,8 @@ Format ``neubtf-weights`` version 3: one uncompressed ``.npz`` (a zip of
         {"format": "neubtf-weights", "version": 3,
          "config": {...ModelConfig fields...},
          "lod_range": [lo, hi],
-         "sampler": {"kind": "histogram" | "lobes", ...its config fields...} or null,
+         "sampler": {"kind": "separable" | "histogram" | "lobes", ...its config fields...}
+                    or null,
          "info": {...free-form: data it was trained on, steps, PSNR...}}
 
     ``info["dataset"]`` (written by ``neubtf train``) is the provenance:
@@ -34,7 +35,9 @@ Format ``neubtf-weights`` version 3: one uncompressed ``.npz`` (a zip of
     layers (:mod:`neubtf_mi.model.samplers`, ``neubtf train-sampler``).
 
 Versions: 2 added the optional ``sampler``; 3 its ``kind`` (the histogram
-sampler; a version 2 sampler record has no ``kind`` and is a lobe sampler).
+sampler; a version 2 sampler record has no ``kind`` and is a lobe sampler). The
+``separable`` kind came later within version 3: a reader without it names the
+kind it does not know.
 Version 1 files (no sampler) load as before, and the BSDF samples their cosine.
 
 Loading checks the format and version, every array's presence, dtype and

@@ -45,8 +45,9 @@ PRESETS = ("bumps", "bricks", "leather", "weave", "grooves")
 RECIPES = {"grooves": ({"channels": 8, "hidden": 64}, {"loss": "mse"})}
 #: Per preset, ``neubtf train-sampler`` options beyond its defaults (separable 8 x 8 bins).
 #: grooves: its glints are narrower than a bin, and the lobe mixture's GGX lobe holds
-#: them better: 5.36x at equal spp under the environment against 3.53x for the
-#: histogram (docs/rendering.md, "Sampling").
+#: them better in the image: 5.05x at equal spp under the environment (``path``)
+#: against 4.70x for separable 8 x 8 bins, and 3.53x for a 4 x 4 histogram at the
+#: previous stop (docs/rendering.md, "Sampling").
 SAMPLER_RECIPES = {"grooves": ["--kind", "lobes", "--steps", "1500"]}
 
 

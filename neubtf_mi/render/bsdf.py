@@ -40,7 +40,7 @@
    - |string|
    - How ``sample`` draws the light direction: ``learned``, the material's
      own learned density (a weights file with a sampler, ``neubtf train-sampler``;
-     a histogram or a lobe mixture, :mod:`neubtf_mi.model.samplers`), or
+     bins on the cosine-warped square or a lobe mixture, :mod:`neubtf_mi.model.samplers`), or
      ``cosine`` (cosine-weighted hemisphere). ``learned`` on a file without a sampler is an error.
      (Default: ``learned`` when the file has a sampler, else ``cosine``)
  * - to_uv
@@ -83,16 +83,19 @@ Sampling: the direction being sampled is always Mitsuba's ``wo`` (the light in
 cosine-weighted on the upper hemisphere (as NeuMIP and the poster); ``sample``
 returns the weight ``eval / pdf = rho cos(theta_wo) / (cos(theta_wo) / pi) = pi *
 rho``, computed without the division, so it is bounded at grazing angles in either
-mode. ``learned`` draws from the sampler's density (a histogram of ``N x N``
-bins on the cosine-warped square, or a mixture of a tilted cosine lobe and a
-GGX lobe), which keeps a fixed share ``c`` of the plain cosine: the weight
+mode. ``learned`` draws from the sampler's density (``N x N`` bins on the
+cosine-warped square, their probabilities a row's times a column's or a full
+histogram, or a mixture of a tilted cosine lobe and a GGX lobe), which keeps a
+fixed share ``c`` of the plain cosine: the weight
 ``rho * cos / pdf`` is at most ``pi rho / c``
 (:func:`~neubtf_mi.model.lobe_sampler.cos_over_pdf`). ``pdf`` and ``eval_pdf``
 return the density of the sampling in use. The sampler is
 conditioned on the view, so it samples the light side: with
 ``TransportMode.Importance`` (``ptracer``), where the sampled direction is the
 sensor side, the material samples the cosine whatever ``sampling`` says, and
-``pdf`` agrees. Both
+``pdf`` agrees. ``eval_pdf_sample`` serves ``eval_pdf`` and ``sample`` with one
+decoder lookup and one sampler evaluation; ``neubtf_path`` reaches it, Mitsuba's
+own integrators call the two. Both
 directions must be above the surface; use Mitsuba's ``twosided`` adapter for
 two-sided materials.
 

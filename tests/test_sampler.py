@@ -174,6 +174,28 @@ def test_histogram_pdf_is_the_bin_mass_relative_to_the_cosine(separable):
     np.testing.assert_allclose(got, z / math.pi * (0.1 + 0.9 * n * n * p), rtol=1e-5)
 
 
+def test_walk_picks_by_mass_and_reuses_the_sample():
+    """walk(): the first bin whose cumulative mass exceeds u S, zero-mass bins never
+    picked, and u's position inside the chosen bin's share, uniform in [0, 1)."""
+    masses = [mi.Float(0.0), mi.Float(1.0), mi.Float(0.0), mi.Float(3.0)]
+    hist = histogram_sampler.Histogram(masses, mi.Float(4.0))
+    u = mi.Float([0.0, 0.1, 0.2499, 0.25, 0.625, 0.9999999, 1.0])
+    chosen, rest = histogram_sampler.walk(hist, u)
+    assert list(to_np(chosen)) == [1, 1, 1, 3, 3, 3, 3]
+    np.testing.assert_allclose(to_np(rest)[:6], [0.0, 0.4, 0.9996, 0.0, 0.5, 1.0],
+                               atol=1e-5)
+    assert np.all(to_np(rest) < 1.0) and np.all(to_np(rest) >= 0.0)
+    # many uniform u: bins by mass, the reused sample uniform inside each
+    n = 1 << 16
+    u = mi.Float((np.arange(n) + 0.5) / n)
+    chosen, rest = (to_np(x) for x in histogram_sampler.walk(hist, u))
+    np.testing.assert_allclose(np.bincount(chosen, minlength=4) / n, [0, 0.25, 0, 0.75],
+                               atol=1e-4)
+    for b in (1, 3):
+        hist_b, _ = np.histogram(rest[chosen == b], bins=8, range=(0, 1))
+        np.testing.assert_allclose(hist_b / hist_b.sum(), 1 / 8, atol=2e-3)
+
+
 def _queries(n, seed):
     rng = np.random.default_rng(seed)
     views = random_dirs(n, seed)

@@ -8,6 +8,7 @@ what they are for. Each adapter renders once, checked against the bare material.
 
 from pathlib import Path
 
+import drjit as dr
 import mitsuba as mi
 import numpy as np
 import pytest
@@ -106,3 +107,60 @@ def test_normalmap_and_bumpmap_reach_the_material(bare):
                      "path")
     change = np.abs(bumped - bare["neubtf"]).mean() / bare["neubtf"].mean()
     assert change > 0.05, f"bumpmap changed the image by only {change:.3f}"
+
+
+def test_path_reuses_eval_pdfs_lookup_in_sample(monkeypatch, small_model):
+    """Under Mitsuba's ``path`` (wavefront), ``sample`` takes the features ``eval_pdf``
+    computed for the same query (render/last_query.py): every ``sample`` after an
+    emitter sample hits, and the image is the one without the reuse, to the bit."""
+    from neubtf_mi.render import last_query
+    from neubtf_mi.render.bsdf import in_memory
+    from neubtf_mi.render.driver import render
+    T = mi.ScalarTransform4f
+    scene = mi.load_dict({
+        "type": "scene", "integrator": {"type": "path", "max_depth": 3},
+        "sensor": {"type": "perspective", "fov": 30,
+                   "to_world": T().look_at(origin=[0, -1, 2], target=[0, 0, 0], up=[0, 0, 1]),
+                   "film": {"type": "hdrfilm", "width": 16, "height": 16},
+                   "sampler": {"type": "independent", "sample_count": 4}},
+        "plane": {"type": "rectangle", "to_world": T().scale(10),
+                  "bsdf": {"type": "neubtf", "weights": in_memory(small_model)}},
+        "env": {"type": "constant"},
+        "lamp": {"type": "sphere", "center": [0.3, 0.2, 0.8], "radius": 0.1,
+                 "emitter": {"type": "area", "radiance": {"type": "rgb", "value": 30.0}}}})
+    real = last_query.LastQuery.take
+    hits = []
+
+    def counting(self, ctx, si, active):
+        value = real(self, ctx, si, active)
+        hits.append(value is not None)
+        return value
+    monkeypatch.setattr(last_query.LastQuery, "take", counting)
+    shared = np.asarray(render(scene, spp=4, seed=2)[0])
+    assert hits and all(hits), hits
+    monkeypatch.setattr(last_query.LastQuery, "take", lambda self, *a: self.clear())
+    alone = np.asarray(render(scene, spp=4, seed=2)[0])
+    assert shared.mean() > 0.05
+    np.testing.assert_array_equal(shared, alone)
+
+
+def test_last_query_hits_only_the_same_variables():
+    from neubtf_mi.render.last_query import LastQuery
+    from neubtf_mi.render.passes import execution_mode
+    ctx = mi.BSDFContext()
+    si = dr.zeros(mi.SurfaceInteraction3f, 3)
+    si.wi = mi.Vector3f(0, 0, 1)
+    other = mi.SurfaceInteraction3f(si)
+    other.wi = mi.Vector3f(0, 0.6, 0.8)            # a new variable: another query
+    last = LastQuery()
+    with execution_mode("wavefront"):
+        last.store(ctx, si, mi.Bool(True), "features")
+        assert last.take(ctx, other, mi.Bool(True)) is None         # another si
+        last.store(ctx, si, True, "features")
+        assert last.take(mi.BSDFContext(mi.TransportMode.Importance), si, True) is None
+        last.store(ctx, si, True, "features")
+        assert last.take(ctx, si, True) == "features"
+        assert last.take(ctx, si, True) is None                     # read once
+    with execution_mode("symbolic"):
+        last.store(ctx, si, True, "features")
+        assert last.take(ctx, si, True) is None                     # evaluated mode only

@@ -121,6 +121,7 @@ import drjit as dr
 import mitsuba as mi
 
 from ..model.lobe_sampler import cos_over_pdf
+from .last_query import LastQuery
 from .lod import DEFAULT_AXIS, LOD_AXES, footprint_lod
 from .uv_transform import UVTransform
 
@@ -221,6 +222,9 @@ class NeuBTF(mi.BSDF):
                  | mi.BSDFFlags.SpatiallyVarying)
         self.m_components = [flags]
         self.m_flags = flags
+        # eval_pdf's lookup and sampler parameters, for the sample call after it
+        # (Mitsuba's default eval_pdf_sample; render/last_query.py)
+        self._last = LastQuery()
 
     # -- the model query, shared by every method -----------------------------
     def _uv(self, si):
@@ -296,7 +300,10 @@ class NeuBTF(mi.BSDF):
         # in both modes (Radiance: B itself; Importance: the adjoint, B with
         # the light's cosine traded for the sensor side's). The model's rho is
         # 0 wherever either direction is below the horizon.
-        return self._rho(ctx, si, wo, active) * mi.Frame3f.cos_theta(wo)
+        # The features as eval_pdf and sample look them up, so that all three
+        # give the same bits.
+        features = self._view_features(ctx, si, active)
+        return self._rho(ctx, si, wo, active, features) * mi.Frame3f.cos_theta(wo)
 
     # -- sampling: the direction being sampled is Mitsuba's wo ---------------
     # wo is the light in Radiance mode and the view in Importance mode; the
@@ -310,15 +317,18 @@ class NeuBTF(mi.BSDF):
         return self._pdf(ctx, si, wo, active, params)
 
     def eval_pdf(self, ctx, si, wo, active=True):
-        features = self._features(ctx, si, active)
-        rho = self._rho(ctx, si, wo, active, features)
+        features = self._view_features(ctx, si, active)
         params = self._sampler_params(features, si)
+        self._last.store(ctx, si, active, (features, params))
+        rho = self._rho(ctx, si, wo, active, features)
         return rho * mi.Frame3f.cos_theta(wo), self._pdf(ctx, si, wo, active, params)
 
     def sample(self, ctx, si, sample1, sample2, active=True):
-        features = self._features(ctx, si, active)
-        return self._sample(ctx, si, features, self._sampler_params(features, si),
-                            sample1, sample2, active)
+        shared = self._last.take(ctx, si, active)   # after eval_pdf of the same query
+        if shared is None:
+            features = self._features(ctx, si, active)
+            shared = features, self._sampler_params(features, si)
+        return self._sample(ctx, si, *shared, sample1, sample2, active)
 
     def eval_pdf_sample(self, ctx, si, wo, sample1, sample2, active=True):
         """``eval_pdf(wo)`` and ``sample`` in one call: one decoder lookup, one sampler MLP.

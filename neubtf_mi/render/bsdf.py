@@ -94,8 +94,10 @@ conditioned on the view, so it samples the light side: with
 ``TransportMode.Importance`` (``ptracer``), where the sampled direction is the
 sensor side, the material samples the cosine whatever ``sampling`` says, and
 ``pdf`` agrees. ``eval_pdf_sample`` serves ``eval_pdf`` and ``sample`` with one
-decoder lookup and one sampler evaluation; ``neubtf_path`` reaches it, Mitsuba's
-own integrators call the two. Both
+decoder lookup and one sampler evaluation; ``neubtf_path`` reaches it. Mitsuba's
+own integrators call the two, and a ``sample`` right after ``eval_pdf`` on the same
+query (Mitsuba's default ``eval_pdf_sample``, under ``path``) reuses its lookup
+(:mod:`neubtf_mi.render.last_query`). Both
 directions must be above the surface; use Mitsuba's ``twosided`` adapter for
 two-sided materials.
 

@@ -131,8 +131,8 @@ def test_path_reuses_eval_pdfs_lookup_in_sample(monkeypatch, small_model):
     real = last_query.LastQuery.take
     hits = []
 
-    def counting(self, ctx, si, active):
-        value = real(self, ctx, si, active)
+    def counting(self, ctx, si, active, state):
+        value = real(self, ctx, si, active, state)
         hits.append(value is not None)
         return value
     monkeypatch.setattr(last_query.LastQuery, "take", counting)
@@ -153,14 +153,19 @@ def test_last_query_hits_only_the_same_variables():
     other = mi.SurfaceInteraction3f(si)
     other.wi = mi.Vector3f(0, 0.6, 0.8)            # a new variable: another query
     last = LastQuery()
+    weights = [mi.Float(1.0, 2.0)]
     with execution_mode("wavefront"):
-        last.store(ctx, si, mi.Bool(True), "features")
-        assert last.take(ctx, other, mi.Bool(True)) is None         # another si
-        last.store(ctx, si, True, "features")
-        assert last.take(mi.BSDFContext(mi.TransportMode.Importance), si, True) is None
-        last.store(ctx, si, True, "features")
-        assert last.take(ctx, si, True) == "features"
-        assert last.take(ctx, si, True) is None                     # read once
+        last.store(ctx, si, mi.Bool(True), weights, "features")
+        assert last.take(ctx, other, mi.Bool(True), weights) is None     # another si
+        last.store(ctx, si, True, weights, "features")
+        assert last.take(mi.BSDFContext(mi.TransportMode.Importance), si, True,
+                         weights) is None
+        last.store(ctx, si, True, weights, "features")
+        weights[0][1] = 3.0                 # the weights updated in place in between
+        assert last.take(ctx, si, True, weights) is None
+        last.store(ctx, si, True, weights, "features")
+        assert last.take(ctx, si, True, weights) == "features"
+        assert last.take(ctx, si, True, weights) is None              # read once
     with execution_mode("symbolic"):
-        last.store(ctx, si, True, "features")
-        assert last.take(ctx, si, True) is None                     # evaluated mode only
+        last.store(ctx, si, True, weights, "features")
+        assert last.take(ctx, si, True, weights) is None       # evaluated mode only

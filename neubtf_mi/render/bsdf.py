@@ -280,6 +280,13 @@ class NeuBTF(mi.BSDF):
             return None
         return self._view_features(ctx, si, active)
 
+    def _weights(self) -> list:
+        """The arrays the lookup and the sampler read (their variables change when
+        they are updated)."""
+        sampler = self.model.sampler
+        return list(self.model.params().values()) + ([] if sampler is None
+                                                     else [sampler.net["weights"]])
+
     def _sampler_params(self, features, si):
         """The learned sampler's parameters at this query (``sampler(features, view)``),
         or None: sample the cosine (``sampling="cosine"``, or no ``features``)."""
@@ -321,12 +328,13 @@ class NeuBTF(mi.BSDF):
     def eval_pdf(self, ctx, si, wo, active=True):
         features = self._view_features(ctx, si, active)
         params = self._sampler_params(features, si)
-        self._last.store(ctx, si, active, (features, params))
+        self._last.store(ctx, si, active, self._weights(), (features, params))
         rho = self._rho(ctx, si, wo, active, features)
         return rho * mi.Frame3f.cos_theta(wo), self._pdf(ctx, si, wo, active, params)
 
     def sample(self, ctx, si, sample1, sample2, active=True):
-        shared = self._last.take(ctx, si, active)   # after eval_pdf of the same query
+        # after eval_pdf of the same query, the weights unchanged
+        shared = self._last.take(ctx, si, active, self._weights())
         if shared is None:
             features = self._features(ctx, si, active)
             shared = features, self._sampler_params(features, si)

@@ -12,10 +12,13 @@ lookup and one sampler MLP per bounce instead of two (``neubtf_path`` gets the
 same through ``dr.dispatch``, :func:`neubtf_mi.render.integrator.eval_pdf_sample`).
 
 The reuse is exact, not approximate: a hit needs every Dr.Jit variable of
-``(si, active)`` and the context to be the ones ``eval_pdf`` saw, and the entry
-holds references to them, so no index can be freed and handed to another
-array meanwhile (a Dr.Jit variable's value never changes; an in-place update
-makes a new index). Evaluated mode only: a symbolic call records each method
+``(si, active)``, of the material's weights (``state``: an update between the two
+calls gives them new variables) and the context to be the ones ``eval_pdf`` saw.
+The entry holds references of its own to those variables (:func:`_hold`): so no
+index can be freed and handed to another array meanwhile, and an in-place update
+(``x[i] = v``, which Dr.Jit writes into the same variable when nothing else
+refers to it -- seen in the test) must copy, which gives the updated array a new
+index. Evaluated mode only: a symbolic call records each method
 in a scope of its own, and a variable must not leave its scope. One entry per
 BSDF instance, dropped by the ``sample`` that reads it.
 """
@@ -30,9 +33,19 @@ def evaluated() -> bool:
     return not (dr.flag(dr.JitFlag.SymbolicCalls) or dr.flag(dr.JitFlag.SymbolicLoops))
 
 
-def _key(ctx, si, active) -> tuple:
+def _hold(x):
+    """A reference of its own to every Dr.Jit variable of ``x`` (a copy of the
+    handles, not of the data: ``type(x)(x)`` shares the variables)."""
+    if isinstance(x, (bool, int, float)) or x is None:
+        return x
+    if isinstance(x, (list, tuple)):
+        return [_hold(v) for v in x]
+    return type(x)(x)
+
+
+def _key(ctx, si, active, state) -> tuple:
     return (ctx.mode, int(ctx.type_mask), int(ctx.component),
-            tuple(dr.detail.collect_indices((si, active))))
+            tuple(dr.detail.collect_indices((si, active, state))))
 
 
 class LastQuery:
@@ -44,18 +57,20 @@ class LastQuery:
     def clear(self) -> None:
         self._key, self._held, self._value = None, None, None
 
-    def store(self, ctx, si, active, value) -> None:
-        """Remember ``value`` for these inputs (evaluated mode; else forget)."""
+    def store(self, ctx, si, active, state, value) -> None:
+        """Remember ``value`` for these inputs and weights ``state`` (evaluated mode;
+        else forget)."""
         if not evaluated():
             self.clear()
             return
-        self._key, self._held, self._value = _key(ctx, si, active), (si, active), value
+        self._key = _key(ctx, si, active, state)
+        self._held, self._value = _hold((si, active, state)), value
 
-    def take(self, ctx, si, active):
-        """The stored value if these are the very inputs it was stored for, else None;
-        the entry is dropped either way."""
+    def take(self, ctx, si, active, state):
+        """The stored value if these are the very inputs and weights it was stored for,
+        else None; the entry is dropped either way."""
         key, value = self._key, self._value
         self.clear()
-        if key is None or not evaluated() or _key(ctx, si, active) != key:
+        if key is None or not evaluated() or _key(ctx, si, active, state) != key:
             return None
         return value

@@ -18,9 +18,10 @@ The entry holds references of its own to those variables (:func:`_hold`): so no
 index can be freed and handed to another array meanwhile, and an in-place update
 (``x[i] = v``, which Dr.Jit writes into the same variable when nothing else
 refers to it -- seen in the test) must copy, which gives the updated array a new
-index. Evaluated mode only: a symbolic call records each method
-in a scope of its own, and a variable must not leave its scope. One entry per
-BSDF instance, dropped by the ``sample`` that reads it.
+index. Evaluated mode only: a symbolic variable must not be used
+outside the recording it belongs to, and which recording Mitsuba's symbolic calls
+give the two methods was not relied on. One entry per BSDF instance, dropped by
+the ``sample`` that reads it.
 """
 
 from __future__ import annotations

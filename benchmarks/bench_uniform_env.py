@@ -10,7 +10,8 @@ both settings are unbiased), then ``--spp``-sample renders with each setting ove
 ``--seeds`` seeds. Prints relative MSE ``mean((x - ref)^2 / (ref^2 + 0.01))``, the
 CPU seconds of a render (the fastest of ``--repeats``, interleaved) and the gain at
 equal spp and at equal time (relMSE × seconds, MSE ∝ 1/spp): the measurement of
-``benchmarks/bench_sampling.py`` (its ``measure``).
+``benchmarks/bench_sampling.py`` (its ``measure``). ``--image`` writes the two
+settings' renders at ``--spp`` beside the reference.
 """
 
 from __future__ import annotations
@@ -48,6 +49,8 @@ def main(argv=None) -> int:
                    help="time CPU seconds of this process (default) or the wall clock")
     p.add_argument("--threads", type=int, default=None)
     p.add_argument("--json", type=Path, default=None)
+    p.add_argument("--image", type=Path, default=None,
+                   help="write a strip: uniform_env=mis | bsdf at --spp (seed 0) | the reference")
     args = p.parse_args(argv)
     import drjit as dr
     import mitsuba as mi
@@ -75,6 +78,13 @@ def main(argv=None) -> int:
           f"spp, {time_gain:.2f}x equal time")
     if args.json:
         args.json.write_text(json.dumps(out, indent=1))
+    if args.image:
+        import numpy as np
+        from bench_sampling import render_np
+        from neubtf_mi.render.driver import write_image
+        strip = [render_np(scenes[u], args.spp, 0)[0] for u in SETTINGS]
+        strip.append(render_np(scenes["bsdf"], args.ref_spp, 10_000)[0])
+        write_image(mi.TensorXf(np.concatenate(strip, axis=1).astype(np.float32)), args.image)
     return 0
 
 

@@ -249,7 +249,7 @@ class NeuBTF(mi.BSDF):
         predicts it; the BTF value is ``rho * cos(theta_light)``), so neither
         mode divides by a cosine: at grazing light ``B -> 0`` while ``rho``
         stays the bounded, clamped-at-0 network output. ``features``: the
-        decoder lookup of :meth:`_features`, shared with the sampler.
+        decoder lookup of :meth:`_view_features`, shared with the sampler.
         """
         light, view = btf_directions(si, wo, ctx.mode)
         rho, _ = self.model.reflectance(self._uv(si), light, view, self._lod(si),
@@ -269,17 +269,6 @@ class NeuBTF(mi.BSDF):
         ok = self._enabled(ctx, active) & (mi.Frame3f.cos_theta(si.wi) > 0)
         return self.model.lookup(self._uv(si), si.wi, self._lod(si), ok, self.parallax)
 
-    def _features(self, ctx, si, active):
-        """The decoder's features at this query, when the learned sampler reads them.
-
-        None (sample the cosine) unless ``sampling == "learned"`` and the mode is
-        ``TransportMode.Radiance``: there the sampled direction ``wo`` is the
-        BTF's light and ``si.wi`` its view, which the sampler is conditioned on.
-        """
-        if self.sampling != "learned":
-            return None
-        return self._view_features(ctx, si, active)
-
     def _weights(self) -> list:
         """The arrays the lookup and the sampler read (their variables change when
         they are updated)."""
@@ -289,10 +278,21 @@ class NeuBTF(mi.BSDF):
 
     def _sampler_params(self, features, si):
         """The learned sampler's parameters at this query (``sampler(features, view)``),
-        or None: sample the cosine (``sampling="cosine"``, or no ``features``)."""
+        or None: sample the cosine (``sampling="cosine"``, or no ``features``).
+
+        The sampler is conditioned on the view, so it samples the light side:
+        only in ``TransportMode.Radiance`` (``features`` is None otherwise), where
+        the sampled direction ``wo`` is the BTF's light and ``si.wi`` its view.
+        """
         if self.sampling != "learned" or features is None:
             return None
         return self.model.sampler(features, si.wi)
+
+    def _query(self, ctx, si, active):
+        """``(features, params)``: the view's decoder features and the sampler's
+        parameters, what ``eval_pdf``, ``sample`` and ``eval_pdf_sample`` share."""
+        features = self._view_features(ctx, si, active)
+        return features, self._sampler_params(features, si)
 
     def _pdf(self, ctx, si, wo, active, params):
         """Density of ``wo`` given ``si.wi`` (either mode): the cosine's, or with
@@ -322,12 +322,12 @@ class NeuBTF(mi.BSDF):
     # btf_directions(si, wo, ctx.mode), and in the mode it was not built for
     # it needs its own lobe or this cosine one.
     def pdf(self, ctx, si, wo, active=True):
-        params = self._sampler_params(self._features(ctx, si, active), si)
+        # the cosine's density needs no lookup
+        params = self._query(ctx, si, active)[1] if self.sampling == "learned" else None
         return self._pdf(ctx, si, wo, active, params)
 
     def eval_pdf(self, ctx, si, wo, active=True):
-        features = self._view_features(ctx, si, active)
-        params = self._sampler_params(features, si)
+        features, params = self._query(ctx, si, active)
         self._last.store(ctx, si, active, self._weights(), (features, params))
         rho = self._rho(ctx, si, wo, active, features)
         return rho * mi.Frame3f.cos_theta(wo), self._pdf(ctx, si, wo, active, params)
@@ -336,8 +336,7 @@ class NeuBTF(mi.BSDF):
         # after eval_pdf of the same query, the weights unchanged
         shared = self._last.take(ctx, si, active, self._weights())
         if shared is None:
-            features = self._features(ctx, si, active)
-            shared = features, self._sampler_params(features, si)
+            shared = self._query(ctx, si, active)
         return self._sample(ctx, si, *shared, sample1, sample2, active)
 
     def eval_pdf_sample(self, ctx, si, wo, sample1, sample2, active=True):
@@ -350,8 +349,7 @@ class NeuBTF(mi.BSDF):
         calls' (tests/test_sampler.py). In Radiance mode the view's features serve
         the cosine's two evaluations too.
         """
-        features = self._view_features(ctx, si, active)
-        params = self._sampler_params(features, si)
+        features, params = self._query(ctx, si, active)
         value = self._rho(ctx, si, wo, active, features) * mi.Frame3f.cos_theta(wo)
         pdf = self._pdf(ctx, si, wo, active, params)
         bs, weight = self._sample(ctx, si, features, params, sample1, sample2, active)

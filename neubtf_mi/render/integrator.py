@@ -84,7 +84,7 @@ import drjit as dr
 import mitsuba as mi
 
 from .emitter_choice import EmitterChoice
-from .passes import DEFAULT_MAX_PATHS, execution_mode, pass_seed, passes
+from .passes import DEFAULT_MAX_PATHS, evaluated, execution_mode, pass_seed, passes
 from .ray_cone import bounce_spread, project_cone, sensor_cone
 from .registry import register_once
 
@@ -119,7 +119,7 @@ def eval_pdf_sample(bsdf, ctx, si, wo, sample1, sample2, active):
       output types; the result is zeros): a wasted evaluation, on a BSDF of any
       scene alive. That call is not made: such a bounce returns zeros here.
     """
-    if dr.flag(dr.JitFlag.SymbolicCalls) or dr.flag(dr.JitFlag.SymbolicLoops):
+    if not evaluated():
         return bsdf.eval_pdf_sample(ctx, si, wo, sample1, sample2, active)
     active = mi.Bool(active)
     if not dr.any(active):

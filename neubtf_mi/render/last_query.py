@@ -28,10 +28,7 @@ from __future__ import annotations
 
 import drjit as dr
 
-
-def evaluated() -> bool:
-    """Whether Dr.Jit runs calls and loops evaluated (``neubtf render``'s wavefront mode)."""
-    return not (dr.flag(dr.JitFlag.SymbolicCalls) or dr.flag(dr.JitFlag.SymbolicLoops))
+from .passes import evaluated
 
 
 def _hold(x):

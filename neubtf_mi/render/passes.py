@@ -59,6 +59,12 @@ def execution_mode(mode: str):
         yield
 
 
+def evaluated() -> bool:
+    """Whether Dr.Jit runs loops and calls evaluated (the ``wavefront`` mode of
+    :func:`execution_mode`), so that Python sees each call's inputs as arrays."""
+    return not (dr.flag(dr.JitFlag.SymbolicCalls) or dr.flag(dr.JitFlag.SymbolicLoops))
+
+
 def film_pixels(sensor) -> int:
     """Pixels a pass traces for ``sensor``: the crop, plus the filter's border when sampled."""
     film = sensor.film()

@@ -34,19 +34,20 @@ def add_sampler_arguments(parser, prefix: str = "") -> None:
     g.add_argument(f"--{prefix}steps", dest="sampler_steps", type=int, default=o.steps,
                    help="Adam steps of the sampler")
     g.add_argument(f"--{prefix}batch", dest="sampler_batch", type=int, default=o.batch_size,
-                   help="BTF evaluations per sampler step (lobes: one per query; histogram: "
-                        "one per bin, so batch / N^2 queries)")
+                   help="BTF evaluations per sampler step (lobes: one per query; histogram "
+                        "and separable: one per bin, so batch / N^2 queries)")
     g.add_argument(f"--{prefix}lr", dest="sampler_lr", type=float, default=o.lr,
                    help="peak learning rate (cosine decay)")
     g.add_argument(f"--{prefix}hidden", dest="sampler_hidden", type=int, default=None,
-                   help=f"sampler MLP hidden width (default: histogram {h.hidden}, "
-                        f"lobes {c.hidden})")
+                   help=f"sampler MLP hidden width (default: separable {sep.hidden}, "
+                        f"histogram {h.hidden}, lobes {c.hidden})")
     g.add_argument("--cosine-share", type=float, default=c.cosine_share,
                    help="fixed share of plain cosine sampling (bounds the sample weight by "
                         "pi rho / share)")
 
 
-def sampler_settings(args, seed: int) -> tuple[SamplerOptions, SamplerConfig]:
+def sampler_settings(args, seed: int) -> tuple[SamplerOptions, object]:
+    """The training options and the sampler configuration (of ``--kind``'s class)."""
     opts = SamplerOptions(steps=args.sampler_steps, batch_size=args.sampler_batch,
                           lr=args.sampler_lr, seed=seed)
     sizes = {} if args.sampler_hidden is None else {"hidden": args.sampler_hidden}

@@ -29,21 +29,25 @@ grazing, ``max_depth`` 2, ``--res``² pixels, rendered by the wavefront driver
   the MSE of an unbiased estimator falls as 1/spp, so
   ``relMSE_equal_time(learned) = relMSE(learned, spp) * t_learned / t_cosine``.
 
-The oracle (``--oracle``, under ``env`` and ``path``): how far *any* direction
-sampler could go. Under a constant environment of radiance 1 and one bounce, a pixel
-sample that hits the plane at ``uv`` has expectation ``A(uv) = ∫ f cos dω`` (the
-directional albedo there) whatever the sampler, so by the law of total variance
+The floor (``--oracle``, every light and integrator): how far *any* direction
+sampler could go. A pixel sample's camera ray has one expected radiance ``m(ray)``
+whatever the estimator (for ``neubtf_path`` the cone's level of detail is part of the
+ray, and the same for both samplers), so by the law of total variance
 
-    Var[X] = Var_uv[A(uv)] + E_uv[Var[X | uv]]  >=  Var_uv[A(uv)]:
+    Var[X] = Var_ray[m(ray)] + E_ray[Var[X | ray]]  >=  Var_ray[m(ray)]:
 
-the first term is the spread of the texture inside a pixel, which only more pixel
-samples reduce; a perfect direction sampler removes the second term and nothing
-more. The oracle renders exactly ``A(uv)`` per pixel sample (``--oracle-k``
-stratified cosine samples of ``bsdf.eval`` per pixel sample, evaluated here, not by
-an integrator), so its relative MSE at ``--spp`` is the floor of every unbiased
-sampler with the same pixel samples, and ``cosine / oracle`` the largest gain at
-equal spp any sampler can reach in this scene. Its own inner noise (``1 / k`` of
-the cosine's directional variance, less with the strata) only lowers that bound.
+the first term is the spread of the image inside a pixel (the texture, the lamp's
+reflection), which only more pixel samples reduce; a perfect direction sampler
+removes the second term and nothing more. The floor render averages ``--oracle-k``
+independent estimates of the scene's own integrator per camera ray
+(:func:`floor_image`), so its relative MSE at ``--spp`` is that floor plus ``1 / k``
+of the second term: no unbiased sampler with the same pixel samples goes below it,
+and ``cosine / floor`` is the largest gain at equal spp any sampler (or any
+estimator) can reach in this scene. The inner estimates use the learned sampler, so
+the ``1 / k`` remainder is the smaller one. Under ``env`` with ``path`` this is the
+first stop's oracle (``A(uv)``, the directional albedo, evaluated directly per pixel
+sample), which it replaces: the two agree to 3 % (bumps 6.8 against 7.0, bricks 6.8,
+grooves 63.2, glossy 7.8 against 8.0).
 
 Stock baselines (``--stock``): the same plane with Mitsuba's ``roughplastic``
 (alpha 0.2, its own GGX sampling) and ``diffuse``, as in issue 15's table.
@@ -67,7 +71,9 @@ INTEGRATORS = ("path", "neubtf_path")
 BSDF_ONLY = {"type": "direct", "emitter_samples": 0, "bsdf_samples": 1}
 
 
-def scene_dict(bsdf: dict, light: str, integrator: str, res: int):
+def scene_dict(bsdf: dict, light: str, integrator: str, res: int, env_weight: float = 1.0):
+    """The benchmark's scene; ``env_weight`` is the environment's ``sampling_weight``
+    under ``env+emitter`` (0: stock integrators leave it to BSDF sampling)."""
     import mitsuba as mi
     T = mi.ScalarTransform4f
     d = {"type": "scene",
@@ -83,7 +89,8 @@ def scene_dict(bsdf: dict, light: str, integrator: str, res: int):
     if light == "env":
         d["env"] = {"type": "constant", "radiance": {"type": "rgb", "value": 1.0}}
     else:
-        d["env"] = {"type": "constant", "radiance": {"type": "rgb", "value": 0.2}}
+        d["env"] = {"type": "constant", "radiance": {"type": "rgb", "value": 0.2},
+                    "sampling_weight": env_weight}
         d["lamp"] = {"type": "sphere", "center": [0.4, 0.6, 0.8], "radius": 0.05,
                      "emitter": {"type": "area", "radiance": {"type": "rgb", "value": 400.0}}}
     return d
@@ -131,34 +138,52 @@ def pixel_hits(scene, spp: int, seed: int):
     return (w, h), si, si.bsdf(ray), rng
 
 
-def oracle_image(scene, spp: int, seed: int, k: int):
-    """Per pixel the mean over ``spp`` pixel samples of the directional albedo ``A(uv)``.
+def floor_image(scene, integrator: str, spp: int, seed: int, k: int):
+    """The scene rendered with ``k`` estimates of its own integrator per camera ray.
 
-    ``A(uv) = (1/k) sum_j f(wo_j) cos / pdf(wo_j)`` over ``k`` cosine-distributed
-    directions on a jittered ``sqrt(k)``² grid (the constant environment has
-    radiance 1); a ray that misses sees the environment, 1. Pixel samples are
-    uniform in the pixel, as the box filter and ``independent`` sampler of the
-    benchmark's renders. Evaluated one direction at a time (``dr.eval`` per step),
-    so that no kernel holds ``k`` decoder evaluations.
+    ``integrator`` is the scene's (``path`` or ``neubtf_path``); the camera rays,
+    their pixel positions and cones, are the driver's. Each estimate is evaluated
+    before the next is traced (``dr.eval``), so that memory holds one, not ``k``.
     """
     import drjit as dr
     import mitsuba as mi
     import numpy as np
-    (w, h), si, bsdf, rng = pixel_hits(scene, spp, seed)
-    s = max(1, int(round(k ** 0.5)))
-    ctx = mi.BSDFContext()
-    acc = mi.Color3f(0.0)
-    dr.eval(si, acc)
-    for j in range(s * s):
-        u = mi.Point2f((j % s + rng.next_float32()) / s, (j // s + rng.next_float32()) / s)
-        wo = mi.warp.square_to_cosine_hemisphere(u)
-        pdf = mi.warp.square_to_cosine_hemisphere_pdf(wo)
-        f = bsdf.eval(ctx, si, wo, si.is_valid())
-        acc += dr.select(pdf > 0, mi.Color3f(f) / dr.maximum(pdf, 1e-12), 0.0)
-        dr.eval(acc, rng)
-    value = dr.select(si.is_valid(), acc / (s * s), mi.Color3f(1.0))
-    a = np.stack([np.asarray(c, dtype=np.float64) for c in (value.x, value.y, value.z)], -1)
-    return a.reshape(h, w, spp, 3).mean(axis=2)
+    from neubtf_mi.render.driver import render
+    from neubtf_mi.render.integrator import NeuBTFPath
+
+    def mean_of_k(sample_once, sampler):
+        total = None
+        for _ in range(k):
+            L, *rest = sample_once()
+            total = L if total is None else total + L
+            sampler.schedule_state()
+            dr.eval(total)
+        return total / k, rest
+
+    if integrator == "neubtf_path":
+        class Repeated(NeuBTFPath):
+            def sample(self, mode, scene, sampler, ray, *args, **kwargs):
+                L, (valid, aovs, _) = mean_of_k(lambda: NeuBTFPath.sample(
+                    self, mode, scene, sampler, mi.RayDifferential3f(ray), *args, **kwargs),
+                    sampler)
+                return L, valid, aovs, L
+        props = mi.Properties()
+        props["max_depth"] = 2
+        repeated = Repeated(props)
+    else:
+        inner = scene.integrator()
+
+        class Repeated(mi.SamplingIntegrator):
+            def sample(self, scene, sampler, ray, medium=None, active=True):
+                L, (valid, _) = mean_of_k(lambda: inner.sample(scene, sampler, ray, medium,
+                                                               active), sampler)
+                return L, valid, []
+
+            def aov_names(self):
+                return []
+        repeated = Repeated(mi.Properties())
+    image, _ = render(scene, spp=spp, seed=seed, integrator=repeated)
+    return np.asarray(image, dtype=np.float64)
 
 
 def oracle_mis_image(scene, spp: int, seed: int, grid: int):
@@ -238,9 +263,11 @@ def oracle_mis_image(scene, spp: int, seed: int, grid: int):
     return value.reshape(h, w, spp, 3).mean(axis=2)
 
 
-def measure(scenes: dict, ref_scenes: list, args, oracle=None) -> dict:
+def measure(scenes: dict, ref_scenes: list, args, oracle=None, integrator=None,
+            oracle_mis=False) -> dict:
     """``scenes``: strategy -> scene. Reference, rel. MSE per strategy, seconds per render;
-    with ``oracle`` (a scene) also the rel. MSE of :func:`oracle_image` of it."""
+    with ``oracle`` (a scene rendered by ``integrator``) also the rel. MSE of its
+    :func:`floor_image`, and with ``oracle_mis`` of its :func:`oracle_mis_image`."""
     import numpy as np
     ref = np.mean([render_np(s, args.ref_spp // len(ref_scenes), 10_000 + i)[0]
                    for i, s in enumerate(ref_scenes)], axis=0)
@@ -250,11 +277,11 @@ def measure(scenes: dict, ref_scenes: list, args, oracle=None) -> dict:
                   for seed in range(args.seeds)]
         out[name] = {"rel_mse": statistics.mean(errors), "rel_mse_seeds": errors}
     if oracle is not None:
-        errors = [rel_mse(oracle_image(oracle, args.spp, seed, args.oracle_k), ref)
+        errors = [rel_mse(floor_image(oracle, integrator, args.spp, seed, args.oracle_k), ref)
                   for seed in range(args.seeds)]
         out["oracle"] = {"rel_mse": statistics.mean(errors), "rel_mse_seeds": errors,
                          "k": args.oracle_k}
-        if args.oracle_mis:
+        if oracle_mis:
             # one seed: 256 decoder evaluations per pixel sample take minutes
             errors = [rel_mse(oracle_mis_image(oracle, args.spp, 0, args.oracle_mis_grid), ref)]
             out["oracle_mis"] = {"rel_mse": statistics.mean(errors), "rel_mse_seeds": errors,
@@ -287,12 +314,17 @@ def main(argv=None) -> int:
     p.add_argument("--clock", choices=("wall", "process"), default="wall",
                    help="time renders by the wall clock or by this process's CPU seconds")
     p.add_argument("--threads", type=int, default=None)
+    p.add_argument("--env-sampling-weight", type=float, default=1.0,
+                   help="env+emitter: the environment's sampling_weight (0: path sends "
+                        "every emitter sample to the lamp, as neubtf_path's default "
+                        "uniform_env='bsdf' does; Mitsuba refuses 0 without the lamp)")
     p.add_argument("--stock", action="store_true",
                    help="also the stock roughplastic (alpha 0.2) and diffuse baselines")
     p.add_argument("--oracle", action="store_true",
-                   help="also the oracle bound (env, path): the error of a perfect sampler")
-    p.add_argument("--oracle-k", type=int, default=256,
-                   help="directions per pixel sample of the oracle (a square number)")
+                   help="also the floor of every row (path, neubtf_path): the error of a "
+                        "perfect sampler, from --oracle-k estimates per camera ray")
+    p.add_argument("--oracle-k", type=int, default=64,
+                   help="estimates per camera ray of the floor render")
     p.add_argument("--oracle-mis", action="store_true",
                    help="with --oracle: also path's MIS estimator with a BSDF sampler "
                         "tabulated from the BTF itself (oracle_mis_image; one seed)")
@@ -301,8 +333,12 @@ def main(argv=None) -> int:
     p.add_argument("--json", default=str(ROOT / "docs/results/bench_sampling.json"))
     p.add_argument("--plot", default=str(ROOT / "docs/results/bench_sampling.png"))
     args = p.parse_args(argv)
+    if not (args.env_sampling_weight >= 0 and args.env_sampling_weight < float("inf")):
+        p.error(f"--env-sampling-weight must be a finite number >= 0, got "
+                f"{args.env_sampling_weight}")
     if args.oracle_mis and not args.oracle:
-        p.error("--oracle-mis needs --oracle (both are measured in the env / path case)")
+        p.error("--oracle-mis needs --oracle (it is measured beside the floor, in the "
+                "env / path case)")
 
     import neubtf_mi
     neubtf_mi.set_variant()
@@ -319,11 +355,12 @@ def main(argv=None) -> int:
             raise SystemExit(f"{path}: no learned sampler (neubtf train-sampler {path} -o {path})")
         for light in args.lights.split(","):
             for integ in args.integrators.split(","):
-                scenes = {s: mi.load_dict(scene_dict(neubtf(path, s), light, integ, args.res))
+                scenes = {s: mi.load_dict(scene_dict(neubtf(path, s), light, integ, args.res,
+                                                     args.env_sampling_weight))
                           for s in ("cosine", "learned")}
-                oracle = scenes["cosine"] if args.oracle and (light, integ) == ("env", "path") \
-                    else None
-                r = measure(scenes, list(scenes.values()), args, oracle)
+                oracle = scenes["learned"] if args.oracle and integ in INTEGRATORS else None
+                r = measure(scenes, list(scenes.values()), args, oracle, integ,
+                            args.oracle_mis and (light, integ) == ("env", "path"))
                 c, l = r["cosine"], r["learned"]
                 eq_time = l["rel_mse"] * l["seconds"] / c["seconds"]
                 row = {"material": path.stem, "light": light, "integrator": integ,
@@ -342,7 +379,7 @@ def main(argv=None) -> int:
                       f"{row['gain_equal_spp']:.2f}x equal spp, {row['gain_equal_time']:.2f}x "
                       f"equal time; s/render {c['seconds']:.3f} / {l['seconds']:.3f}", flush=True)
                 if oracle is not None:
-                    print(f"{'':34s} oracle {r['oracle']['rel_mse']:.3e}: no sampler gains more "
+                    print(f"{'':34s} floor {r['oracle']['rel_mse']:.3e}: no sampler gains more "
                           f"than {row['bound_equal_spp']:.2f}x at equal spp", flush=True)
                 if "oracle_mis" in r:
                     print(f"{'':34s} tabulated BSDF sampler under path's MIS "
@@ -357,7 +394,8 @@ def main(argv=None) -> int:
             rows.append({"material": name, "light": "env", "integrator": "path", "own": r})
             print(f"{name:26s} env path rel.MSE {r['rel_mse']:.3e}; s/render {r['seconds']:.3f}")
     settings = {k: getattr(args, k) for k in ("res", "spp", "ref_spp", "seeds", "repeats",
-                                              "clock", "time_spp", "threads")}
+                                              "clock", "time_spp", "threads",
+                                              "env_sampling_weight")}
     from neubtf_mi.atomic import atomic_target
     with atomic_target(args.json) as tmp:
         Path(tmp).write_text(json.dumps({"settings": settings, "rows": rows}, indent=1))
@@ -377,6 +415,11 @@ def plot(rows, path):
     x = range(len(rows))
     ax.bar([i - 0.2 for i in x], [r["gain_equal_spp"] for r in rows], 0.4, label="equal spp")
     ax.bar([i + 0.2 for i in x], [r["gain_equal_time"] for r in rows], 0.4, label="equal time")
+    bounded = [(i, r["bound_equal_spp"]) for i, r in zip(x, rows) if "bound_equal_spp" in r]
+    if bounded:
+        ax.scatter(*zip(*bounded), marker="_", s=300, color="k", zorder=3,
+                   label="floor: the most any sampler gains (equal spp)")
+        ax.set_yscale("log")
     ax.axhline(1.0, color="k", lw=0.8)
     ax.axhline(3.0, color="k", lw=0.8, ls="--")
     ax.set_xticks(list(x), labels, fontsize=7)

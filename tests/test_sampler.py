@@ -76,7 +76,11 @@ def _chi2(bsdf, view, uv=(0.3, 0.6), sample_count=400_000, ires=None):
 
     ``ires``: quadrature points per cell side integrating the pdf; a histogram's
     density jumps at bin edges inside the test's cells, which 4 points miss by
-    several percent (the test then rejects a correct sampler), so it gets 16.
+    several percent (the test then rejects a correct sampler), so it gets 32. At
+    16, a separable sampler with the 5 % cosine share (steeper jumps than at 10 %)
+    integrated to 1.0028 and was rejected at p = 0.006; at 32 it integrates to
+    1.0013 and passes (the error halves with the points: quadrature, not the
+    sampler).
 
     The stock BSDFAdapter drops samples of zero weight; a shadowed texel has
     zero BTF where the sampler does put density, so here a sample counts
@@ -95,7 +99,7 @@ def _chi2(bsdf, view, uv=(0.3, 0.6), sample_count=400_000, ires=None):
 
     test = ChiSquareTest(domain=SphericalDomain(), sample_func=sample_functor,
                          pdf_func=pdf_functor, sample_dim=3, sample_count=sample_count,
-                         res=71, ires=ires or (4 if kind(bsdf) == "lobes" else 16))
+                         res=71, ires=ires or (4 if kind(bsdf) == "lobes" else 32))
     return test.run(significance_level=0.01, quiet=True), test
 
 
@@ -171,7 +175,9 @@ def test_histogram_pdf_is_the_bin_mass_relative_to_the_cosine(separable):
                                rtol=1e-5)
     got = to_np(s.pdf(s(feats, view), view, light))
     z = to_np(light)[:, 2]
-    np.testing.assert_allclose(got, z / math.pi * (0.1 + 0.9 * n * n * p), rtol=1e-5)
+    c = s.cfg.cosine_share
+    assert c == (0.05 if separable else 0.1)              # each kind's default share
+    np.testing.assert_allclose(got, z / math.pi * (c + (1 - c) * n * n * p), rtol=1e-5)
 
 
 def test_walk_picks_by_mass_and_reuses_the_sample():
@@ -417,7 +423,7 @@ def test_cli_adds_a_sampler_without_data_and_never_clobbers(small_model, tmp_pat
             "--no-progress"]
     assert main(args) == 0
     assert src.read_bytes() == before                       # the input is left alone
-    assert weights.load(out).sampler is not None
+    assert weights.load(out).sampler.cfg.cosine_share == 0.05   # the separable kind's default
     assert "relative variance" in capsys.readouterr().out
     assert main(args) == 1                                  # an existing output is refused
     assert "already exists" in capsys.readouterr().err
@@ -426,11 +432,15 @@ def test_cli_adds_a_sampler_without_data_and_never_clobbers(small_model, tmp_pat
     lobes = tmp_path / "m_l.npz"
     assert main(args[:3] + [str(lobes)] + args[4:] + ["--kind", "lobes"]) == 0
     assert weights.load(lobes).sampler.cfg.kind == "lobes"
+    assert weights.load(lobes).sampler.cfg.cosine_share == 0.1   # each kind its own default
     assert main(["info", str(lobes)]) == 0
     assert "sampler: learned lobes (tilted cosine + GGX)" in capsys.readouterr().out
     full = tmp_path / "m_h.npz"
     assert main(args[:3] + [str(full)] + args[4:] + ["--kind", "histogram", "--bins", "6"]) == 0
     assert weights.load(full).sampler.cfg.n_out == 36
+    shared = tmp_path / "m_c.npz"
+    assert main(args[:3] + [str(shared)] + args[4:] + ["--cosine-share", "0.25"]) == 0
+    assert weights.load(shared).sampler.cfg.cosine_share == 0.25
     assert main(["info", str(full)]) == 0
     assert "sampler: learned histogram (6 × 6 bins)" in capsys.readouterr().out
     assert main(args[:3] + [str(tmp_path / "x.npz")] + args[4:] + ["--kind", "lobes",

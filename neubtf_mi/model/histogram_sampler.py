@@ -120,9 +120,15 @@ class HistogramConfig:
 @dataclass(frozen=True)
 class SeparableConfig(HistogramConfig):
     """A :class:`SeparableSampler`'s: ``N x N`` bins from ``2 N`` outputs (the fields
-    are :class:`HistogramConfig`'s)."""
+    are :class:`HistogramConfig`'s).
+
+    Its cosine share is 0.05, not 0.1: with 4,000 training steps it gained 3.43x
+    against 3.31x (bumps), 3.74x against 3.39x (glossy) and 3.46x against 3.23x
+    (bricks) at equal spp under ``neubtf_path`` and an environment
+    (docs/training.md); the weight bound ``pi rho / c`` doubles."""
 
     bins: int = 8
+    cosine_share: float = 0.05
     kind: str = SEPARABLE_KIND
     KIND: ClassVar[str] = SEPARABLE_KIND
 

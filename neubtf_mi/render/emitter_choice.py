@@ -13,7 +13,7 @@ is left to BSDF sampling alone, and the emitter samples go to the other emitters
 
 Measured (docs/rendering.md, "Uniform environments"): on the benchmark plane
 under a constant environment (``benchmarks/bench_sampling.py``, bumps, equal spp)
-the learned BSDF sampler gains 3.28x over the cosine this way, 1.99x under
+the learned BSDF sampler gains 3.39x over the cosine this way, 2.02x under
 ``path``'s MIS with the environment's samples, and a scene lit by the environment
 alone needs one BSDF evaluation per bounce, not two, and no shadow ray. On the
 preview (an environment and a sun; ``benchmarks/bench_uniform_env.py``) the error

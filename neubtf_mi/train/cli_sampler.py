@@ -41,9 +41,10 @@ def add_sampler_arguments(parser, prefix: str = "") -> None:
     g.add_argument(f"--{prefix}hidden", dest="sampler_hidden", type=int, default=None,
                    help=f"sampler MLP hidden width (default: separable {sep.hidden}, "
                         f"histogram {h.hidden}, lobes {c.hidden})")
-    g.add_argument("--cosine-share", type=float, default=c.cosine_share,
-                   help="fixed share of plain cosine sampling (bounds the sample weight by "
-                        "pi rho / share)")
+    g.add_argument("--cosine-share", type=float, default=None,
+                   help=f"fixed share of plain cosine sampling (bounds the sample weight by "
+                        f"pi rho / share; default: separable {sep.cosine_share:g}, histogram "
+                        f"{h.cosine_share:g}, lobes {c.cosine_share:g})")
 
 
 def sampler_settings(args, seed: int) -> tuple[SamplerOptions, object]:
@@ -51,12 +52,14 @@ def sampler_settings(args, seed: int) -> tuple[SamplerOptions, object]:
     opts = SamplerOptions(steps=args.sampler_steps, batch_size=args.sampler_batch,
                           lr=args.sampler_lr, seed=seed)
     sizes = {} if args.sampler_hidden is None else {"hidden": args.sampler_hidden}
+    if args.cosine_share is not None:
+        sizes["cosine_share"] = args.cosine_share
     if args.sampler_bins is not None:
         if args.sampler_kind == "lobes":
             raise ValueError("--bins (--sampler-bins): the lobe sampler has no bins; "
                              "they are for --kind histogram or separable")
         sizes["bins"] = args.sampler_bins
-    cfg = KINDS[args.sampler_kind][0](cosine_share=args.cosine_share, seed=seed, **sizes)
+    cfg = KINDS[args.sampler_kind][0](seed=seed, **sizes)
     return opts, cfg
 
 

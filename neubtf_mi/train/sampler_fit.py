@@ -71,7 +71,8 @@ def sampler_checkpoint_path(output) -> Path:
 @dataclass(frozen=True)
 class SamplerOptions:
     """How the sampler is trained (with the BTF and the seed, these fix the result)."""
-    steps: int = 2000               # 1,500 before the histogram sampler
+    steps: int = 4000               # 2,000 before (bumps f/pdf 5.12x, now 5.39x); 1,500
+                                    # before the histogram sampler
     batch_size: int = 1 << 13
     lr: float = 1e-2               # 3e-3 before: f/pdf variance gain 2.07x, now 2.27x (bumps)
     lr_final: float = 0.1          # cosine decay to lr * lr_final

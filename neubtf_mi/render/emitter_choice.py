@@ -17,7 +17,7 @@ the learned BSDF sampler gains 3.39x over the cosine this way, 2.02x under
 ``path``'s MIS with the environment's samples, and a scene lit by the environment
 alone needs one BSDF evaluation per bounce, not two, and no shadow ray. On the
 preview (an environment and a sun; ``benchmarks/bench_uniform_env.py``) the error
-at 16 spp is 8.3x lower: every emitter sample goes to the sun.
+at 16 spp is 8.5x lower: every emitter sample goes to the sun.
 
 A *uniform environment* is an infinite emitter that is neither a delta
 (``directional``) nor spatially varying (``envmap``): Mitsuba's ``constant``.

@@ -160,19 +160,18 @@ def floor_image(scene, integrator: str, spp: int, seed: int, k: int):
             dr.eval(total)
         return total / k, rest
 
+    inner = scene.integrator()
     if integrator == "neubtf_path":
         class Repeated(NeuBTFPath):
             def sample(self, mode, scene, sampler, ray, *args, **kwargs):
                 L, (valid, aovs, _) = mean_of_k(lambda: NeuBTFPath.sample(
-                    self, mode, scene, sampler, mi.RayDifferential3f(ray), *args, **kwargs),
+                    self, mode, scene, sampler, ray, *args, **kwargs),
                     sampler)
                 return L, valid, aovs, L
-        props = mi.Properties()
-        props["max_depth"] = 2
+        props = mi.Properties()            # the benchmark's settings: all defaults but this
+        props["max_depth"] = int(inner.max_depth)
         repeated = Repeated(props)
     else:
-        inner = scene.integrator()
-
         class Repeated(mi.SamplingIntegrator):
             def sample(self, scene, sampler, ray, medium=None, active=True):
                 L, (valid, _) = mean_of_k(lambda: inner.sample(scene, sampler, ray, medium,

@@ -46,8 +46,7 @@ and ``cosine / floor`` is the largest gain at equal spp any sampler (or any
 estimator) can reach in this scene. The inner estimates use the learned sampler, so
 the ``1 / k`` remainder is the smaller one. Under ``env`` with ``path`` this is the
 first stop's oracle (``A(uv)``, the directional albedo, evaluated directly per pixel
-sample), which it replaces: the two agree to 3 % (bumps 6.8 against 7.0, bricks 6.8,
-grooves 63.2, glossy 7.8 against 8.0).
+sample), which it replaces: the two agree within 6 % (docs/rendering.md).
 
 Stock baselines (``--stock``): the same plane with Mitsuba's ``roughplastic``
 (alpha 0.2, its own GGX sampling) and ``diffuse``, as in issue 15's table.

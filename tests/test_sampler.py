@@ -438,11 +438,11 @@ def test_cli_adds_a_sampler_without_data_and_never_clobbers(small_model, tmp_pat
     full = tmp_path / "m_h.npz"
     assert main(args[:3] + [str(full)] + args[4:] + ["--kind", "histogram", "--bins", "6"]) == 0
     assert weights.load(full).sampler.cfg.n_out == 36
+    assert main(["info", str(full)]) == 0
+    assert "sampler: learned histogram (6 × 6 bins)" in capsys.readouterr().out
     shared = tmp_path / "m_c.npz"
     assert main(args[:3] + [str(shared)] + args[4:] + ["--cosine-share", "0.25"]) == 0
     assert weights.load(shared).sampler.cfg.cosine_share == 0.25
-    assert main(["info", str(full)]) == 0
-    assert "sampler: learned histogram (6 × 6 bins)" in capsys.readouterr().out
     assert main(args[:3] + [str(tmp_path / "x.npz")] + args[4:] + ["--kind", "lobes",
                                                                    "--bins", "4"]) == 1
     assert "--bins" in capsys.readouterr().err

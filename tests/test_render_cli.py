@@ -53,6 +53,33 @@ def test_repeated_renders_keep_the_scenes_spp(integrator):
     np.testing.assert_allclose(first, second, rtol=1e-5, atol=1e-6)   # 16 spp, not 2
 
 
+def test_render_notes_what_a_stock_integrator_gives_the_environment(tmp_path, capsys):
+    """The preview (a constant environment beside a sun) under stock ``path`` gets a note
+    naming the share and the two remedies; under ``neubtf_path``, or with the
+    environment's ``sampling_weight`` 0, it gets none."""
+    material = PREVIEW.parent / "materials" / "bumps.npz"
+    xml = PREVIEW.read_text().replace('value="materials/bumps.npz"', f'value="{material}"')
+    variants = {
+        "path": xml.replace('<integrator type="neubtf_path">', '<integrator type="path">'),
+        "neubtf_path": xml,
+        "weight0": xml.replace('<integrator type="neubtf_path">', '<integrator type="path">')
+                      .replace('<emitter type="constant">', '<emitter type="constant">\n'
+                               '        <float name="sampling_weight" value="0"/>'),
+    }
+    assert str(material) in xml and variants["path"] != xml
+    assert "sampling_weight" in variants["weight0"]
+    notes = {}
+    for name, text in variants.items():
+        scene = tmp_path / f"{name}.xml"
+        scene.write_text(text)
+        assert main(["render", str(scene), "-o", str(tmp_path / name), "--spp", "1",
+                     "-D", "res=8"]) == 0
+        notes[name] = capsys.readouterr().err
+    assert "PathIntegrator gives 50% of its emitter samples" in notes["path"]
+    assert "neubtf_path" in notes["path"] and "sampling_weight" in notes["path"]
+    assert notes["neubtf_path"] == "" and notes["weight0"] == ""
+
+
 def test_bad_render_input_is_named(tmp_path, capsys):
     assert main(["render", str(tmp_path / "none.xml")]) == 1
     assert "none.xml" in capsys.readouterr().err

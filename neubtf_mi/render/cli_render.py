@@ -7,6 +7,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from .passes import DEFAULT_MAX_PATHS, MODES
@@ -41,6 +42,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args) -> int:
     from .driver import render, write_image
+    from .emitter_choice import stock_estimator_note
     from .xml import load_file
 
     if not args.scene.is_file():
@@ -50,6 +52,9 @@ def run(args) -> int:
     if args.max_paths < 1:
         raise ValueError(f"--max-paths must be >= 1, got {args.max_paths}")
     scene = load_file(args.scene, **dict(args.defines))
+    note = stock_estimator_note(scene)
+    if note:
+        print(f"note: {args.scene}: {note}", file=sys.stderr)
     image, seconds = render(scene, spp=args.spp, mode=args.mode, seed=args.seed,
                             max_paths=args.max_paths)
     output = args.output or Path(args.scene.stem)

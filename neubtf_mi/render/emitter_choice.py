@@ -87,3 +87,49 @@ class EmitterChoice:
         if self.skip_uniform:
             pmf = dr.select(uniform_environment(emitter.flags()), 0.0, pmf)
         return dr.select(pmf > 0, emitter.pdf_direction(ref, ds, active) * pmf, 0.0)
+
+
+#: Mitsuba's integrators whose emitter samples meet BSDF samples by MIS (class names:
+#: ``class_name()`` for C++ plugins, the Python class's name for Python ones).
+MIS_INTEGRATORS = ("PathIntegrator", "VolumetricPathIntegrator", "VolpathMisIntegratorImpl",
+                   "DirectIntegrator", "PRBIntegrator", "PRBVolpathIntegrator",
+                   "DirectProjectiveIntegrator", "PathProjectiveIntegrator")
+
+
+def stock_estimator_note(scene) -> str | None:
+    """What the scene's integrator spends on a uniform environment beside other emitters.
+
+    Mitsuba's integrators pick each emitter sample's emitter by ``sampling_weight``,
+    so beside a lamp of the same weight half of them go to a constant environment,
+    as directions uniform on the sphere, where BSDF sampling alone does better (the
+    module doc). ``neubtf_path`` (``uniform_env="bsdf"``), or ``sampling_weight`` 0
+    on the environment, sends them all to the other emitters: on the benchmark plane
+    under an environment and a lamp the error fell 4.9x with cosine sampling and 7.9x
+    with the learned sampler, and 8.5x on the preview (docs/rendering.md).
+
+    Returns the note, or ``None``: for an integrator not in :data:`MIS_INTEGRATORS`
+    (``neubtf_path`` included), without a uniform environment of positive weight, or
+    without another emitter of positive weight (a scene lit by the environment alone:
+    Mitsuba refuses weight 0 there, and what ``neubtf_path`` gains depends on the
+    BSDF's sampler).
+    """
+    integrator = scene.integrator()
+    kind = integrator.class_name()
+    if kind in ("SamplingIntegrator", "ADIntegrator"):
+        kind = type(integrator).__name__   # a Python plugin
+    if kind not in MIS_INTEGRATORS:
+        return None
+    weights = [(uniform_environment(e.flags()), float(e.sampling_weight()), e.id())
+               for e in scene.emitters()]
+    uniform = sum(w for is_uniform, w, _ in weights if is_uniform and w > 0)
+    other = sum(w for is_uniform, w, _ in weights if not is_uniform and w > 0)
+    if uniform == 0 or other == 0:
+        return None
+    names = ", ".join(repr(name) for is_uniform, w, name in weights
+                      if is_uniform and w > 0 and name)
+    return (f"{kind} gives {uniform / (uniform + other):.0%} of its emitter samples to a "
+            f"constant environment{f' ({names})' if names else ''}, as directions "
+            f"uniform on the sphere. The 'neubtf_path' integrator, or "
+            f"<float name=\"sampling_weight\" value=\"0\"/> on the constant emitter, "
+            f"sends them all to the other emitters (docs/rendering.md, \"Uniform "
+            f"environments\": 4.9-8.5x lower error where the share was 50%).")

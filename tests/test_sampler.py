@@ -59,11 +59,13 @@ def fresh_model():
     return NeuralBTF.create(poster_config(4, resolution=16, hidden=16, seed=5))
 
 
-@pytest.fixture(params=["lobes", "histogram", "separable"])
+@pytest.fixture(params=["lobes", "histogram", "separable", "banded"])
 def sampled_model(request):
-    """A small material with a sampler of each kind."""
+    """A small material with a sampler of each kind (``banded``: separable, 2 bands)."""
     if request.param == "lobes":
         return glossy_sampler(fresh_model())
+    if request.param == "banded":
+        return histogram(fresh_model(), separable=True, bands=2)
     return histogram(fresh_model(), separable=request.param == "separable")
 
 
@@ -141,22 +143,27 @@ def test_chi2_passes_on_other_bin_counts(bins, separable):
     assert ok, test.messages
 
 
-@pytest.mark.parametrize("separable", [False, True], ids=["histogram", "separable"])
-def test_chi2_rejects_histogram_masses_off_by_20_percent(monkeypatch, separable):
+@pytest.mark.parametrize("separable,bands", [(False, 1), (True, 1), (True, 2)],
+                         ids=["histogram", "separable", "banded"])
+def test_chi2_rejects_histogram_masses_off_by_20_percent(monkeypatch, separable, bands):
     """The test has power on the histograms too: their bins' density scaled by 1.2 in
     ``pdf`` (sampling unchanged; the separable one scales both factors) is rejected."""
-    bsdf = make_bsdf(histogram(fresh_model(), separable=separable))
+    extra = {"bands": bands} if separable else {}
+    bsdf = make_bsdf(histogram(fresh_model(), separable=separable, **extra))
     real = histogram_sampler.select_bin
     monkeypatch.setattr(histogram_sampler, "select_bin", lambda *a: 1.2 * real(*a))
     ok, test = _chi2(bsdf, np.float32([0.6, -0.3, 0.7416198]))
     assert not ok
 
 
-@pytest.mark.parametrize("separable", [False, True], ids=["histogram", "separable"])
-def test_histogram_pdf_is_the_bin_mass_relative_to_the_cosine(separable):
+@pytest.mark.parametrize("separable,bands", [(False, 1), (True, 1), (True, 2)],
+                         ids=["histogram", "separable", "banded"])
+def test_histogram_pdf_is_the_bin_mass_relative_to_the_cosine(separable, bands):
     """At a bin's centre the density is cos/pi (c + (1 - c) N^2 P_b), P_b the softmax of the
-    logits (separable: a row's softmax times a column's), recomputed here with numpy."""
-    model = histogram(fresh_model(), bins=4, separable=separable)
+    logits (separable: a row's softmax times a column's; banded: times the column
+    softmax of the row's band), recomputed here with numpy."""
+    extra = {"bands": bands} if separable else {}
+    model = histogram(fresh_model(), bins=4, separable=separable, **extra)
     s = model.sampler
     n = 4
     centres = np.float32([[(i + 0.5) / n, (j + 0.5) / n] for j in range(n) for i in range(n)])
@@ -169,8 +176,13 @@ def test_histogram_pdf_is_the_bin_mass_relative_to_the_cosine(separable):
         e = np.exp(x - x.max())
         return e / e.sum()
     # bin b = iy n + ix, the order of `centres`
-    p = np.outer(softmax(logits[:n]), softmax(logits[n:])).ravel() if separable \
-        else softmax(logits)
+    if separable:
+        rows = softmax(logits[:n])
+        cols = [softmax(logits[k:k + n]) for k in range(n, len(logits), n)]
+        assert len(cols) == bands
+        p = np.concatenate([rows[iy] * cols[iy // (n // bands)] for iy in range(n)])
+    else:
+        p = softmax(logits)
     np.testing.assert_allclose(np.exp([to_np(x)[0] for x in s.log_probs(feats, view)]), p,
                                rtol=1e-5)
     got = to_np(s.pdf(s(feats, view), view, light))
@@ -443,6 +455,16 @@ def test_cli_adds_a_sampler_without_data_and_never_clobbers(small_model, tmp_pat
     shared = tmp_path / "m_c.npz"
     assert main(args[:3] + [str(shared)] + args[4:] + ["--cosine-share", "0.25"]) == 0
     assert weights.load(shared).sampler.cfg.cosine_share == 0.25
+    banded = tmp_path / "m_b.npz"
+    assert main(args[:3] + [str(banded)] + args[4:] + ["--bands", "2"]) == 0
+    assert weights.load(banded).sampler.cfg.n_out == 24
+    assert main(["info", str(banded)]) == 0
+    assert "(8 × 8 bins, row × column, 2 bands of rows)" in capsys.readouterr().out
+    assert main(args[:3] + [str(tmp_path / "y.npz")] + args[4:] + ["--kind", "histogram",
+                                                                   "--bands", "2"]) == 1
+    assert "--bands" in capsys.readouterr().err
+    assert main(args[:3] + [str(tmp_path / "z.npz")] + args[4:] + ["--bands", "3"]) == 1
+    assert "bands=3 must divide bins=8" in capsys.readouterr().err
     assert main(args[:3] + [str(tmp_path / "x.npz")] + args[4:] + ["--kind", "lobes",
                                                                    "--bins", "4"]) == 1
     assert "--bins" in capsys.readouterr().err

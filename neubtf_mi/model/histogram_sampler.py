@@ -119,8 +119,13 @@ class HistogramConfig:
 
 @dataclass(frozen=True)
 class SeparableConfig(HistogramConfig):
-    """A :class:`SeparableSampler`'s: ``N x N`` bins from ``2 N`` outputs (the fields
-    are :class:`HistogramConfig`'s).
+    """A :class:`SeparableSampler`'s: ``N x N`` bins from ``(1 + bands) N`` outputs (the
+    fields are :class:`HistogramConfig`'s, and ``bands``).
+
+    bands
+        the rows fall into ``bands`` bands of ``N / bands`` consecutive rows, each
+        with a column marginal of its own (1: one for all rows, ``2 N`` outputs;
+        ``N``: the full histogram's ``N^2``, plus ``N``).
 
     Its cosine share is 0.05, not 0.1: with 4,000 training steps it gained 3.43x
     against 3.31x (bumps), 3.74x against 3.39x (glossy) and 3.46x against 3.23x
@@ -129,16 +134,25 @@ class SeparableConfig(HistogramConfig):
 
     bins: int = 8
     cosine_share: float = 0.05
+    bands: int = 1
     kind: str = SEPARABLE_KIND
     KIND: ClassVar[str] = SEPARABLE_KIND
 
+    def __post_init__(self):
+        super().__post_init__()
+        check_common(self, self.KIND, ("bands",))
+        if self.bins % self.bands:
+            raise config_error(self, "bands", f"must divide bins={self.bins} (each band "
+                                              f"holds whole rows)")
+
     @property
     def n_out(self) -> int:
-        return 2 * self.bins
+        return (1 + self.bands) * self.bins
 
     @property
     def shape(self) -> str:
-        return f"{self.bins} × {self.bins} bins, row × column"
+        bands = f", {self.bands} bands of rows" if self.bands > 1 else ""
+        return f"{self.bins} × {self.bins} bins, row × column{bands}"
 
 
 @dataclass
@@ -272,9 +286,21 @@ class HistogramSampler(SamplerMLP):
 
 @dataclass
 class Marginals:
-    """A separable query's row and column masses: ``P_b = P_row[iy] P_col[ix]``."""
+    """A separable query's row and column masses: ``P_b = P_row[iy] P_col,g[ix]``, ``g``
+    the band of row ``iy`` (``cols`` has one histogram per band)."""
     rows: Histogram
-    cols: Histogram
+    cols: list
+
+
+def band_columns(cols: list, iy) -> Histogram:
+    """Per lane, the column histogram (one of ``cols``, one per band) of row ``iy``'s band."""
+    if len(cols) == 1:
+        return cols[0]
+    n = len(cols[0].mass)
+    band = iy // (n // len(cols))
+    return Histogram([select_bin([c.mass[j] for c in cols], band)
+                      for j in range(len(cols[0].mass))],
+                     select_bin([c.total for c in cols], band))
 
 
 class SeparableSampler(HistogramSampler):
@@ -287,28 +313,42 @@ class SeparableSampler(HistogramSampler):
     optimum; 128 random queries, variance of ``f / p`` against the cosine's):
     full 4 x 4 5.35x / 6.24x / 8.67x / 5.67x on bumps / bricks / grooves / a
     glossy photographic material, separable 8 x 8 7.49x / 12.6x / 14.3x /
-    6.84x, separable 16 x 16 (32 outputs) 9.86x / 19.5x / 19.2x / 8.28x.
+    6.84x, separable 16 x 16 (32 outputs) 9.86x / 19.5x / 19.2x / 8.28x (at lod
+    0; over the trained lod range separable 8 x 8 holds 6.49x on bumps, and its
+    trained sampler reaches 5.64x of it: docs/training.md, "Bands").
 
     Sampling draws the row from ``u`` and the column from ``u``'s position inside
     the row's share (:func:`walk`): two walks over ``N`` bins, not one over ``N^2``.
+
+    **Bands** (``cfg.bands`` = B): row ``iy`` takes its column marginal from its
+    band ``g = iy // (N / B)``, so ``P_(ix, iy) = R_iy C_g,ix`` from ``(1 + B) N``
+    outputs; the forward-KL optimum is then the row marginal times each band's
+    own column marginal. What each can hold on the trained lod range (a throw-away
+    script, the bins' masses of the BTF itself, cosine share 0.05): bumps 6.49x /
+    8.47x / 11.4x for B = 1 / 2 / 4 (the full 8 x 8 14.0x), a glossy photographic
+    material 4.85x / 7.34x / 11.2x (16.7x).
     """
 
     def __call__(self, features: list, view) -> Marginals:
         o = self.logits(features, view)
         n = self.cfg.bins
-        return Marginals(softmax(o[:n]), softmax(o[n:]))
+        return Marginals(softmax(o[:n]), [softmax(o[k:k + n])
+                                          for k in range(n, len(o), n)])
 
     def log_probs(self, features: list, view) -> list:
         o = self.logits(features, view)
         n = self.cfg.bins
-        rows, cols = log_softmax(o[:n]), log_softmax(o[n:])
-        return [r + k for r in rows for k in cols]
+        rows = log_softmax(o[:n])
+        cols = [log_softmax(o[k:k + n]) for k in range(n, len(o), n)]
+        per_band = n // self.cfg.bands
+        return [r + k for iy, r in enumerate(rows) for k in cols[iy // per_band]]
 
     def bin_probability(self, hist: Marginals, ix, iy):
+        cols = band_columns(hist.cols, iy)
         return (select_bin(hist.rows.mass, iy) / hist.rows.total) * \
-            (select_bin(hist.cols.mass, ix) / hist.cols.total)
+            (select_bin(cols.mass, ix) / cols.total)
 
     def pick_bin(self, hist: Marginals, u):
         iy, rest = walk(hist.rows, u)
-        ix, _ = walk(hist.cols, rest)
+        ix, _ = walk(band_columns(hist.cols, iy), rest)
         return ix, iy

@@ -31,6 +31,10 @@ def add_sampler_arguments(parser, prefix: str = "") -> None:
                    help=f"histogram and separable samplers: N, for N x N bins (default: "
                         f"histogram {h.bins}, N^2 network outputs; separable {sep.bins}, 2 N "
                         f"outputs)")
+    g.add_argument(f"--{prefix}bands", dest="sampler_bands", type=int, default=None,
+                   help=f"separable sampler: bands of rows, each with its own column "
+                        f"marginal ((1 + bands) N outputs; default {sep.bands}; 2 gained 8 %% "
+                        f"at equal spp on a glossy material, docs/training.md)")
     g.add_argument(f"--{prefix}steps", dest="sampler_steps", type=int, default=o.steps,
                    help="Adam steps of the sampler")
     g.add_argument(f"--{prefix}batch", dest="sampler_batch", type=int, default=o.batch_size,
@@ -59,6 +63,11 @@ def sampler_settings(args, seed: int) -> tuple[SamplerOptions, object]:
             raise ValueError("--bins (--sampler-bins): the lobe sampler has no bins; "
                              "they are for --kind histogram or separable")
         sizes["bins"] = args.sampler_bins
+    if args.sampler_bands is not None:
+        if args.sampler_kind != "separable":
+            raise ValueError("--bands (--sampler-bands): only the separable sampler has "
+                             f"bands, not --kind {args.sampler_kind}")
+        sizes["bands"] = args.sampler_bands
     cfg = KINDS[args.sampler_kind][0](seed=seed, **sizes)
     return opts, cfg
 

@@ -298,8 +298,7 @@ def band_columns(cols: list, iy) -> Histogram:
         return cols[0]
     n = len(cols[0].mass)
     band = iy // (n // len(cols))
-    return Histogram([select_bin([c.mass[j] for c in cols], band)
-                      for j in range(len(cols[0].mass))],
+    return Histogram([select_bin([c.mass[j] for c in cols], band) for j in range(n)],
                      select_bin([c.total for c in cols], band))
 
 

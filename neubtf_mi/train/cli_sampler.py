@@ -29,8 +29,8 @@ def add_sampler_arguments(parser, prefix: str = "") -> None:
                         "lobes: a tilted cosine lobe and a GGX lobe")
     g.add_argument(f"--{prefix}bins", dest="sampler_bins", type=int, default=None,
                    help=f"histogram and separable samplers: N, for N x N bins (default: "
-                        f"histogram {h.bins}, N^2 network outputs; separable {sep.bins}, 2 N "
-                        f"outputs)")
+                        f"histogram {h.bins}, N^2 network outputs; separable {sep.bins}, "
+                        f"(1 + bands) N outputs)")
     g.add_argument(f"--{prefix}bands", dest="sampler_bands", type=int, default=None,
                    help=f"separable sampler: bands of rows, each with its own column "
                         f"marginal ((1 + bands) N outputs; default {sep.bands}; 2 gained 8 %% "

@@ -44,11 +44,13 @@ PRESETS = ("bumps", "bricks", "leather", "weave", "grooves")
 #: (the defaults), all on per-texel data (docs/results/texel_directions.md).
 RECIPES = {"grooves": ({"channels": 8, "hidden": 64}, {"loss": "mse"})}
 #: Per preset, ``neubtf train-sampler`` options beyond its defaults (separable 8 x 8 bins).
-#: grooves: its glints are narrower than a bin, and the lobe mixture's GGX lobe holds
-#: them better in the image: 5.05x at equal spp under the environment (``path``)
-#: against 4.70x for separable 8 x 8 bins, and 3.53x for a 4 x 4 histogram at the
-#: previous stop (docs/rendering.md, "Sampling").
-SAMPLER_RECIPES = {"grooves": ["--kind", "lobes", "--steps", "1500"]}
+#: grooves: separable with 4 bands of rows (40 outputs). Its glints are narrow: one
+#: column marginal for all rows held less than the lobe mixture's GGX lobe (4.70x
+#: against 5.05x at equal spp under the environment and ``path``), four bands hold
+#: more. Against the lobes it shipped with, at equal time: 9.29x against 7.95x under
+#: the environment with ``neubtf_path``, 5.25x against 4.84x with ``path``, 3.62x
+#: against 3.47x beside the lamp (docs/training.md, "Bands").
+SAMPLER_RECIPES = {"grooves": ["--bands", "4"]}
 
 
 def main(argv=None) -> int:

@@ -280,7 +280,7 @@ class HistogramSampler(SamplerMLP):
 
     def __repr__(self):
         return (f"{type(self).__name__}[MLP {self.n_in}->{self.cfg.depth}x{self.cfg.hidden}->"
-                f"{self.cfg.n_out} ({self.cfg.bins}x{self.cfg.bins} bins), "
+                f"{self.cfg.n_out} ({self.cfg.shape}), "
                 f"cosine share {self.cfg.cosine_share}]")
 
 

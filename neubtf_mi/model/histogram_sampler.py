@@ -93,9 +93,11 @@ class HistogramConfig:
     seed: int = 0
     kind: str = KIND
     KIND: ClassVar[str] = KIND
+    #: the fields that must be positive integers
+    INTEGERS: ClassVar[tuple] = ("bins", "hidden", "depth")
 
     def __post_init__(self):
-        check_common(self, self.KIND, ("bins", "hidden", "depth"))
+        check_common(self, self.KIND, self.INTEGERS)
         if self.bins > 32:
             raise config_error(self, "bins", "must be at most 32 (the sampler walks every "
                                              "bin per query)")
@@ -137,10 +139,10 @@ class SeparableConfig(HistogramConfig):
     bands: int = 1
     kind: str = SEPARABLE_KIND
     KIND: ClassVar[str] = SEPARABLE_KIND
+    INTEGERS: ClassVar[tuple] = HistogramConfig.INTEGERS + ("bands",)
 
     def __post_init__(self):
         super().__post_init__()
-        check_common(self, self.KIND, ("bands",))
         if self.bins % self.bands:
             raise config_error(self, "bands", f"must divide bins={self.bins} (each band "
                                               f"holds whole rows)")

@@ -38,6 +38,12 @@ def uniform_environment(flags):
             & ~mi.has_flag(flags, mi.EmitterFlags.Delta))
 
 
+def emitter_weights(scene) -> list:
+    """``(emitter, is a uniform environment, sampling_weight)`` per emitter of ``scene``."""
+    return [(e, bool(uniform_environment(e.flags())), float(e.sampling_weight()))
+            for e in scene.emitters()]
+
+
 class EmitterChoice:
     """The emitters of ``scene`` that next-event estimation samples, and their probabilities.
 
@@ -47,10 +53,9 @@ class EmitterChoice:
     """
 
     def __init__(self, scene, skip_uniform: bool = True):
-        emitters = scene.emitters()
         self.skip_uniform = bool(skip_uniform)
-        weights = [0.0 if self.skip_uniform and uniform_environment(e.flags())
-                   else float(e.sampling_weight()) for e in emitters]
+        weights = [0.0 if self.skip_uniform and uniform else w
+                   for _, uniform, w in emitter_weights(scene)]
         self.total = sum(weights)
         self.emitters = scene.emitters_dr()
         self.distribution = mi.DiscreteDistribution(weights) if self.total > 0 else None
@@ -119,14 +124,13 @@ def stock_estimator_note(scene) -> str | None:
         kind = type(integrator).__name__   # a Python plugin
     if kind not in MIS_INTEGRATORS:
         return None
-    weights = [(uniform_environment(e.flags()), float(e.sampling_weight()), e.id())
-               for e in scene.emitters()]
-    uniform = sum(w for is_uniform, w, _ in weights if is_uniform and w > 0)
-    other = sum(w for is_uniform, w, _ in weights if not is_uniform and w > 0)
+    weights = emitter_weights(scene)
+    uniform = sum(w for _, is_uniform, w in weights if is_uniform and w > 0)
+    other = sum(w for _, is_uniform, w in weights if not is_uniform and w > 0)
     if uniform == 0 or other == 0:
         return None
-    names = ", ".join(repr(name) for is_uniform, w, name in weights
-                      if is_uniform and w > 0 and name)
+    names = ", ".join(repr(e.id()) for e, is_uniform, w in weights
+                      if is_uniform and w > 0 and e.id())
     return (f"{kind} gives {uniform / (uniform + other):.0%} of its emitter samples to a "
             f"constant environment{f' ({names})' if names else ''}, as directions "
             f"uniform on the sphere. The 'neubtf_path' integrator, or "

@@ -52,7 +52,6 @@ import mitsuba as mi
 
 from ..model import gemm_backward, histogram_sampler, lobe_sampler, samplers
 from ..model import weights as weights_io
-from ..model.histogram_sampler import SeparableConfig
 from .checkpoint import resume_state, save_checkpoint
 from .fit import batch_rng
 from .trainer import _DeferredInterrupt
@@ -303,7 +302,7 @@ def fit_sampler(model, options: SamplerOptions | None = None, config=None,
     Returns ``{"model", "info", "history"}``.
     """
     opts = options or SamplerOptions()
-    cfg = config or SeparableConfig(seed=opts.seed)
+    cfg = config or samplers.KINDS[samplers.DEFAULT_KIND][0](seed=opts.seed)
     if not isinstance(checkpoint_every, int) or checkpoint_every < 1:
         raise ValueError(f"checkpoint_every={checkpoint_every!r}: must be a positive integer")
     model.sampler = samplers.create(cfg, model.cfg.features)

@@ -29,10 +29,10 @@ from neubtf_mi.data import load_dataset  # noqa: E402
 from neubtf_mi.model import config_name  # noqa: E402
 from neubtf_mi.model import weights as weights_io  # noqa: E402
 from neubtf_mi.atomic import atomic_savefig, atomic_write_text  # noqa: E402
-from neubtf_mi.train.ablation import ABLATION_OPTIONS, find_suite  # noqa: E402
-from neubtf_mi.train.evaluate import inference_speed  # noqa: E402
-from neubtf_mi.train.jobs import (Job, add_runner_arguments, matches_run,  # noqa: E402
-                                  run_jobs, runner_options)
+from neubtf_mi.jobs.ablation import ABLATION_OPTIONS, find_suite  # noqa: E402
+from neubtf_mi.train.heldout import inference_speed  # noqa: E402
+from neubtf_mi.jobs.job import Job, matches_run
+from neubtf_mi.jobs.runner import add_runner_arguments, run_jobs, runner_options
 from neubtf_mi.train.trainer import dataset_config  # noqa: E402
 
 

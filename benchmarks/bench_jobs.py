@@ -36,8 +36,9 @@ neubtf_mi.set_variant()
 import drjit as dr  # noqa: E402
 
 from neubtf_mi.atomic import atomic_write_report  # noqa: E402
-from neubtf_mi.train.ablation import DEFAULT_SUITE, generate_suite  # noqa: E402
-from neubtf_mi.train.jobs import Job, run_jobs  # noqa: E402
+from neubtf_mi.jobs.ablation import DEFAULT_SUITE, generate_suite  # noqa: E402
+from neubtf_mi.jobs.job import Job  # noqa: E402
+from neubtf_mi.jobs.runner import run_jobs
 from neubtf_mi.train.trainer import TrainOptions  # noqa: E402
 
 
@@ -54,7 +55,7 @@ def timed(fn):
 
 
 def ray_run(jobs, node_ip, max_calls):
-    from neubtf_mi.train.ray_backend import RayBackend, local_cpus
+    from neubtf_mi.jobs.ray_backend import RayBackend, local_cpus
     backend, t_init = timed(lambda: RayBackend(node_ip=node_ip, threads=1, max_calls=max_calls))
     rows, t_jobs = timed(lambda: run_jobs(jobs, ray=backend, progress=False))
     slots = local_cpus()

@@ -49,7 +49,7 @@ def main(argv=None):
     from neubtf_mi.atomic import atomic_write_text
     from neubtf_mi.render.lod import DEFAULT_AXIS, LOD_AXES
     from neubtf_mi.render.driver import render, write_image
-    from neubtf_mi.train.evaluate import psnr_pair
+    from neubtf_mi.metrics import psnr_pair
 
     base = dict(material=args.material, width=str(args.width), height=str(args.height))
 

@@ -66,7 +66,7 @@ def main(argv=None):
 
     import neubtf_mi
     variant = neubtf_mi.set_variant()   # $NEUBTF_VARIANT, else llvm_ad_rgb
-    from neubtf_mi.render.bench import bench_render, format_results, load_scene
+    from neubtf_mi.evaluate.render_bench import bench_render, format_results, load_scene
     from neubtf_mi.timing import median_time
     from neubtf_mi.render.driver import render
 

@@ -6,7 +6,7 @@
 For each material (a weights file with a learned sampler), each lighting and
 each integrator: a plane tiled 3 x 3 with the material, seen at 40 degrees from
 grazing, ``max_depth`` 2, ``--res``² pixels, rendered by the wavefront driver
-(:func:`neubtf_mi.render.render.render`).
+(:func:`neubtf_mi.render.driver.render`).
 
 * lighting ``env``: a constant environment of radiance 1 (the issue's baseline);
   ``env+emitter``: a constant environment of 0.2 plus a small bright spherical
@@ -111,7 +111,7 @@ def render_np(scene, spp: int, seed: int, clock: str = "wall"):
     ``clock="process"`` the CPU seconds of this process (every thread) it took."""
     import time
     import numpy as np
-    from neubtf_mi.render.render import render
+    from neubtf_mi.render.driver import render
     cpu = time.process_time()
     image, seconds = render(scene, spp=spp, seed=seed)
     if clock == "process":

@@ -61,7 +61,7 @@ def main(argv=None):
 
     from neubtf_mi.render.driver import render
     from neubtf_mi.render.xml import load_string, resolving_from
-    from neubtf_mi.train.evaluate import psnr_pair
+    from neubtf_mi.metrics import psnr_pair
 
     text = args.scene.read_text()
     scenes = {}

@@ -37,7 +37,7 @@ def main(argv=None) -> int:
     from neubtf_mi.data import load_dataset
     from neubtf_mi.model import NeuralBTF
     from neubtf_mi.train.fit import make_optimizer, train_step
-    from neubtf_mi.train.sampler import DatasetSampler
+    from neubtf_mi.train.batches import DatasetSampler
     from neubtf_mi.train.trainer import dataset_config
 
     data = {k: load_dataset(p, check_values=False)

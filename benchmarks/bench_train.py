@@ -131,7 +131,7 @@ def _cell_ours(spec: dict, plain: bool) -> dict:
     import drjit as dr
     _, model, (uv, wi, wo, lod, rgb) = _setup(spec)
     from neubtf_mi.train import fit
-    from neubtf_mi.train.sampler import Batch
+    from neubtf_mi.train.batches import Batch
 
     def sync():
         dr.eval()           # anything still scheduled

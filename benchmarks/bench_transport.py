@@ -4,7 +4,7 @@
                                          [--materials bumps bricks] [--threads 1]
                                          [--light spot|point] [--ignore-mode]
 
-The scene is :func:`neubtf_mi.render.transport.lit_plane` (a plane seen 20°
+The scene is :func:`neubtf_mi.evaluate.transport.lit_plane` (a plane seen 20°
 off its normal, lit by a spot light 65° off it, direct light only). Each
 material is rendered by Mitsuba's light tracer (``TransportMode.Importance``)
 and its path tracer (``Radiance``), and the two images are compared on 8×8-pixel
@@ -50,7 +50,8 @@ def main(argv=None):
     import mitsuba as mi
     if args.threads:
         dr.set_thread_count(args.threads)
-    from neubtf_mi.render import bsdf, transport
+    from neubtf_mi.render import bsdf
+    from neubtf_mi.evaluate import transport
 
     if args.ignore_mode:
         radiance_only = bsdf.btf_directions

@@ -34,8 +34,8 @@ def main(argv=None) -> int:
     from neubtf_mi.data.generate import Effects, PatchRenderer
     from neubtf_mi.data.geometry import MicroGeometry
     from neubtf_mi.model import weights
-    from neubtf_mi.render.validate import direction
-    from neubtf_mi.train.evaluate import predict
+    from neubtf_mi.evaluate.validate import direction
+    from neubtf_mi.train.heldout import predict
 
     g = MicroGeometry.from_dataset(args.data)
     b, e = g.record["base_bsdf"], g.meta["effects"]

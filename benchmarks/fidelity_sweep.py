@@ -59,8 +59,9 @@ def run(args) -> dict:
     from neubtf_mi.data import load_dataset
     from neubtf_mi.data.generate import generate_preset
     from neubtf_mi.model import weights as weights_io
-    from neubtf_mi.train.evaluate import predict, single_lod, texel_queries
-    from neubtf_mi.train.jobs import Job, run_jobs, runner_options
+    from neubtf_mi.train.heldout import predict, single_lod, texel_queries
+    from neubtf_mi.jobs.job import Job
+    from neubtf_mi.jobs.runner import run_jobs, runner_options
     from neubtf_mi.train.trainer import TrainOptions
 
     dr.set_thread_count(args.threads)
@@ -115,7 +116,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default="out/fidelity")
     ap.add_argument("--docs", default="docs/results")
     ap.add_argument("--threads", type=int, default=1, help="Dr.Jit threads per variant (job)")
-    from neubtf_mi.train.jobs import add_runner_arguments
+    from neubtf_mi.jobs.runner import add_runner_arguments
     add_runner_arguments(ap, job_threads=False)
     args = ap.parse_args(argv)
     args.variants = [v.strip() for v in args.variants.split(",") if v.strip()]

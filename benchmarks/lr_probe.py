@@ -18,8 +18,9 @@ import drjit as dr  # noqa: E402
 
 from pathlib import Path  # noqa: E402
 
-from neubtf_mi.train.ablation import ABLATION_OPTIONS  # noqa: E402
-from neubtf_mi.train.jobs import Job, add_runner_arguments, run_jobs, runner_options  # noqa: E402
+from neubtf_mi.jobs.ablation import ABLATION_OPTIONS  # noqa: E402
+from neubtf_mi.jobs.job import Job  # noqa: E402
+from neubtf_mi.jobs.runner import add_runner_arguments, run_jobs, runner_options
 
 
 def main(argv=None) -> int:

@@ -5,7 +5,7 @@ For each preset: generate its dataset with the generator's defaults (64² texels
 conductor), every level 0-6 down to one texel, 8 spp; under out/shipped/data,
 skipped if present), then train configuration 4 with `neubtf train`'s default
 budget (and the preset's :data:`RECIPES`) and write scenes/materials/<preset>.npz:
-one job per preset on the job runner (neubtf_mi.train.jobs), in this process or on
+one job per preset on the job runner (neubtf_mi.jobs.runner), in this process or on
 Ray with --ray. A finished file of the same run is kept; a checkpoint makes an
 interrupted run resume.
 
@@ -34,7 +34,8 @@ import sys
 from pathlib import Path
 
 from neubtf_mi.cli import main as neubtf
-from neubtf_mi.train.jobs import Job, add_runner_arguments, run_jobs, runner_options
+from neubtf_mi.jobs.job import Job
+from neubtf_mi.jobs.runner import add_runner_arguments, run_jobs, runner_options
 from neubtf_mi.train.trainer import TrainOptions
 
 PRESETS = ("bumps", "bricks", "leather", "weave", "grooves")

@@ -95,8 +95,8 @@ def scores(pred: np.ndarray, ref: np.ndarray) -> dict:
 
 def heldout(weights: Path, common) -> dict:
     from neubtf_mi.model import weights as weights_io
-    from neubtf_mi.train.evaluate import predict
-    from neubtf_mi.train.sampler import single_lod, texel_queries
+    from neubtf_mi.train.heldout import predict
+    from neubtf_mi.train.batches import single_lod, texel_queries
     model = weights_io.load(weights)
     uv, wi, wo, lod, ref = texel_queries(common, common.test_indices)
     return scores(predict(model, uv, wi, wo, lod, single_lod(common)), ref)
@@ -106,7 +106,7 @@ def validated(weights: Path, data: Path, view, cache: Path) -> dict:
     if cache.is_file():
         return json.loads(cache.read_text())
     from neubtf_mi.atomic import atomic_write_text
-    from neubtf_mi.render.validate import Setup, validate
+    from neubtf_mi.evaluate.validate import Setup, validate
     setup = Setup.for_surface(False, view=view, spp=512)
     rep = validate(weights, data, setup, progress=False)
     n, peak, mean = rep["neural"], rep["peak"]["reference"], rep["mean"]

@@ -37,8 +37,8 @@ def main(argv=None) -> int:
     import drjit as dr
     dr.set_thread_count(args.threads)
     from neubtf_mi.atomic import atomic_write_text
-    from neubtf_mi.render.validate import Setup, validate
-    from neubtf_mi.render.validate_image import write_comparison
+    from neubtf_mi.evaluate.validate import Setup, validate
+    from neubtf_mi.evaluate.validate_image import write_comparison
 
     out = Path(args.out)
     rows, results = [], {}

@@ -29,7 +29,7 @@ def main(argv=None):
     from neubtf_mi.data.generate import generate_preset
     from neubtf_mi.render.driver import render, write_image
     from neubtf_mi.data import load_dataset
-    from neubtf_mi.train.evaluate import evaluate
+    from neubtf_mi.train.heldout import evaluate
     from neubtf_mi.train.trainer import train
     from neubtf_mi.train.sampler_fit import SamplerOptions, fit_sampler
 

@@ -1,7 +1,7 @@
 """What the Ray tests share: a tiny suite and the loopback check of Ray's sockets.
 
 The tests start Ray on loopback only (``node_ip="127.0.0.1"``, which makes
-``neubtf_mi.train.ray_backend.import_ray`` set ``RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0``
+``neubtf_mi.jobs.ray_backend.import_ray`` set ``RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0``
 before Ray is imported). :func:`loopback_violations` checks it: every TCP socket
 of this process, its descendants (the Ray processes it started) and every
 process named like a Ray process must listen on, and talk to, loopback

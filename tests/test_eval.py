@@ -14,7 +14,8 @@ neubtf_mi.set_variant()
 from test_train import make_dataset  # noqa: E402
 
 from neubtf_mi.cli import main  # noqa: E402
-from neubtf_mi.train.evaluate import psnr_pair, srgb_encode  # noqa: E402
+from neubtf_mi.metrics import psnr_pair  # noqa: E402
+from neubtf_mi.color import srgb_encode
 
 
 @pytest.fixture(scope="module")

@@ -17,7 +17,7 @@ import pytest
 
 import neubtf_mi
 from neubtf_mi.render.driver import render
-from neubtf_mi.train.evaluate import psnr
+from neubtf_mi.metrics import psnr
 
 SCENE = Path(__file__).resolve().parents[1] / "scenes" / "far_plane.xml"
 SIZE = dict(width="80", height="48")

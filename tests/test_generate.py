@@ -14,8 +14,8 @@ import pytest
 import neubtf_mi  # noqa: F401  (first: points Dr.Jit at a working libLLVM)
 from neubtf_mi.data.dataset import load_dataset
 from neubtf_mi.variant import ensure_variant
-from neubtf_mi.data.generate import (Effects, PatchRenderer,
-                                     direction_pairs, generate, ubo_directions)
+from neubtf_mi.data.directions import direction_pairs, ubo_directions
+from neubtf_mi.data.generate import Effects, PatchRenderer, generate
 from neubtf_mi.data.presets import PRESETS
 
 ensure_variant()
@@ -259,7 +259,7 @@ def test_default_levels_reach_one_texel(tmp_path):
     path = generate(height, albedo, tmp_path / "flat", height_scale=0.1, directions=2,
                     spp=1, interreflections=0, test_fraction=0.0, progress=False)
     assert load_dataset(path).lods == [0.0, 1.0, 2.0, 3.0]
-    from neubtf_mi.data.cli_generate import _levels
+    from neubtf_mi.cli.generate import _levels
     assert _levels("all") is None and _levels("3") == 3
 
 

@@ -15,7 +15,7 @@ from conftest import edit_meta
 from neubtf_mi.data.dataset import load_dataset
 from neubtf_mi.variant import ensure_variant
 from neubtf_mi.data.generate import Effects, PatchRenderer, generate_preset
-from neubtf_mi.render.passes import SEED_STRIDE
+from neubtf_mi.seeds import SEED_STRIDE
 from neubtf_mi.data.geometry import ALBEDO_MARKER, GeometryError, MicroGeometry
 
 ensure_variant()

@@ -16,7 +16,7 @@ import pytest
 from neubtf_mi.model import NeuralBTF, gemm_backward, mlp, poster_config
 from neubtf_mi.model import pyramid as pyramid_mod
 from neubtf_mi.train import fit
-from neubtf_mi.train.sampler import Batch
+from neubtf_mi.train.batches import Batch
 from neubtf_mi.timing import random_queries
 from conftest import GEMM_BACKWARD
 

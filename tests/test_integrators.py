@@ -1,6 +1,6 @@
 """``neubtf`` under every stock Mitsuba integrator, and inside Mitsuba's adapters.
 
-One small scene (:func:`neubtf_mi.render.transport.lit_plane`, 16², the shipped
+One small scene (:func:`neubtf_mi.evaluate.transport.lit_plane`, 16², the shipped
 ``bumps``: parallax and shadows on). Integrators that solve the same transport
 (direct light here) agree with ``path`` in the mean; the AOV-style ones return
 what they are for. Each adapter renders once, checked against the bare material.
@@ -13,8 +13,8 @@ import mitsuba as mi
 import numpy as np
 import pytest
 
-from neubtf_mi.render.render import render
-from neubtf_mi.render.transport import DIFFUSE, lit_plane, neubtf_material
+from neubtf_mi.render.driver import render
+from neubtf_mi.evaluate.transport import DIFFUSE, lit_plane, neubtf_material
 
 ROOT = Path(__file__).resolve().parents[1]
 BUMPS = neubtf_material(str(ROOT / "scenes" / "materials" / "bumps.npz"))

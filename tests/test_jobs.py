@@ -11,7 +11,8 @@ import neubtf_mi
 neubtf_mi.set_variant()
 
 from neubtf_mi.cli import main  # noqa: E402
-from neubtf_mi.train.jobs import Job, run_jobs  # noqa: E402
+from neubtf_mi.jobs.job import Job  # noqa: E402
+from neubtf_mi.jobs.runner import run_jobs
 
 from ray_helpers import make_suite  # noqa: E402
 

@@ -17,7 +17,7 @@ import pytest
 
 from neubtf_mi.model import NeuralBTF, poster_config, weights
 from neubtf_mi.train.fit import make_optimizer
-from neubtf_mi.train.sampler import ArraySampler
+from neubtf_mi.train.batches import ArraySampler
 from neubtf_mi.train.trainer import TrainOptions, run_steps
 
 from conftest import random_dirs

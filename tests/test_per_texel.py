@@ -177,7 +177,7 @@ def test_killed_generation_leaves_no_half_written_dataset(tmp_path, monkeypatch)
 
 @pytest.mark.parametrize("host", [False, True])
 def test_training_batches_read_each_texels_own_pair(flat, monkeypatch, host):
-    from neubtf_mi.train import sampler as sampler_mod
+    from neubtf_mi.train import batches as sampler_mod
     if host:
         monkeypatch.setattr(sampler_mod, "DEVICE_BYTES_LIMIT", 0)
     ds = load_dataset(flat)
@@ -198,10 +198,10 @@ def test_training_batches_read_each_texels_own_pair(flat, monkeypatch, host):
 
 
 def test_eval_and_preview_on_per_texel_data(flat, tmp_path):
-    from neubtf_mi.data.cli_preview import contact_sheet
+    from neubtf_mi.cli.preview import contact_sheet
     from neubtf_mi.model import NeuralBTF, poster_config
-    from neubtf_mi.train.cli_eval import comparison_image
-    from neubtf_mi.train.evaluate import evaluate
+    from neubtf_mi.cli.eval import comparison_image
+    from neubtf_mi.train.heldout import evaluate
     ds = load_dataset(flat)
     model = NeuralBTF.create(poster_config(4, resolution=8, hidden=8, seed=1))
     out = evaluate(model, ds)

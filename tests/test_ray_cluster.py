@@ -16,8 +16,9 @@ import neubtf_mi
 
 neubtf_mi.set_variant()
 
-from neubtf_mi.train import ray_backend  # noqa: E402
-from neubtf_mi.train.jobs import Job, run_jobs  # noqa: E402
+from neubtf_mi.jobs import ray_backend  # noqa: E402
+from neubtf_mi.jobs.job import Job  # noqa: E402
+from neubtf_mi.jobs.runner import run_jobs
 
 from ray_helpers import loopback_violations, make_suite, same_weights  # noqa: E402
 

@@ -19,10 +19,11 @@ import neubtf_mi
 
 neubtf_mi.set_variant()
 
-from neubtf_mi.train import ray_backend  # noqa: E402
+from neubtf_mi.jobs import ray_backend  # noqa: E402
 from neubtf_mi.train.checkpoint import checkpoint_path  # noqa: E402
-from neubtf_mi.train.jobs import Job, run_job, run_jobs, running_path  # noqa: E402
-from neubtf_mi.train.suite import train_suite  # noqa: E402
+from neubtf_mi.jobs.job import Job, run_job, running_path  # noqa: E402
+from neubtf_mi.jobs.runner import run_jobs
+from neubtf_mi.jobs.suite import train_suite  # noqa: E402
 
 from ray_helpers import loopback_violations, make_suite, same_weights  # noqa: E402
 

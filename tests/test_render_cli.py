@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from neubtf_mi.cli import main
-from neubtf_mi.render.bench import bench_render, load_scene
+from neubtf_mi.evaluate.render_bench import bench_render, load_scene
 from neubtf_mi.render.driver import render, write_image
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -126,6 +126,6 @@ def test_help_imports_no_command_module():
     assert modules == "[]"
     modules, text = imported("--threads", "1", "train", "--help")
     # train's parser shares the sampler options of train-sampler (train --sampler)
-    assert set(ast.literal_eval(modules)) == {"neubtf_mi.train.cli_train",
-                                              "neubtf_mi.train.cli_sampler"}
+    assert set(ast.literal_eval(modules)) == {"neubtf_mi.cli.train",
+                                              "neubtf_mi.cli.train_sampler"}
     assert "--steps" in text

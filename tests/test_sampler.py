@@ -473,7 +473,7 @@ def test_cli_adds_a_sampler_without_data_and_never_clobbers(small_model, tmp_pat
 def test_renders_with_the_learned_sampler(sampled_model):
     """path, prb and neubtf_path render it, unbiased w.r.t. the cosine."""
     from neubtf_mi.render.bsdf import in_memory
-    from neubtf_mi.render.render import render
+    from neubtf_mi.render.driver import render
     means = {}
     for integ, sampling in (("path", "learned"), ("prb", "learned"), ("neubtf_path", "learned"),
                             ("neubtf_path", "cosine")):

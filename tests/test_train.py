@@ -178,7 +178,7 @@ def test_schedules():
 def test_sampler_targets_match_their_queries(data):
     """Each sample's target is the texel its uv (texel centre) and directions name."""
     from neubtf_mi.data import load_dataset
-    from neubtf_mi.train.sampler import DatasetSampler
+    from neubtf_mi.train.batches import DatasetSampler
     ds = load_dataset(data)
     b = DatasetSampler(ds, batch_size=256, seed=5)(7)
     uv, rgb = np.array(b.uv.numpy()).T, np.array(b.rgb.numpy()).T
@@ -225,7 +225,7 @@ def test_sigkill_then_rerun_resumes_exactly(data, tmp_path, one_thread):
 def test_host_sampler_path_draws_the_same_batches(data, monkeypatch):
     """Datasets too large for the device are gathered on the host: same batches."""
     from neubtf_mi.data import load_dataset
-    from neubtf_mi.train import sampler as sampler_mod
+    from neubtf_mi.train import batches as sampler_mod
     ds = load_dataset(data)
     device = sampler_mod.DatasetSampler(ds, 512, seed=2)(3)
     monkeypatch.setattr(sampler_mod, "DEVICE_BYTES_LIMIT", 0)

@@ -5,7 +5,8 @@ from pathlib import Path
 
 import pytest
 
-from neubtf_mi.render import bsdf, transport
+from neubtf_mi.render import bsdf
+from neubtf_mi.evaluate import transport
 
 ROOT = Path(__file__).resolve().parents[1]
 BUMPS = str(ROOT / "scenes" / "materials" / "bumps.npz")   # parallax, masking, cast shadows

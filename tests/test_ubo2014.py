@@ -441,7 +441,7 @@ def test_convert_to_dataset(tmp_path):
 
 
 def test_cli(tmp_path, capsys):
-    from neubtf_mi.data import cli_ubo
+    from neubtf_mi.cli import convert_ubo as cli_ubo
     p, _ = _lambert_file(tmp_path)
     parser = argparse.ArgumentParser()
     cli_ubo.add_arguments(parser)

@@ -27,8 +27,7 @@ from neubtf_mi.cli import main as neubtf  # noqa: E402
 from neubtf_mi.data.generate import Effects, PatchRenderer, generate  # noqa: E402
 from neubtf_mi.data.geometry import MicroGeometry  # noqa: E402
 from neubtf_mi.data.presets import PRESETS  # noqa: E402
-from neubtf_mi.render.validate import (Setup, compare, direction, reference_scene,  # noqa: E402
-                                       render_image, textured_scene)
+from neubtf_mi.evaluate.validate import (Setup, compare, direction, reference_scene, render_image, textured_scene)
 
 RES = 16
 
@@ -102,7 +101,7 @@ def test_reference_reproduces_the_generators_btf_image(tmp_path):
 def _model_mean(model, u, v, light_phi):
     """The model's value averaged over texel positions (u, v), light at 50 deg, seen
     from straight above (no parallax then)."""
-    from neubtf_mi.train.evaluate import predict
+    from neubtf_mi.train.heldout import predict
     uv = np.stack([np.ravel(u) % 1, np.ravel(v) % 1], 1)
     n = len(uv)
     return predict(model, uv, np.tile(direction(50, light_phi), (n, 1)),
@@ -113,7 +112,7 @@ def test_neural_surface_is_the_model_at_its_uv_and_light(small_model, tmp_path):
     """The neural plane (and sphere) query the model at the right uv and in the right
     local frame: an azimuth error of the light or a texel shift shows."""
     from neubtf_mi.model import weights
-    from neubtf_mi.render.validate import neural_scene
+    from neubtf_mi.evaluate.validate import neural_scene
     path = weights.save(small_model, tmp_path / "m.npz")
     res = small_model.cfg.resolution
     setup = Setup(view=(0, 0), light=(50, 200), tiles=3, coverage=1 / 3, resolution=res,
@@ -126,7 +125,7 @@ def test_neural_surface_is_the_model_at_its_uv_and_light(small_model, tmp_path):
     def expected(phi, shift=0):
         e = _model_mean(small_model, U + shift / res, V, phi).reshape(res, k, res, k, 3)
         return e.mean((1, 3))[::-1]              # image row 0 = top = v near 1
-    from neubtf_mi.train.evaluate import psnr_pair
+    from neubtf_mi.metrics import psnr_pair
     good = psnr_pair(img, expected(200))["psnr_linear"]
     assert good > 80                              # measured 92.7 dB
     assert psnr_pair(img, expected(290))["psnr_linear"] < good - 30    # light 90 deg off
@@ -138,7 +137,7 @@ def test_neural_surface_is_the_model_at_its_uv_and_light(small_model, tmp_path):
                sphere=True)
     centre = render_image(neural_scene(path, sp, 1, (res, res)), sp, 0,
                           "wavefront")[31:33, 31:33].mean((0, 1))
-    from neubtf_mi.render.validate import SPHERE_HALF_VIEW
+    from neubtf_mi.evaluate.validate import SPHERE_HALF_VIEW
     half = SPHERE_HALF_VIEW * 2 / 64 / (np.pi / 8)      # one pixel in patch units
     s = np.linspace(-1, 1, 9) * half
     Us, Vs = np.meshgrid(s, s)
@@ -176,7 +175,7 @@ def test_cli_validate_writes_the_image_and_reports(material, tmp_path, capsys):
     for key in ("neural", "textured", "noise_floor"):
         assert np.isfinite(report[key]["psnr_linear"]) and np.isfinite(report[key]["psnr_srgb"])
     assert report["noise_floor"]["psnr_linear"] > report["textured"]["psnr_linear"]
-    from neubtf_mi.render.validate import flip_available
+    from neubtf_mi.evaluate.validate import flip_available
     assert [n for n in report["notes"] if "FLIP" not in n] == []
     assert ("flip" in report["neural"]) == flip_available()
     assert report["noise_floor"]["rel_rmse"] < report["textured"]["rel_rmse"]
@@ -207,7 +206,7 @@ def test_cli_validate_refuses_data_without_geometry(material, tmp_path, capsys):
 
 
 def test_validate_notes_a_dataset_other_than_the_training_one(material, tmp_path):
-    from neubtf_mi.render.validate import validate
+    from neubtf_mi.evaluate.validate import validate
     data, weights = material
     other = tmp_path / "other"
     shutil.copytree(data, other)
@@ -224,7 +223,7 @@ def test_flip_is_called_on_the_filtered_images_reference_first(monkeypatch):
     import sys
     import types
 
-    from neubtf_mi.render import validate as val
+    from neubtf_mi.evaluate import validate as val
     calls = []
 
     def evaluate(reference, test, mode, applyMagma=True):

@@ -75,7 +75,7 @@ def test_cli_variant_option():
     material = str(ROOT / "scenes/materials/bumps.npz")
     # --variant wins over $NEUBTF_VARIANT; the subcommand runs in the variant it names.
     code = ("import sys, mitsuba as mi\n"
-            "from neubtf_mi.model import cli_info\n"
+            "from neubtf_mi.cli import info as cli_info\n"
             "cli_info.run = lambda args: print('VARIANT', mi.variant()) or 0\n"
             "from neubtf_mi.cli import main\n"
             "sys.exit(main(sys.argv[1:]))\n")

@@ -72,6 +72,11 @@ FRAME = {
 }
 
 
+def max_levels(resolution: int) -> int:
+    """Levels from ``resolution`` down to a 1 × 1 texel."""
+    return int(resolution).bit_length()
+
+
 class DatasetError(ValueError):
     """A dataset is malformed; the message names the offending file and the problem."""
 

@@ -45,13 +45,12 @@ import drjit as dr      # safe: importing this module ran neubtf_mi/__init__ (li
 import mitsuba as mi
 import numpy as np
 
-from ..model.config import max_levels as all_levels  # noqa: F401 (one definition, re-exported)
-from ..render.passes import SEED_STRIDE
+from .dataset import max_levels
+from ..seeds import SEED_STRIDE
 from ..variant import ensure_variant
 from .dataset import DatasetWriter, split_by_pair
-from .directions import (DISTRIBUTIONS, canonical, default_pairs,  # noqa: F401 (re-exported)
-                         default_per_texel, direction_pairs, texel_direction_pairs,
-                         ubo_directions)
+from .directions import (canonical, default_pairs, default_per_texel, direction_pairs,
+                         texel_direction_pairs)
 from .geometry import (ALBEDO_FILE, HEIGHT_FILE, bsdf_dict, geometry_record, make_mesh,
                        mesh_arrays, surface_z)
 
@@ -236,7 +235,7 @@ def _lod_list(lods, resolution: int, prefilter: bool) -> list[int]:
     if not prefilter:
         return [0]
     if lods is None:
-        lods = all_levels(resolution)
+        lods = max_levels(resolution)
     levels = list(range(int(lods))) if np.isscalar(lods) else [int(k) for k in lods]
     if not levels or min(levels) < 0 or len(set(levels)) != len(levels):
         raise ValueError(f"lods must be a count >= 1 or distinct levels >= 0, got {lods!r}")

@@ -531,16 +531,3 @@ class UBOBTF:
 def read_btf(path, *, angle_unit: str = "rad") -> UBOBTF:
     """Open a factorised UBO ``.btf`` file (memory-mapped; factors are not copied)."""
     return UBOBTF(path, angle_unit=angle_unit)
-
-
-# Conversion lives in :mod:`neubtf_mi.data.ubo_convert` (one job per module); the old
-# names stay reachable here for scripts that used ``ubo2014.convert`` and friends.
-_MOVED = ("select_pairs", "resize_area", "iter_samples", "dataset_meta", "convert",
-          "texel_pair_map", "PER_TEXEL_IMAGES")
-
-
-def __getattr__(name):
-    if name in _MOVED:
-        from . import ubo_convert
-        return getattr(ubo_convert, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+
+from ..data.dataset import max_levels
 from dataclasses import dataclass
 
 SAMPLING_MODES = ("interp", "cat")
@@ -152,11 +154,6 @@ def from_fields(cls, d: dict, what: str):
     if unknown:
         raise ValueError(f"{what}: unknown keys {sorted(unknown)}")
     return cls(**d)
-
-
-def max_levels(resolution: int) -> int:
-    """Levels from ``resolution`` down to a 1 × 1 texel."""
-    return int(resolution).bit_length()
 
 
 # The poster's Table 1. Channel counts are the poster's (Sec. 2).

@@ -26,15 +26,13 @@ import contextlib
 
 import drjit as dr
 
+from ..seeds import SEED_STRIDE
+
 MODES = ("wavefront", "symbolic")
 #: Paths (pixels × spp) per wavefront pass. Measured on the preview scene at
 #: 256² × 16 spp (2 cores): 2^20 paths/pass 3.8 s, 660 MB peak RSS; 2^18: 2.4 s,
 #: 265 MB; 2^16: 3.6 s, 190 MB. Passes that fit the CPU caches better win.
 DEFAULT_MAX_PATHS = 1 << 18
-#: Seed stride between passes (and between the images of a batch that should be
-#: independent): pass ``i`` of a render at ``seed`` is seeded ``seed + i * SEED_STRIDE``.
-#: A prime, so that strided seeds of nearby base seeds do not coincide soon.
-SEED_STRIDE = 7919
 
 
 def pass_seed(seed: int, i: int) -> int:

@@ -3,7 +3,7 @@
 :func:`train_step` is the one place where a step is written; the one training
 loop (:func:`neubtf_mi.train.trainer.run_steps`, behind ``neubtf train`` and
 :func:`~neubtf_mi.train.trainer.train`) calls it on a batch from a sampler
-(:mod:`neubtf_mi.train.sampler`: ``sampler(step) -> Batch``).
+(:mod:`neubtf_mi.train.batches`: ``sampler(step) -> Batch``).
 """
 
 from __future__ import annotations
@@ -13,8 +13,7 @@ import drjit as dr
 from ..model import gemm_backward
 from ..model.pyramid import expanded_scatters
 from .loss import btf_loss
-# The batch types lived here before; kept importable for scripts.
-from .sampler import ArraySampler, Batch, batch_rng, step_seed  # noqa: F401
+from .batches import Batch
 
 
 def make_optimizer(model, lr: float = 1e-3, **adam_args) -> "dr.opt.Adam":

@@ -53,7 +53,7 @@ import mitsuba as mi
 from ..model import gemm_backward, histogram_sampler, lobe_sampler, samplers
 from ..model import weights as weights_io
 from .checkpoint import resume_state, save_checkpoint
-from .fit import batch_rng
+from .batches import batch_rng
 from .trainer import _DeferredInterrupt
 
 #: The optimiser's key of the sampler's packed MLP weights.

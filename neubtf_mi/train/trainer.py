@@ -10,8 +10,8 @@
 :func:`neubtf_mi.train.fit.train_step` (Dr.Jit autodiff + Adam over both
 pyramids and both MLPs, loss ``MAE + 10 MSE``) at the learning rate of the
 options' schedule, on a batch from a sampler (for :func:`train`, a
-:class:`~neubtf_mi.train.sampler.DatasetSampler`; any ``sampler(step) -> Batch``
-serves, e.g. :class:`~neubtf_mi.train.sampler.ArraySampler` on plain arrays). Batch ``k`` and the learning
+:class:`~neubtf_mi.train.batches.DatasetSampler`; any ``sampler(step) -> Batch``
+serves, e.g. :class:`~neubtf_mi.train.batches.ArraySampler` on plain arrays). Batch ``k`` and the learning
 rate at step ``k`` are functions of ``(seed, k)`` and the options only, and a
 checkpoint stores the parameters and Adam's moments bit for bit, so a run that
 is interrupted (Ctrl-C, a kill, a crash) and resumed ends with the same weights
@@ -34,11 +34,12 @@ import drjit as dr
 from ..model import ModelConfig, NeuralBTF, config_name, poster_config
 from ..model import weights as weights_io
 from .checkpoint import checkpoint_path, resume_state, save_checkpoint
-from .evaluate import evaluate, predict, psnr_pair
+from .heldout import evaluate, predict
+from ..metrics import psnr_pair
 from . import anneal
 from .fit import make_optimizer, train_step
 from .loss import LOSSES
-from .sampler import DatasetSampler, heldout_subset, single_lod
+from .batches import DatasetSampler, heldout_subset, single_lod
 
 SCHEDULES = ("constant", "cosine", "step")
 

@@ -10,7 +10,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from .passes import DEFAULT_MAX_PATHS, MODES
+from ..render.passes import DEFAULT_MAX_PATHS, MODES
 
 
 def _define(text: str):
@@ -41,9 +41,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args) -> int:
-    from .driver import render, write_image
-    from .emitter_choice import stock_estimator_note
-    from .xml import load_file
+    from ..render.driver import render, write_image
+    from ..render.emitter_choice import stock_estimator_note
+    from ..render.xml import load_file
 
     if not args.scene.is_file():
         raise FileNotFoundError(f"scene file {args.scene} not found")

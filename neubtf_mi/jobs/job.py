@@ -1,31 +1,9 @@
-"""Training jobs and the one place that runs them, in this process or on Ray.
+"""One training job: what fixes a run (:class:`Job`), and running it here (:func:`run_job`).
 
-A :class:`Job` is everything that fixes one training run: a dataset directory,
-a poster configuration with model overrides, :class:`TrainOptions`, the
-weights file to write, and how many Dr.Jit threads it runs on. ``neubtf
-ablate``, ``neubtf train-suite``, ``benchmarks/shipped_materials.py`` and the
-sweeps build lists of jobs and hand them to :func:`run_jobs`::
-
-    from neubtf_mi.train.jobs import Job, run_jobs
-    jobs = [Job.make("data/bricks", "out/bricks-4.npz", config=4, steps=1000)]
-    rows = run_jobs(jobs)                       # in-process (the default)
-    rows = run_jobs(jobs, ray=True)             # a local Ray instance sized to this machine
-    rows = run_jobs(jobs, ray="auto")           # an existing cluster (also "ray://host:port")
-
-Each job gives back a *row*: a JSON-able dict with its status (``trained``,
+A job gives back a *row*: a JSON-able dict with its status (``trained``,
 ``done`` when a finished weights file of the same run was already there, or
-``failed`` with the error), PSNR, MB, seconds and where it ran. Nothing is lost
-and nothing is repeated:
-
-* the weights file is written atomically by :func:`~neubtf_mi.train.trainer.train`;
-  a job whose file holds a finished run of the same configuration and options is
-  not run again, so rerunning a command finishes only what is missing;
-* a job that is interrupted (Ctrl-C, a killed Ray worker that Ray retries)
-  resumes from its checkpoint ``<stem>.ckpt.npz``, with bit-identical weights;
-* a job that fails for a reason of its own (a malformed dataset, a bad option)
-  becomes a ``failed`` row naming it; the other jobs go on.
-
-The Ray back end is :mod:`neubtf_mi.train.ray_backend` (``pip install -e .[cluster]``).
+``failed`` with the error), PSNR, MB, seconds and where it ran. Many jobs run
+through :func:`neubtf_mi.jobs.runner.run_jobs`, in this process or on Ray.
 """
 
 from __future__ import annotations
@@ -33,14 +11,13 @@ from __future__ import annotations
 import dataclasses
 import os
 import socket
-import sys
 import time
 import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..atomic import atomic_write_text
-from .trainer import TrainOptions
+from ..train.trainer import TrainOptions
 
 #: Row statuses. ``done``: the output already held this run (skipped).
 STATUSES = ("trained", "done", "failed")
@@ -124,7 +101,7 @@ def _resolve(job: Job, check_values: bool = False):
     """``(dataset, cfg, opts)`` of a job; raises the dataset's own error.
     ``check_values``: also scan the images for NaN/negative values (before training)."""
     from ..data import load_dataset
-    from .trainer import dataset_config
+    from ..train.trainer import dataset_config
     dataset = load_dataset(job.dataset, check_values=check_values)
     cfg = dataset_config(dataset, job.config, **job.overrides)
     return dataset, cfg, job.options.for_config(cfg)
@@ -148,7 +125,7 @@ def _row(job: Job, status: str, info: dict | None = None, cfg=None, error=None) 
             "resumed_from": info.get("resumed_from"), "error": error}
 
 
-def _failed(job: Job, exc: BaseException, cfg=None) -> dict:
+def failed_row(job: Job, exc: BaseException, cfg=None) -> dict:
     row = _row(job, "failed", cfg=cfg, error=f"{type(exc).__name__}: {exc}")
     row["traceback"] = "".join(traceback.format_exception(type(exc), exc, exc.__traceback__))
     return row
@@ -192,11 +169,11 @@ def run_job(job: Job, where: dict | None = None) -> dict:
     cfg = None
     threads_before = dr.thread_count()
     try:
-        import neubtf_mi
-        neubtf_mi.set_variant(job.variant or neubtf_mi.DEFAULT_VARIANT)
+        from ..variant import DEFAULT_VARIANT, set_variant
+        set_variant(job.variant or DEFAULT_VARIANT)
         if job.threads is not None:
             dr.set_thread_count(job.threads)
-        from .trainer import train
+        from ..train.trainer import train
         dataset, cfg, opts = resolved = _resolve(job, check_values=True)
         done = finished_row(job, resolved)
         if done is not None:
@@ -211,7 +188,7 @@ def run_job(job: Job, where: dict | None = None) -> dict:
             marker.unlink(missing_ok=True)
         row = _row(job, "trained", result.info, cfg)
     except Exception as exc:    # noqa: BLE001  (a job's own failure is its row, not ours)
-        row = _failed(job, exc, cfg)
+        row = failed_row(job, exc, cfg)
     finally:
         # Dr.Jit pitfall: the thread count is process-wide, and at 1 thread Mitsuba
         # 3.9.1's EXR reader (mi.Bitmap on an .exr) never returns (measured): a
@@ -219,124 +196,3 @@ def run_job(job: Job, where: dict | None = None) -> dict:
         if dr.thread_count() != threads_before:
             dr.set_thread_count(threads_before)
     return {**row, "where": where, "wall_s": time.perf_counter() - t0}
-
-
-# ----------------------------------------------------------------------------- many jobs
-
-class InProcess:
-    """The default back end: the jobs one after another in this process."""
-
-    def run(self, jobs: list[Job]):
-        """Yields ``(index, row)`` as jobs finish."""
-        for i, job in enumerate(jobs):
-            yield i, run_job(job)
-
-    def close(self) -> None:
-        pass
-
-
-def backend_for(ray=None, **ray_options):
-    """The back end named by ``ray``: None/False: :class:`InProcess`; True or "":
-    a local Ray instance; a string: that Ray address (``auto``, ``host:port``,
-    ``ray://host:port``); a back-end object is returned as is."""
-    if ray is None or ray is False:
-        return InProcess()
-    if hasattr(ray, "run"):
-        return ray
-    from .ray_backend import RayBackend
-    return RayBackend(address=None if ray is True or ray == "" else str(ray), **ray_options)
-
-
-def run_jobs(jobs, *, ray=None, progress: bool = True, log=None, **ray_options) -> list[dict]:
-    """Run ``jobs`` (a list of :class:`Job`) and return their rows in job order.
-
-    Jobs whose output already holds their run are not run again (``done`` rows);
-    ``ray`` picks the back end (:func:`backend_for`); ``log(text)`` gets one line
-    per finished job. ``ray_options`` go to :class:`~neubtf_mi.train.ray_backend.RayBackend`.
-    """
-    jobs = list(jobs)
-    names = [j.name for j in jobs]
-    twice = sorted({n for n in names if names.count(n) > 1})
-    if twice:
-        raise ValueError(f"job names must be unique in a batch; repeated: {twice}")
-    outputs = [str(Path(j.output)) for j in jobs]
-    clash = sorted({o for o in outputs if outputs.count(o) > 1})
-    if clash:
-        raise ValueError(f"two jobs write the same output file: {clash}")
-    rows: list[dict | None] = [None] * len(jobs)
-    bar = None
-    if progress:
-        from tqdm import tqdm
-        bar = tqdm(total=len(jobs), unit="job", desc="jobs", dynamic_ncols=True)
-    if log is None:     # tqdm.write keeps the lines above the bar
-        log = ((lambda text: tqdm.write(text, file=sys.stderr)) if bar is not None else
-               (lambda text: print(text, file=sys.stderr, flush=True)))
-
-    def finish(i, row):
-        rows[i] = row
-        log(describe(row))
-        if bar is not None:
-            bar.update(1)
-
-    todo = []
-    for i, job in enumerate(jobs):
-        done = finished_row(job)
-        if done is not None:
-            finish(i, done)
-        else:
-            todo.append(i)
-    backend = backend_for(ray, **ray_options) if todo else None
-    try:
-        if todo:
-            for k, row in backend.run([jobs[i] for i in todo]):
-                finish(todo[k], row)
-    finally:
-        if backend is not None:
-            backend.close()
-        if bar is not None:
-            bar.close()
-    return rows
-
-
-def describe(row: dict) -> str:
-    """One line per finished job, for logs."""
-    head = f"[{row['name']}]"
-    if row["status"] == "failed":
-        return f"{head} FAILED: {row['error']}"
-    what = "reusing" if row["status"] == "done" else "trained"
-    where = row.get("where") or {}
-    at = f" on {where.get('node_ip') or where.get('host')}" if where else ""
-    return (f"{head} {what} {row['output']}{at}: PSNR {row['psnr_linear']:.2f} dB lin / "
-            f"{row['psnr_srgb']:.2f} dB sRGB, {row['seconds']:.1f} s")
-
-
-# ----------------------------------------------------------------------------- command line
-
-def add_runner_arguments(parser, job_threads: bool = True) -> None:
-    """``--ray [ADDRESS]``, ``--ray-node-ip`` and (``job_threads``) ``--job-threads``
-    for commands that run many jobs (see :func:`runner_options`)."""
-    g = parser.add_argument_group("where the jobs run (docs/cluster.md)")
-    g.add_argument("--ray", nargs="?", const="", default=None, metavar="ADDRESS",
-                   help="run the jobs as Ray tasks (pip install -e '.[cluster]'): with no "
-                        "ADDRESS on a local Ray instance sized to this machine (or the cluster "
-                        "in RAY_ADDRESS); 'auto', 'host:port' or 'ray://host:port': an "
-                        "existing cluster. Default: one after another in this process")
-    g.add_argument("--ray-node-ip", default=None, metavar="IP",
-                   help="node address of a local Ray instance (default: $NEUBTF_RAY_NODE_IP, "
-                        "else Ray's choice, the machine's network address); 127.0.0.1 keeps "
-                        "every Ray server on loopback")
-    if job_threads:
-        g.add_argument("--job-threads", type=int, default=None, metavar="N",
-                       help="Dr.Jit threads per job, and the CPUs a Ray task reserves "
-                            "(default: 1 with --ray, else neubtf --threads)")
-
-
-def runner_options(args) -> dict:
-    """``run_jobs`` keyword arguments from :func:`add_runner_arguments`'s options
-    (``--job-threads`` goes into each :class:`Job`'s ``threads``)."""
-    threads = getattr(args, "job_threads", None)
-    if threads is not None and threads < 1:
-        raise ValueError(f"--job-threads {threads}: a job needs at least one thread")
-    if args.ray is None:
-        return {"ray": None}
-    return {"ray": args.ray, "node_ip": args.ray_node_ip}

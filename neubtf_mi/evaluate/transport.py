@@ -148,7 +148,7 @@ def agrees(result: Comparison, control: Comparison) -> bool:
 def render_pair(material: dict, spp_ptracer: int, spp_path: int, res: int = 64,
                 seed: int = 0, **scene):
     """``(ptracer image, path image)`` of :func:`lit_plane` in ``material`` (numpy)."""
-    from .render import render
+    from ..render.driver import render
     out = []
     for integrator, spp, s in ((IMPORTANCE, spp_ptracer, seed), (RADIANCE, spp_path, seed + 1)):
         image, _ = render(lit_plane(material, integrator, res, **scene), spp=spp, seed=s)

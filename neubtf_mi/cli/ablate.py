@@ -6,8 +6,8 @@ import dataclasses
 import sys
 
 from ..model.config import ANGULAR_INPUTS
-from .ablation import ABLATION_OPTIONS, DEFAULT_SUITE
-from .jobs import add_runner_arguments, runner_options
+from ..jobs.ablation import ABLATION_OPTIONS, DEFAULT_SUITE
+from ..jobs.runner import add_runner_arguments, runner_options
 
 
 def add_arguments(parser) -> None:
@@ -50,8 +50,8 @@ def add_arguments(parser) -> None:
 def run(args) -> int:
     from pathlib import Path
 
-    from .ablation import generate_suite, find_suite, run_ablation, write_reports
-    from .trainer import TrainOptions
+    from ..jobs.ablation import generate_suite, find_suite, run_ablation, write_reports
+    from ..train.trainer import TrainOptions
 
     materials = [m for m in args.materials.split(",") if m]
     configs = [c for c in args.configs.split(",") if c]

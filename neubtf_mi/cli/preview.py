@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from ..atomic import atomic_savefig
-from .images import srgb_encode
+from ..color import srgb_encode
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -43,7 +43,7 @@ def contact_sheet(path, output, pairs: int = 4, exposure: float | None = None,
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from .dataset import load_dataset
+    from ..data.dataset import load_dataset
 
     ds = load_dataset(path)
     rows = pick_pairs(ds, pairs)

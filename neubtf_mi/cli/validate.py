@@ -10,7 +10,7 @@ import argparse
 import json
 from pathlib import Path
 
-from .validate import SPHERE_TILES, SPHERE_VIEW, Setup
+from ..evaluate.validate import SPHERE_TILES, SPHERE_VIEW, Setup
 
 DESCRIPTION = """\
 Path-traces the dataset's own micro-geometry with stock Mitsuba (a tiled triangle mesh
@@ -75,8 +75,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args) -> int:
-    from .validate import validate
-    from .validate_image import write_comparison
+    from ..evaluate.validate import validate
+    from ..evaluate.validate_image import write_comparison
 
     setup = Setup.for_surface(args.sphere, tiles=args.tiles, view=args.view, light=args.light,
                               spp=args.spp, resolution=args.resolution,

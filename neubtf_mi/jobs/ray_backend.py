@@ -1,4 +1,4 @@
-"""The Ray back end of :func:`~neubtf_mi.train.jobs.run_jobs`: one Ray task per job.
+"""The Ray back end of :func:`~neubtf_mi.jobs.runner.run_jobs`: one Ray task per job.
 
 ``pip install -e .[cluster]`` installs Ray (2.60). Where the jobs run:
 
@@ -13,7 +13,7 @@
 
 Each job is a task with ``num_cpus`` = its Dr.Jit thread count (default 1).
 ``num_cpus`` is a reservation, not pinning: the task itself sets Dr.Jit's thread
-count and the Mitsuba variant (:func:`~neubtf_mi.train.jobs.run_job`), because
+count and the Mitsuba variant (:func:`~neubtf_mi.jobs.runner.run_job`), because
 Ray reuses worker processes and both are process-wide. Reusing them is right
 (docs/cluster.md, "Measured"): the weights are bit-identical to a fresh process
 and the compiled kernels stay warm; ``max_calls=1`` forces a fresh process per
@@ -46,9 +46,11 @@ import time
 import uuid
 from pathlib import Path
 
-from .jobs import Job, _failed, run_job
+from .job import Job, failed_row, run_job
 
 #: Object store of a local instance: results are small dicts, weights go to files.
+#: The ``neubtf_mi`` package this process runs (shipped to workers with ``ship_code``).
+PACKAGE_DIR = Path(__file__).resolve().parents[1]
 LOCAL_OBJECT_STORE_BYTES = 200 * 1024 * 1024
 NODE_IP_ENV = "NEUBTF_RAY_NODE_IP"
 _LOOPBACK_ENV = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
@@ -108,8 +110,7 @@ def connect(address: str | None = None, *, node_ip: str | None = None,
         return ray, False
     kwargs = {"logging_level": logging.WARNING}
     if ship_code:
-        import neubtf_mi
-        kwargs["runtime_env"] = {"py_modules": [str(Path(neubtf_mi.__file__).parent)]}
+        kwargs["runtime_env"] = {"py_modules": [str(PACKAGE_DIR)]}
     if address is None and not os.environ.get("RAY_ADDRESS"):
         kwargs.update(num_cpus=num_cpus or local_cpus(), include_dashboard=False,
                       object_store_memory=object_store_memory)
@@ -171,7 +172,7 @@ class RayBackend:
                 try:
                     row = ray.get(ready[0])
                 except ray.exceptions.RayError as exc:   # the worker died max_retries + 1 times
-                    row = {**_failed(jobs[i], exc), "where": {}}
+                    row = {**failed_row(jobs[i], exc), "where": {}}
                 if row["status"] == "trained" and not Path(jobs[i].output).is_file():
                     row.update(status="failed", error=(
                         f"{jobs[i].output}: written on node {row['where'].get('node_ip')} but "
@@ -253,10 +254,9 @@ def _where() -> dict:
     directory comes first, with the same files)."""
     import ray
 
-    import neubtf_mi
     return {"node_id": ray.get_runtime_context().get_node_id(),
             "node_ip": ray.util.get_node_ip_address(),
-            "code": str(Path(neubtf_mi.__file__).parent),
+            "code": str(PACKAGE_DIR),
             "shipped": any("py_modules_files" in p for p in sys.path)}
 
 
@@ -295,7 +295,7 @@ def _job_task(job: dict, probe) -> dict:
     if problems:
         err = StorageError(f"node {where['node_ip']} does not see the job's files: "
                            + "; ".join(problems) + " (docs/cluster.md, 'Storage')")
-        return {**_failed(job, err), "where": where}
+        return {**failed_row(job, err), "where": where}
     t0 = time.perf_counter()
     row = run_job(job, where)
     row["task_s"] = time.perf_counter() - t0

@@ -13,9 +13,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args) -> int:
-    from .config import ModelConfig, config_name
-    from .samplers import config_from_dict
-    from .weights import info, trained_on
+    from ..model.config import ModelConfig, config_name
+    from ..model.samplers import config_from_dict
+    from ..model.weights import info, trained_on
 
     d = info(args.weights)
     cfg = ModelConfig.from_dict(d["config"])

@@ -19,9 +19,9 @@ from pathlib import Path
 import drjit as dr
 
 from ..timing import median_time, random_queries
-from .driver import render
-from .passes import execution_mode
-from .xml import load_file, load_string, resolving_from, rewrite
+from ..render.driver import render
+from ..render.passes import execution_mode
+from ..render.xml import load_file, load_string, resolving_from, rewrite
 
 _NEUBTF_BLOCK = re.compile(r'<bsdf type="neubtf"(.*?)</bsdf>', re.S)
 
@@ -46,7 +46,7 @@ class QueryCounter:
     """Counts the queries every ``NeuBTF`` sends to its network during a render."""
 
     def __init__(self):
-        from .bsdf import NeuBTF
+        from ..render.bsdf import NeuBTF
         self.cls = NeuBTF
         self.widths = []
 

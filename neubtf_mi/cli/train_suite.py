@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import sys
 
-from .jobs import add_runner_arguments, runner_options
+from ..jobs.runner import add_runner_arguments, runner_options
 
 
 def add_arguments(parser) -> None:
-    from .trainer import TrainOptions
+    from ..train.trainer import TrainOptions
     d = TrainOptions()
     parser.add_argument("suite", metavar="SUITE_DIR",
                         help="folder with one dataset per sub-directory (neubtf generate "
@@ -34,8 +34,8 @@ def run(args) -> int:
     import dataclasses
 
     from ..model import poster_config
-    from .suite import train_suite
-    from .trainer import TrainOptions
+    from ..jobs.suite import train_suite
+    from ..train.trainer import TrainOptions
 
     configs = [c.strip() for c in args.config.split(",") if c.strip()]
     if not configs:
@@ -51,7 +51,7 @@ def run(args) -> int:
                                    lr=args.lr, seed=args.seed)
     res = train_suite(args.suite, args.out, configs=configs, options=opts,
                       threads=args.job_threads, progress=not args.no_progress, **runner)
-    from .suite import markdown
+    from ..jobs.suite import markdown
     print(markdown(res))
     failed = [r["name"] for r in res["rows"] if r["status"] == "failed"]
     print(f"wrote {args.out}/suite.md and suite.json"

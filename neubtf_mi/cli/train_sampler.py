@@ -14,7 +14,7 @@ from pathlib import Path
 from ..model.histogram_sampler import HistogramConfig, SeparableConfig
 from ..model.lobe_sampler import SamplerConfig
 from ..model.samplers import DEFAULT_KIND, KINDS
-from .sampler_fit import SamplerOptions
+from ..train.sampler_fit import SamplerOptions
 
 
 def add_sampler_arguments(parser, prefix: str = "") -> None:
@@ -96,7 +96,7 @@ def add_arguments(parser) -> None:
 
 def run(args) -> int:
     from ..model import weights
-    from .sampler_fit import fit_sampler
+    from ..train.sampler_fit import fit_sampler
 
     out, src = Path(args.output), Path(args.material)
     if out.suffix != ".npz":

@@ -37,7 +37,7 @@ the parametrisation squeezes texels in u, which the micro-geometry feels and a
 BTF of square texels cannot know, so the comparison is taken only on the band of
 latitudes within :data:`SPHERE_BAND_DEG` and inside 0.9 of the silhouette.
 
-PSNR (linear and sRGB, peak 1: :func:`neubtf_mi.train.evaluate.psnr_pair`) is
+PSNR (linear and sRGB, peak 1: :func:`neubtf_mi.metrics.psnr_pair`) is
 taken after a ``downsample x downsample`` box filter, over the interior (plane:
 a ``border`` fraction cropped on each side; sphere: the band above).
 """
@@ -53,8 +53,8 @@ import mitsuba as mi     # safe: importing this module ran neubtf_mi/__init__ (l
 import numpy as np
 
 from ..data.geometry import MicroGeometry, bsdf_dict, grid_faces, make_mesh, mesh_arrays
-from .driver import render
-from .passes import SEED_STRIDE
+from ..render.driver import render
+from ..seeds import SEED_STRIDE
 
 #: Latitudes (degrees) of the sphere's comparison band, where texels are square
 #: within cos(30 deg) = 0.87.
@@ -276,7 +276,7 @@ def compare(a: np.ndarray, b: np.ndarray, setup: Setup) -> dict:
     peak 1 flatters dim materials, this does not), and HDR-FLIP (mean over the
     mask, on the linear images) when the ``flip-evaluator`` package is installed.
     """
-    from ..train.evaluate import psnr_pair
+    from ..metrics import psnr_pair
     mask = comparison_mask(setup)
     a, b = box_downsample(a, setup.downsample), box_downsample(b, setup.downsample)
     out = {k: round(v, 3) for k, v in psnr_pair(a[mask], b[mask]).items()}

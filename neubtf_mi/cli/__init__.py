@@ -17,21 +17,21 @@ import sys
 #: Dr.Jit (0.18 s of it). Measured on 2 cores, median of 5: ``neubtf --help``
 #: 0.29-0.39 s, against 0.56 s when every command's module was imported.
 COMMANDS = (
-    ("generate", "neubtf_mi.data.cli_generate", "render a synthetic BTF dataset with Mitsuba 3"),
-    ("preview", "neubtf_mi.data.cli_preview", "write a contact sheet (PNG) of a dataset"),
-    ("convert-ubo", "neubtf_mi.data.cli_ubo", "convert a UBO2014 .btf file into our dataset format"),
-    ("train", "neubtf_mi.train.cli_train", "train a neural BTF on a dataset"),
-    ("train-sampler", "neubtf_mi.train.cli_sampler",
+    ("generate", "neubtf_mi.cli.generate", "render a synthetic BTF dataset with Mitsuba 3"),
+    ("preview", "neubtf_mi.cli.preview", "write a contact sheet (PNG) of a dataset"),
+    ("convert-ubo", "neubtf_mi.cli.convert_ubo", "convert a UBO2014 .btf file into our dataset format"),
+    ("train", "neubtf_mi.cli.train", "train a neural BTF on a dataset"),
+    ("train-sampler", "neubtf_mi.cli.train_sampler",
      "add a learned importance sampler to a trained material (no dataset needed)"),
-    ("eval", "neubtf_mi.train.cli_eval", "PSNR of a trained material on held-out directions"),
-    ("ablate", "neubtf_mi.train.cli_ablate", "the poster's ablation: configurations 1-4 on a suite"),
-    ("train-suite", "neubtf_mi.train.cli_suite",
+    ("eval", "neubtf_mi.cli.eval", "PSNR of a trained material on held-out directions"),
+    ("ablate", "neubtf_mi.cli.ablate", "the poster's ablation: configurations 1-4 on a suite"),
+    ("train-suite", "neubtf_mi.cli.train_suite",
      "train every dataset of a folder (a material library), in-process or on Ray"),
-    ("render", "neubtf_mi.render.cli_render", "render a scene that uses neubtf materials"),
-    ("validate", "neubtf_mi.render.cli_validate",
+    ("render", "neubtf_mi.cli.render", "render a scene that uses neubtf materials"),
+    ("validate", "neubtf_mi.cli.validate",
      "a material in a render vs. path-traced micro-geometry (PSNR, side-by-side PNG)"),
-    ("bench", "neubtf_mi.render.cli_bench", "render-speed benchmark: neubtf vs. diffuse"),
-    ("info", "neubtf_mi.model.cli_info", "describe a weights file (configuration, MB)"),
+    ("bench", "neubtf_mi.cli.bench", "render-speed benchmark: neubtf vs. diffuse"),
+    ("info", "neubtf_mi.cli.info", "describe a weights file (configuration, MB)"),
 )
 
 
@@ -81,9 +81,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 0
-    import neubtf_mi
+    from ..variant import set_variant
     try:
-        neubtf_mi.set_variant(args.variant)
+        set_variant(args.variant)
     except RuntimeError as exc:      # VariantError, or no usable libLLVM
         print(f"neubtf: error: {exc}", file=sys.stderr)
         return 2

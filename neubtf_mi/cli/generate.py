@@ -11,9 +11,9 @@ import argparse
 import time
 from pathlib import Path
 
-from .directions import ALIASES, DISTRIBUTIONS
-from .geometry import BSDFS
-from .presets import PRESETS
+from ..data.directions import ALIASES, DISTRIBUTIONS
+from ..data.geometry import BSDFS
+from ..data.presets import PRESETS
 
 
 def _levels(text: str):
@@ -144,7 +144,7 @@ def _check(args) -> None:
 
 def run(args) -> int:
     _check(args)
-    from .generate import generate, generate_preset
+    from ..data.generate import generate, generate_preset
 
     common = dict(resolution=args.resolution, directions=args.directions,
                   distribution=args.distribution, lods=args.lods, spp=args.spp,
@@ -165,7 +165,7 @@ def run(args) -> int:
         _report(path, time.perf_counter() - t0)
     if args.height is not None:
         import numpy as np
-        from .images import load_albedo, load_height
+        from ..data.images import load_albedo, load_height
         height = load_height(args.height)
         albedo = (load_albedo(args.albedo) if args.albedo is not None
                   else np.full(height.shape + (3,), 0.5, np.float32))
@@ -183,7 +183,7 @@ def run(args) -> int:
 
 
 def _report(path: Path, seconds: float) -> None:
-    from .dataset import read_meta
+    from ..data.dataset import read_meta
     meta = read_meta(path)
     gen = meta.get("generation", {})
     size = sum(f.stat().st_size for f in path.iterdir() if f.is_file())

@@ -45,7 +45,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from . import ubo2014, ubo_convert
+    from ..data import ubo2014, ubo_convert
 
     btf = ubo2014.read_btf(args.file)
     if args.per_texel:

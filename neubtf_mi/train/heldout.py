@@ -10,7 +10,7 @@ PSNR is reported two ways (see docs/training.md, "Which PSNR"):
     (IEC 61966-2-1 curve), peak 1. This is what an image-comparison PSNR of
     rendered/tonemapped BTF images measures.
 
-Queries are texel centres (see :mod:`neubtf_mi.train.sampler`), evaluated with
+Queries are texel centres (see :mod:`neubtf_mi.train.batches`), evaluated with
 the robust :meth:`NeuralBTF.eval` (clamped >= 0, as the renderer sees it).
 """
 
@@ -21,23 +21,11 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
-from ..data.images import srgb_encode
+from ..metrics import psnr_pair
 from ..timing import median_time, random_queries
-from .sampler import single_lod, texel_queries
+from .batches import single_lod, texel_queries
 
 CHUNK = 1 << 20
-
-
-def psnr(mse: float) -> float:
-    """PSNR in dB for peak 1 (``inf`` for a perfect match)."""
-    return float("inf") if mse <= 0 else float(-10.0 * np.log10(mse))
-
-
-def psnr_pair(pred: np.ndarray, ref: np.ndarray) -> dict:
-    """``{"psnr_linear", "psnr_srgb"}`` of two ``[..., 3]`` linear-RGB arrays."""
-    pred, ref = np.asarray(pred, np.float64), np.asarray(ref, np.float64)
-    return {"psnr_linear": psnr(float(np.mean((pred - ref) ** 2))),
-            "psnr_srgb": psnr(float(np.mean((srgb_encode(pred) - srgb_encode(ref)) ** 2)))}
 
 
 def predict(model, uv, wi, wo, lod, fixed_lod: float | None = None) -> np.ndarray:

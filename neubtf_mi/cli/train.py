@@ -6,8 +6,8 @@ import json
 import sys
 
 from ..model.config import ANGULAR_INPUTS
-from .loss import LOSSES
-from .trainer import SCHEDULES, TrainOptions
+from ..train.loss import LOSSES
+from ..train.trainer import SCHEDULES, TrainOptions
 
 CUSTOM = (("resolution", int, "neural texture texels per side (default: the dataset's)"),
           ("levels", int, "pyramid levels (default: down to 1x1)"),
@@ -102,7 +102,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--sampler", action="store_true",
                         help="then train a learned importance sampler with the BTF frozen (a "
                              "second phase, as `neubtf train-sampler`; the output carries both)")
-    from .cli_sampler import add_sampler_arguments
+    from .train_sampler import add_sampler_arguments
     add_sampler_arguments(parser, prefix="sampler-")
 
 
@@ -110,7 +110,7 @@ def run(args) -> int:
     from ..data import load_dataset
     from ..model import config_name
     from ..model import weights
-    from .trainer import dataset_config, train
+    from ..train.trainer import dataset_config, train
 
     if not args.output.endswith(".npz"):
         raise ValueError(f"--output {args.output}: weights files end in .npz")
@@ -142,14 +142,14 @@ def run(args) -> int:
 def _sampler_phase_pending(output) -> bool:
     """The BTF phase finished (``output`` written) and the sampler's was interrupted."""
     from pathlib import Path
-    from .sampler_fit import sampler_checkpoint_path
+    from ..train.sampler_fit import sampler_checkpoint_path
     return Path(output).is_file() and sampler_checkpoint_path(output).is_file()
 
 
 def _train_sampler(args, model, resume, info=None) -> int:
     """The second phase of ``--sampler``: the sampler of the BTF just trained."""
-    from .cli_sampler import report, sampler_settings
-    from .sampler_fit import fit_sampler
+    from .train_sampler import report, sampler_settings
+    from ..train.sampler_fit import fit_sampler
     opts, scfg = sampler_settings(args, args.seed)
     print(f"training the {scfg.kind} sampler ({opts.steps} steps of {opts.batch_size} BTF "
           "evaluations)",

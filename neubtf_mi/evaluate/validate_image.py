@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..atomic import atomic_savefig
-from ..data.images import srgb_encode
+from ..color import srgb_encode
 
 
 def write_comparison(report: dict, path) -> None:

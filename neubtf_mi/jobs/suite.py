@@ -2,7 +2,7 @@
 
 A suite folder holds one dataset per sub-directory, as ``neubtf generate
 --preset all --out DIR`` or a folder of ``neubtf convert-ubo`` materials gives.
-Every ``(dataset, configuration)`` is one :class:`~neubtf_mi.train.jobs.Job`
+Every ``(dataset, configuration)`` is one :class:`~neubtf_mi.jobs.runner.Job`
 writing ``<out>/weights/<material>-<config>.npz``; the results table
 (material, configuration, PSNR, MB, seconds, status) is written as
 ``<out>/suite.md`` and ``<out>/suite.json``. A sub-directory that looks like a
@@ -16,7 +16,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..atomic import atomic_write_report
-from .trainer import TrainOptions
+from ..train.trainer import TrainOptions
 
 #: A sub-directory with one of these is meant to be a dataset (and fails loudly if it is not one).
 _DATASET_FILES = ("meta.json", "rgb.npy")
@@ -39,7 +39,7 @@ def list_datasets(root) -> dict[str, Path]:
 
 def suite_jobs(datasets: dict, out_dir, configs=(4,), options: TrainOptions | None = None,
                threads: int | None = None, overrides: dict | None = None) -> list:
-    from .jobs import Job
+    from .job import Job
     out = Path(out_dir) / "weights"
     return [Job.make(path, out / f"{name}-{c}.npz", c, options=options or TrainOptions(),
                      threads=threads, overrides=overrides, material=name)
@@ -50,7 +50,7 @@ def train_suite(root, out_dir, *, configs=(4,), options: TrainOptions | None = N
                 threads: int | None = None, overrides: dict | None = None, ray=None,
                 progress: bool = True, log=None, **ray_options) -> dict:
     """Train every dataset under ``root``; returns (and writes) the results."""
-    from .jobs import run_jobs
+    from .runner import run_jobs
     options = options or TrainOptions()
     jobs = suite_jobs(list_datasets(root), out_dir, configs, options, threads, overrides)
     rows = run_jobs(jobs, ray=ray, progress=progress, log=log, **ray_options)

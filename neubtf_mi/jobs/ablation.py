@@ -4,7 +4,7 @@ For every ``(material, configuration)`` it trains a neural BTF with the same
 :class:`~neubtf_mi.train.trainer.TrainOptions`, evaluates PSNR on the held-out
 directions, and records memory (MB), inference speed (``model.eval`` on
 512 x 512 queries, it/s) and training speed (steps/s). The runs are jobs of
-:func:`~neubtf_mi.train.jobs.run_jobs`, in this process or on Ray (``--ray``).
+:func:`~neubtf_mi.jobs.runner.run_jobs`, in this process or on Ray (``--ray``).
 They write their weights under ``<out>/weights/``; a finished run is reused
 and an interrupted one resumes from its checkpoint, so an interrupted ablation
 restarts where it stopped.
@@ -17,8 +17,8 @@ from pathlib import Path
 
 from ..model import NeuralBTF, config_name, poster_config
 from ..atomic import atomic_write_report
-from .evaluate import inference_speed
-from .trainer import TrainOptions
+from ..train.heldout import inference_speed
+from ..train.trainer import TrainOptions
 
 #: The poster's Table 1 (PSNR per material, MB, it/s on an RTX 3080 Ti).
 POSTER_MATERIALS = ("wool2", "wool1", "shell", "rock", "foam",
@@ -43,7 +43,7 @@ ABLATION_OPTIONS = TrainOptions(steps=300, batch_size=1 << 14)
 
 def find_suite(root, materials=None) -> dict[str, Path]:
     """``{name: dataset dir}`` for the sub-directories of ``root`` that are datasets
-    (:func:`~neubtf_mi.train.suite.list_datasets`), or for ``materials`` of them.
+    (:func:`~neubtf_mi.jobs.suite.list_datasets`), or for ``materials`` of them.
     Each dataset is validated by its run: a malformed one fails its runs only."""
     from .suite import list_datasets
     found = list_datasets(root)
@@ -74,13 +74,14 @@ def run_ablation(suite: dict, out_dir, *, configs=(1, 2, 3, 4),
     """Train every configuration on every material of ``suite``; returns the results
     dict (also written, with the Markdown table, by :func:`write_reports`).
 
-    The runs are :class:`~neubtf_mi.train.jobs.Job` s of :func:`~neubtf_mi.train.jobs.run_jobs`
+    The runs are :class:`~neubtf_mi.jobs.runner.Job` s of :func:`~neubtf_mi.jobs.runner.run_jobs`
     (in this process, or on Ray with ``ray``; ``threads``: Dr.Jit threads per run).
     A run that fails (e.g. a malformed dataset) is listed under ``"failed"`` and
     left out of its row's means; the others go on.
     """
     from ..model import weights as weights_io
-    from .jobs import Job, run_jobs
+    from .job import Job
+    from .runner import run_jobs
     out_dir = Path(out_dir)
     overrides = overrides or {}
     jobs = [Job.make(path, out_dir / "weights" / f"{material}-{_number(which)}.npz",

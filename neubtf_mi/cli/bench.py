@@ -6,7 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
-from .passes import MODES
+from ..render.passes import MODES
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -22,7 +22,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args) -> int:
-    from .bench import bench_render, format_results
+    from ..evaluate.render_bench import bench_render, format_results
 
     if not args.scene.is_file():
         raise FileNotFoundError(f"scene file {args.scene} not found")

@@ -25,7 +25,7 @@ def add_arguments(parser) -> None:
 def evaluation_report(model, dataset, split="test", speed=False) -> dict:
     """The dict ``neubtf eval --json`` prints."""
     from ..model import config_name
-    from .evaluate import evaluate, inference_speed
+    from ..train.heldout import evaluate, inference_speed
     res = evaluate(model, dataset, split)
     out = {"psnr": res["psnr_linear"], "psnr_linear": res["psnr_linear"],
            "psnr_srgb": res["psnr_srgb"], "per_lod": res["per_lod"], "mb": model.megabytes,
@@ -45,8 +45,10 @@ def comparison_image(model, dataset, path, n: int = 4, split="test") -> None:
     import matplotlib.pyplot as plt
 
     from ..atomic import atomic_savefig
-    from .evaluate import predict, psnr_pair, srgb_encode
-    from .sampler import single_lod, texel_queries
+    from ..train.heldout import predict
+    from ..metrics import psnr_pair
+    from ..color import srgb_encode
+    from ..train.batches import single_lod, texel_queries
 
     idx = np.asarray(dataset.test_indices if split == "test" else dataset.train_indices)
     if len(idx) == 0:

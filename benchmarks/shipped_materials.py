@@ -12,19 +12,12 @@ interrupted run resume.
     python benchmarks/shipped_materials.py --threads 1
     python benchmarks/shipped_materials.py --presets rocks --steps 3000
     python benchmarks/shipped_materials.py --ray          # the presets in parallel
-    python benchmarks/shipped_materials.py --restamp --data DIR   # provenance only
     python benchmarks/shipped_materials.py --sampler --presets bumps,grooves,bricks
 
 ``--sampler`` trains nothing of the BTF: it adds (or replaces) the learned
 importance sampler of existing weights files in place
 (``neubtf train-sampler X.npz -o X.npz``; no dataset needed), with the default
 budget and the preset's :data:`SAMPLER_RECIPES`. Rerun it after retraining a material.
-
-``--restamp`` trains nothing: it rewrites the dataset record of existing weights
-files (name + meta.json of the dataset under --data, see
-``neubtf_mi.model.weights``), leaving every network array bit-identical. It refuses
-a dataset whose producer, effects, resolution, levels or split differ from what the
-file says it was trained on.
 """
 
 from __future__ import annotations
@@ -61,8 +54,6 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default="scenes/materials")
     ap.add_argument("--threads", default="1", help="Dr.Jit threads per preset (job)")
     ap.add_argument("--steps", type=int, default=None, help="default: neubtf train's")
-    ap.add_argument("--restamp", action="store_true",
-                    help="only rewrite the files' dataset provenance from --data")
     ap.add_argument("--sampler", action="store_true",
                     help="only add a learned sampler to the existing files (in place)")
     add_runner_arguments(ap, job_threads=False)
@@ -74,10 +65,6 @@ def main(argv=None) -> int:
                          "--no-progress", *SAMPLER_RECIPES.get(name, [])])
             if rc:
                 return rc
-        return 0
-    if args.restamp:
-        for name in args.presets.split(","):
-            restamp(Path(args.out) / f"{name}.npz", Path(args.data) / name)
         return 0
     jobs = []
     for name in args.presets.split(","):
@@ -96,32 +83,6 @@ def main(argv=None) -> int:
                              checkpoint_every=100))
     rows = run_jobs(jobs, **runner_options(args))
     return 1 if any(r["status"] == "failed" for r in rows) else 0
-
-
-#: Fields of the old (path-based) record that the dataset's meta.json must agree with.
-_OLD_FIELDS = ("material", "producer", "effects", "resolution", "lods")
-
-
-def restamp(weights_file: Path, data: Path) -> None:
-    """Replace an old path-based dataset record by the dataset's name and meta.json."""
-    import neubtf_mi  # noqa: F401  (libLLVM before drjit)
-    from neubtf_mi.data import load_dataset
-    from neubtf_mi.model import weights
-
-    info = weights.read(weights_file)[0]["info"]
-    old = info.get("dataset") or {}
-    ds = load_dataset(data, check_values=False)
-    meta = ds.meta
-    differ = [k for k in _OLD_FIELDS if k in old and old[k] != meta.get(k)]
-    counts = {"images": len(ds), "train_images": len(ds.train_indices),
-              "test_images": len(ds.test_indices)}
-    differ += [k for k, v in counts.items() if k in old and old[k] != v]
-    if differ:
-        raise SystemExit(f"{weights_file}: {data} is not the dataset it was trained on "
-                         f"({', '.join(differ)} differ)")
-    info["dataset"] = weights.dataset_record(Path(data).resolve().name, meta)
-    weights.rewrite_info(weights_file, info)
-    print(f"{weights_file}: dataset provenance = {info['dataset']['name']} + meta.json")
 
 
 if __name__ == "__main__":

@@ -305,7 +305,7 @@ def test_hostile_inputs_give_no_nan_and_bounded_weights(sampled_model):
     assert np.all(p[v[:, 2] <= 0] == 0)         # views below or at the horizon
 
 
-def test_weights_file_round_trip_and_version_1(sampled_model, small_model, tmp_path):
+def test_weights_file_round_trip_and_no_sampler(sampled_model, small_model, tmp_path):
     path = weights.save(sampled_model, tmp_path / "s.npz")
     loaded = weights.load(path)
     assert loaded.sampler is not None and loaded.sampler.cfg == sampled_model.sampler.cfg
@@ -316,22 +316,18 @@ def test_weights_file_round_trip_and_version_1(sampled_model, small_model, tmp_p
     a, _ = make_bsdf(sampled_model).sample(CTX, si, s1, s2)
     b, _ = make_bsdf(loaded).sample(CTX, si, s1, s2)
     assert np.array_equal(to_np(a.wo), to_np(b.wo))
-    # a version-1 file (before samplers) loads, samples the cosine, refuses 'learned'
+    # a file without a sampler samples the cosine, refuses 'learned'
     import json
-    old = tmp_path / "v1.npz"
+    old = tmp_path / "none.npz"
     weights.save(small_model, old)
     with np.load(old) as npz:
         arrays = dict(npz)
     header = json.loads(arrays["header"].tobytes())
-    header["version"] = 1
-    del header["sampler"]
-    arrays["header"] = np.frombuffer(json.dumps(header).encode(), np.uint8)
-    np.savez(old, **arrays)
-    v1 = weights.load(old)
-    assert v1.sampler is None
-    assert "sampling = cosine" in str(make_bsdf(v1))
+    plain = weights.load(old)
+    assert header["sampler"] is None and plain.sampler is None
+    assert "sampling = cosine" in str(make_bsdf(plain))
     with pytest.raises(Exception, match="'sampling' is 'learned'.*no sampler"):
-        make_bsdf(v1, sampling="learned")
+        make_bsdf(plain, sampling="learned")
     with pytest.raises(Exception, match="'sampling' must be one of"):
         make_bsdf(sampled_model, sampling="ggx")
     # a sampler written before the tilted lobe (no "tilt" key, 5 outputs) loads untilted
@@ -350,7 +346,7 @@ def test_weights_file_round_trip_and_version_1(sampled_model, small_model, tmp_p
     b, _ = make_bsdf(loaded5).sample(CTX, si, s1, s2)
     assert np.array_equal(to_np(a.wo), to_np(b.wo))
     # a sampler header without its arrays is named
-    header["version"], header["sampler"] = 2, SamplerConfig().to_dict()
+    header["sampler"] = SamplerConfig().to_dict()
     arrays["header"] = np.frombuffer(json.dumps(header).encode(), np.uint8)
     np.savez(old, **arrays)
     with pytest.raises(weights.WeightsError, match="missing arrays.*sampler.mlp"):

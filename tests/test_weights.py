@@ -1,7 +1,6 @@
 """The weights file: exact round trip, versioning, validation with named errors."""
 
 import json
-import zipfile
 
 import numpy as np
 import pytest
@@ -86,85 +85,65 @@ def test_save_is_atomic_and_keeps_the_old_file_on_failure(small_model, tmp_path,
     assert [p.name for p in tmp_path.iterdir()] == ["m.npz"]
 
 
+@pytest.mark.parametrize("version", [1, 2, 4, None])
+def test_other_versions_are_refused_naming_the_file_and_version(small_model, tmp_path, version):
+    path = weights.save(small_model, tmp_path / f"v{version}.npz")
+
+    def older(arrays, header):
+        header["version"] = version
+        if version == 1:                     # version 1 had no sampler record
+            header.pop("sampler")
+    _rewrite(path, older)
+    with pytest.raises(WeightsError) as exc:
+        weights.load(path)
+    message = str(exc.value)
+    assert message.startswith(f"{path}: neubtf-weights version {version!r} is not supported")
+    assert message.endswith("reads version 3 only") and "\n" not in message
+    with pytest.raises(WeightsError, match=f"version {version!r} is not supported"):
+        weights.info(path)
+
+
+@pytest.mark.parametrize("key", ["config", "lod_range", "sampler", "info"])
+def test_every_header_key_is_required(small_model, tmp_path, key):
+    path = weights.save(small_model, tmp_path / "m.npz")
+    _rewrite(path, lambda a, h: h.pop(key))
+    with pytest.raises(WeightsError, match=f"m.npz: header has no '{key}'"):
+        weights.load(path)
+
+
 # ----------------------------------------------------------------------------- provenance
 
-OLD_RECORD = {"path": "/abs/machine/out/data/bumps", "material": "bumps",
-              "effects": {"parallax": True}, "resolution": [64, 64]}
-
-
-def _zip_entries(path):
-    with zipfile.ZipFile(path) as z:
-        return {n: z.read(n) for n in z.namelist()}
-
-
-def test_old_path_record_loads_and_reads_as_a_name(small_model, tmp_path):
-    path = weights.save(small_model, tmp_path / "old.npz", info={"dataset": OLD_RECORD})
-    model = weights.load(path)
-    assert weights.trained_on(model.info) == ("bumps", None)
+def test_provenance_is_the_dataset_name_and_meta(small_model, tmp_path):
+    meta = {"format": "neubtf-dataset", "material": "bumps", "lods": [0, 1]}
+    path = weights.save(small_model, tmp_path / "m.npz",
+                        info={"dataset": weights.dataset_record("bumps", meta)})
+    assert weights.trained_on(weights.load(path).info) == ("bumps", meta)
     assert weights.trained_on({}) == (None, None)
-    meta = {"format": "neubtf-dataset", "material": "bumps"}
-    assert weights.trained_on({"dataset": weights.dataset_record("bumps", meta)}) == \
-        ("bumps", meta)
+    # a record without the dataset's meta.json (an absolute path, say) names nothing
+    assert weights.trained_on({"dataset": {"path": "/abs/out/data/bumps"}}) == (None, None)
 
 
-def test_rewrite_info_keeps_the_network_bit_identical(small_model, tmp_path):
-    path = weights.save(small_model, tmp_path / "m.npz", info={"dataset": OLD_RECORD, "x": 1})
-    before = _zip_entries(path)
-    eval_before = weights.to_arrays(weights.load(path))
-    record = weights.dataset_record("bumps", {"material": "bumps", "lods": [0, 1, 2]})
-    weights.rewrite_info(path, {"dataset": record, "x": 1})
-    after = _zip_entries(path)
-    assert before.keys() == after.keys()
-    changed = [n for n in before if before[n] != after[n]]
-    assert changed == ["header.npy"]                     # every array byte for byte
-    loaded = weights.load(path)
-    assert loaded.info == {"dataset": record, "x": 1}
-    assert loaded.cfg == small_model.cfg
-    for k, a in weights.to_arrays(loaded).items():
-        assert a.tobytes() == eval_before[k].tobytes(), k
-    assert [p.name for p in tmp_path.iterdir()] == ["m.npz"]    # no temporary left
-
-
-def test_rewrite_info_refuses_a_bad_file_and_leaves_it(tmp_path):
-    junk = tmp_path / "junk.npz"
-    junk.write_bytes(b"not a zip")
-    with pytest.raises(WeightsError, match="junk.npz"):
-        weights.rewrite_info(junk, {})
-    assert junk.read_bytes() == b"not a zip"
-
-
-def _rewrite_header(path, change):
-    with np.load(path) as npz:
-        arrays = {k: npz[k] for k in npz.files}
-    header = json.loads(arrays["header"].tobytes())
-    change(header)
-    arrays["header"] = np.frombuffer(json.dumps(header).encode(), np.uint8)
-    np.savez(path, **arrays)
-
-
-def test_trained_lod_range_is_recorded_and_derived_for_old_files(small_model, tmp_path):
+def test_trained_lod_range_is_recorded_and_checked(small_model, tmp_path):
     top = small_model.cfg.levels - 1
     small_model.lod_range = (0.0, 2.0)
-    path = weights.save(small_model, tmp_path / "m.npz", info={"dataset": {"lods": [0, 1]}})
-    assert weights.load(path).lod_range == (0.0, 2.0)          # the header wins
+    path = weights.save(small_model, tmp_path / "m.npz")
+    assert weights.load(path).lod_range == (0.0, 2.0)
     assert weights.info(path)["lod_range"] == [0.0, 2.0]
-    _rewrite_header(path, lambda h: h.pop("lod_range"))         # a file from before
-    assert weights.load(path).lod_range == (0.0, 1.0)          # from the dataset's lods
-    record = weights.dataset_record("d", {"lods": [1, 3]})       # the provenance record
-    _rewrite_header(path, lambda h: h["info"].update(dataset=record))
-    assert weights.load(path).lod_range == (1.0, 3.0)          # from its meta.json
-    _rewrite_header(path, lambda h: h.pop("info"))
-    assert weights.load(path).lod_range == (0.0, float(top))   # every level
     for bad in ([0, top + 1], [2, 1], "x"):
-        _rewrite_header(path, lambda h: h.update(lod_range=bad))
+        _rewrite(path, lambda a, h: h.update(lod_range=bad))
         with pytest.raises(WeightsError, match="lod_range"):
             weights.load(path)
 
 
-def test_shipped_materials_know_their_trained_range():
+def test_shipped_materials_are_the_current_format_and_know_their_range():
     from pathlib import Path
     root = Path(__file__).resolve().parents[1] / "scenes" / "materials"
-    for path in sorted(root.glob("*.npz")):
+    paths = sorted(root.glob("*.npz"))
+    assert paths
+    for path in paths:
+        with np.load(path, allow_pickle=False) as npz:
+            header = json.loads(npz["header"].tobytes())
+        assert header["version"] == weights.FORMAT_VERSION, path
         name, meta = weights.trained_on(weights.info(path)["info"])
         assert name == path.stem and meta is not None, path      # provenance, no path
         lods = meta["lods"]

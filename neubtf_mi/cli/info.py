@@ -36,13 +36,11 @@ def run(args) -> int:
               f"share {c.cosine_share:g} (the BSDF's default sampling)")
     else:
         print("  sampler: none (the BSDF samples the cosine; add one: neubtf train-sampler)")
+    name, meta = trained_on(d["info"])
     for key, value in d["info"].items():
-        if key == "dataset":
-            name, meta = trained_on(d["info"])
-            value = ({"name": name, "material": meta.get("material"),
-                      "producer": meta.get("producer"), "resolution": meta.get("resolution"),
-                      "lods": meta.get("lods")} if meta is not None else
-                     {"name": name, "meta": "not recorded (a file from before provenance)",
-                      **value})
+        if key == "dataset" and meta is not None:
+            value = {"name": name, "material": meta.get("material"),
+                     "producer": meta.get("producer"), "resolution": meta.get("resolution"),
+                     "lods": meta.get("lods")}
         print(f"  {key}: {json.dumps(value)[:200]}")
     return 0

@@ -358,8 +358,6 @@ def _notes(info: dict, meta: dict, effects: dict, data: Path) -> list[str]:
         if differ:
             notes.append(f"the material was trained on dataset {name!r} whose "
                          f"{', '.join(differ)} differ from {data}'s")
-    elif name is not None and name != data.name:
-        notes.append(f"the material records dataset {name!r}, not {data.name!r}")
     if not effects.get("parallax", True):
         notes.append("the data was rendered without parallax/masking (a flat plane with "
                      "the patch's normals); the micro-geometry reference has them")

@@ -13,17 +13,15 @@ Format ``neubtf-weights`` version 3: one uncompressed ``.npz`` (a zip of
                     or null,
          "info": {...free-form: data it was trained on, steps, PSNR...}}
 
-    ``info["dataset"]`` (written by ``neubtf train``) is the provenance:
-    ``{"name": <dataset directory name>, "meta": <its meta.json content>}``,
-    no path of the machine that trained it. Files written before this record
-    have ``{"path": "/abs/...", "material": ..., ...}`` instead; they load the
-    same, and :func:`trained_on` reads both.
+    Every key is required (``sampler`` is ``null`` for a file without a learned
+    sampler; ``info`` may be ``{}``). ``info["dataset"]`` (written by
+    ``neubtf train``) is the provenance: ``{"name": <dataset directory name>,
+    "meta": <its meta.json content>}``, no path of the machine that trained it
+    (:func:`trained_on`).
 
     ``lod_range`` is the range of levels of detail the training data covered
-    (``NeuralBTF.lod_range``); the renderer clamps lookups to it. Optional:
-    files written before it existed get ``[min, max]`` of
-    ``info.dataset.lods`` (what ``neubtf train`` recorded), else every pyramid
-    level ``[0, levels - 1]``.
+    (``NeuralBTF.lod_range``), ``0 <= lo <= hi <= levels - 1``; the renderer
+    clamps lookups to it.
 
 ``<module>.pyramid.<k>``
     level ``k`` of a module's neural texture, ``float32 [size_k, size_k, C]``
@@ -34,16 +32,13 @@ Format ``neubtf-weights`` version 3: one uncompressed ``.npz`` (a zip of
     only when ``header["sampler"]`` is set: the learned importance sampler's
     layers (:mod:`neubtf_mi.model.samplers`, ``neubtf train-sampler``).
 
-Versions: 2 added the optional ``sampler``; 3 its ``kind`` (the histogram
-sampler; a version 2 sampler record has no ``kind`` and is a lobe sampler). The
-``separable`` kind came later within version 3: a reader without it names the
-kind it does not know.
-Version 1 files (no sampler) load as before, and the BSDF samples their cosine.
+Version 3 is the one this code reads and writes: a file of any other version
+is refused with an error naming the file, its version and this one.
 
-Loading checks the format and version, every array's presence, dtype and
-shape against the configuration, and that all values are finite. Saving is
-atomic (a temporary file renamed over the target), so an interrupted save
-never leaves a half-written file where a good one was.
+Loading checks the format and version, the header's keys, every array's
+presence, dtype and shape against the configuration, and that all values are
+finite. Saving is atomic (a temporary file renamed over the target), so an
+interrupted save never leaves a half-written file where a good one was.
 """
 
 from __future__ import annotations
@@ -54,15 +49,15 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import atomic_savez, atomic_target
+from ..atomic import atomic_savez
 from . import mlp, samplers
 from .config import ModelConfig
 from .neural_btf import NeuralBTF
 
 FORMAT_NAME = "neubtf-weights"
 FORMAT_VERSION = 3
-#: Versions this code reads (1: before the learned sampler; 2: before its kinds).
-READABLE_VERSIONS = (1, 2, 3)
+#: The header's keys, all required.
+HEADER_KEYS = ("format", "version", "config", "lod_range", "sampler", "info")
 
 
 class WeightsError(ValueError):
@@ -132,11 +127,16 @@ def read(path) -> tuple[dict, dict[str, np.ndarray]]:
     if not isinstance(header, dict) or header.get("format") != FORMAT_NAME:
         raise WeightsError(f"{path}: format is {header.get('format')!r}, expected {FORMAT_NAME!r}"
                            if isinstance(header, dict) else f"{path}: header is not an object")
-    if header.get("version") not in READABLE_VERSIONS:
-        raise WeightsError(f"{path}: format version {header.get('version')!r} is not supported "
-                           f"(this neubtf_mi reads versions {READABLE_VERSIONS})")
+    if header.get("version") != FORMAT_VERSION:
+        raise WeightsError(f"{path}: {FORMAT_NAME} version {header.get('version')!r} is not "
+                           f"supported; this neubtf_mi reads version {FORMAT_VERSION} only")
+    missing = [k for k in HEADER_KEYS if k not in header]
+    if missing:
+        raise WeightsError(f"{path}: header has no {', '.join(map(repr, missing))}")
+    if not isinstance(header["info"], dict):
+        raise WeightsError(f"{path}: header 'info' is not an object")
     try:
-        cfg = ModelConfig.from_dict(header.get("config", {}))
+        cfg = ModelConfig.from_dict(header["config"])
     except (TypeError, ValueError) as exc:
         raise WeightsError(f"{path}: bad configuration: {exc}") from None
     sampler = header.get("sampler")
@@ -163,19 +163,13 @@ def read(path) -> tuple[dict, dict[str, np.ndarray]]:
             raise WeightsError(f"{path}: array {key!r} contains NaN or Inf values")
     header["config"] = cfg
     header["sampler"] = sampler
-    header["lod_range"] = _lod_range(path, header, cfg)
+    header["lod_range"] = _lod_range(path, header["lod_range"], cfg)
     return header, arrays
 
 
-def _lod_range(path, header: dict, cfg: ModelConfig) -> tuple[float, float]:
-    """The header's trained lod range, or the one derived for older files."""
+def _lod_range(path, value, cfg: ModelConfig) -> tuple[float, float]:
+    """The header's trained lod range, checked against the pyramid's levels."""
     top = float(cfg.levels - 1)
-    value = header.get("lod_range")
-    if value is None:
-        # The old provenance record has the dataset's "lods"; the new one its meta.json.
-        dataset = (header.get("info") or {}).get("dataset") or {}
-        lods = dataset.get("lods") or (dataset.get("meta") or {}).get("lods")
-        value = [min(lods), max(lods)] if lods else [0.0, top]
     try:
         lo, hi = (float(v) for v in value)
     except (TypeError, ValueError):
@@ -201,7 +195,7 @@ def load(path) -> NeuralBTF:
         model.sampler.set_layers([(arrays[f"sampler.mlp.{j}.weight"],
                                    arrays[f"sampler.mlp.{j}.bias"])
                                   for j in range(header["sampler"].depth + 1)])
-    model.info = header.get("info", {})
+    model.info = header["info"]
     model.lod_range = header["lod_range"]
     return model
 
@@ -212,51 +206,12 @@ def dataset_record(name: str, meta: dict) -> dict:
 
 
 def trained_on(info: dict) -> tuple[str | None, dict | None]:
-    """``(dataset name, meta.json content or None)`` from a weights file's ``info``.
-
-    Old files recorded an absolute ``path`` and a few meta fields: their name is
-    the path's last component and their meta is ``None`` (not recorded).
-    """
-    d = info.get("dataset") or {}
-    if "name" in d:
-        return d["name"], d.get("meta")
-    if "path" in d:
-        return Path(str(d["path"])).name, None
+    """``(dataset name, meta.json content)`` of a weights file's ``info``, or
+    ``(None, None)`` when it records no dataset (:func:`dataset_record`)."""
+    d = info.get("dataset")
+    if isinstance(d, dict) and "name" in d and isinstance(d.get("meta"), dict):
+        return str(d["name"]), d["meta"]
     return None, None
-
-
-def rewrite_info(path, info: dict) -> Path:
-    """Replace the ``info`` of a weights file in place, atomically.
-
-    Every other entry is copied as it is (the arrays stay bit-identical: they are
-    read and written as raw ``.npy`` bytes, checked after writing).
-    """
-    path = Path(path)
-    header, _ = read(path)                    # validates the file first
-    sampler = header["sampler"]
-    header = {**header, "config": header["config"].to_dict(), "info": info,
-              "sampler": sampler.to_dict() if sampler is not None else None}
-    with zipfile.ZipFile(path) as z:
-        entries = {n: z.read(n) for n in z.namelist() if n != "header.npy"}
-    raw = _npy_bytes(np.frombuffer(json.dumps(header, indent=1).encode(), dtype=np.uint8))
-    with atomic_target(path) as tmp:
-        with zipfile.ZipFile(tmp, "w", zipfile.ZIP_STORED) as z:
-            z.writestr("header.npy", raw)
-            for name, data in entries.items():
-                z.writestr(name, data)
-        with zipfile.ZipFile(tmp) as z:           # the network itself must be untouched
-            if any(z.read(n) != data for n, data in entries.items()):
-                raise WeightsError(f"{path}: rewriting the header changed an array; "
-                                   "the original file is kept")
-        read(tmp)
-    return path
-
-
-def _npy_bytes(a: np.ndarray) -> bytes:
-    import io
-    buf = io.BytesIO()
-    np.lib.format.write_array(buf, a, allow_pickle=False)
-    return buf.getvalue()
 
 
 def info(path) -> dict:
@@ -267,6 +222,6 @@ def info(path) -> dict:
     sampler = header["sampler"]
     return {"path": str(path), "config": cfg.to_dict(), "lod_range": list(header["lod_range"]),
             "sampler": sampler.to_dict() if sampler is not None else None,
-            "info": header.get("info", {}),
+            "info": header["info"],
             "floats": int(floats), "mb": floats * 4 / 1e6}
 

@@ -44,6 +44,17 @@ def atomic_target(path):
         raise
 
 
+def temp_dir(path) -> Path:
+    """A new empty directory ``<path>.tmp-XXXX`` beside ``path``, to fill and then
+    move into place with :func:`replace_dir`. Its mode is what ``mkdir`` gives
+    (0777 less the umask), so the finished directory is like any other the user
+    makes (``tempfile.mkdtemp`` alone makes it 0700)."""
+    path = Path(path)
+    tmp = Path(tempfile.mkdtemp(prefix=path.name + ".tmp-", dir=path.parent))
+    os.chmod(tmp, 0o777 & ~_umask())
+    return tmp
+
+
 def replace_dir(tmp, path) -> Path:
     """Move the finished directory ``tmp`` to ``path``, replacing what is there.
 

@@ -37,7 +37,8 @@ def test_roundtrip_memmap_and_split_by_pair(tmp_path):
     assert ds.wo.dtype == np.float32 and ds.lod.dtype == np.float32
     assert ds.resolution == (4, 6) and len(ds) == 60
     assert ds.effects == {"parallax": True, "interreflections": 2}
-    assert ds.meta["format"] == FORMAT_NAME and ds.meta["version"] == 1   # per image: v1
+    assert ds.meta["format"] == FORMAT_NAME and ds.meta["version"] == FORMAT_VERSION == 2
+    assert ds.meta["directions"] == "per image" and not ds.per_texel
     train, test = set(ds.train_indices), set(ds.test_indices)
     assert train.isdisjoint(test) and train | test == set(range(60))
     assert len(test) == 5 * 3                                # 25 % of 20 pairs, 3 levels
@@ -99,13 +100,58 @@ def test_hand_written_with_numpy_only(tmp_path):
     np.save(d / "wi.npy", wi)
     np.save(d / "wo.npy", wo)
     np.save(d / "lod.npy", np.zeros(N, np.float32))
-    meta = {"format": "neubtf-dataset", "version": 1, "resolution": [H, W],
+    meta = {"format": "neubtf-dataset", "version": 2, "directions": "per image",
+            "resolution": [H, W],
             "effects": {"parallax": False, "shadows": False, "interreflections": 0,
                         "prefilter": False},
             "split": {"train": [0, 1, 3], "test": [2]}}
     (d / "meta.json").write_text(json.dumps(meta))
     ds = load_dataset(d)
     assert list(ds.test_indices) == [2] and ds.effects["parallax"] is False
+
+
+@pytest.mark.parametrize("version", [1, 3, None])
+def test_other_versions_are_refused_naming_the_version(tmp_path, version):
+    """A per-image dataset as version 1 wrote it (no "directions") and any other
+    version: one line naming meta.json, the version and the one read."""
+    rgb, wi, wo, lod = _arrays()
+    path = write_dataset(tmp_path / "ds", rgb, wi, wo, lod, meta={})
+    meta = json.loads((path / "meta.json").read_text())
+    meta["version"] = version
+    if version == 1:
+        del meta["directions"]
+    (path / "meta.json").write_text(json.dumps(meta))
+    with pytest.raises(DatasetError) as info:
+        load_dataset(path)
+    assert str(info.value) == (f'{path / "meta.json"}: neubtf-dataset "version" {version!r} '
+                               "is not supported; this reader reads version 2 only")
+
+
+@pytest.mark.parametrize("directions", [None, "per pixel"])
+def test_directions_layout_is_required(tmp_path, directions):
+    rgb, wi, wo, lod = _arrays()
+    path = write_dataset(tmp_path / "ds", rgb, wi, wo, lod, meta={})
+    meta = json.loads((path / "meta.json").read_text())
+    meta.pop("directions")
+    if directions is not None:
+        meta["directions"] = directions
+    (path / "meta.json").write_text(json.dumps(meta))
+    with pytest.raises(DatasetError, match=f'meta.json: "directions" is {directions!r}; '
+                                           'expected "per image" or "per texel"'):
+        load_dataset(path)
+
+
+@pytest.mark.parametrize("umask", [0o022, 0o002])
+def test_dataset_directory_gets_the_mode_of_a_new_folder(tmp_path, umask):
+    import os
+    old = os.umask(umask)
+    try:
+        path = write_dataset(tmp_path / "ds", *_arrays(), meta={})
+        (tmp_path / "mine").mkdir()
+    finally:
+        os.umask(old)
+    mode = path.stat().st_mode & 0o777
+    assert mode == 0o777 & ~umask == (tmp_path / "mine").stat().st_mode & 0o777, oct(mode)
 
 
 def _corrupt(tmp_path, name, value):

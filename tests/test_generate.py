@@ -191,6 +191,8 @@ def test_direction_sets():
     assert ubo.shape == (81, 3) and np.isclose(np.degrees(np.arccos(ubo[:, 2])).max(), 75)
     wi, wo = direction_pairs(100, "ubo2003", seed=0)
     assert len(np.unique(np.concatenate([wi, wo], 1), axis=0)) == 100
+    with pytest.raises(ValueError, match="distribution must be one of.*got 'ubo'"):
+        direction_pairs(4, "ubo")
 
 
 # ----------------------------------------------------------------------------- CLI
@@ -216,6 +218,9 @@ def test_cli_generate_from_images_and_preview(tmp_path, capsys):
                 "--lods", "2", "--spp", "1", "--no-progress", "--out", str(out)) == 0
     ds = load_dataset(out)
     assert ds.rgb.shape == (12, 8, 8, 3) and ds.effects["interreflections"] == 1
+    assert ds.meta["version"] == 2 and ds.meta["directions"] == "per image"
+    (tmp_path / "mine").mkdir()                  # the mode of a folder the user makes
+    assert out.stat().st_mode & 0o777 == (tmp_path / "mine").stat().st_mode & 0o777
     top = np.load(out / "source_albedo.npy")
     np.testing.assert_allclose(top, 0.5, atol=0.01)                  # sRGB decoded
     assert _cli("preview", str(out), "-o", str(tmp_path / "sheet.png")) == 0

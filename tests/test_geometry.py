@@ -75,7 +75,7 @@ def test_missing_geometry_is_named(data, tmp_path):
     with pytest.raises(GeometryError, match="source_albedo.npy: missing"):
         MicroGeometry.from_dataset(old)
     edit_meta(old, lambda m: m.pop("geometry"))
-    with pytest.raises(GeometryError, match='no "geometry" record.*generated before'):
+    with pytest.raises(GeometryError, match='no "geometry" record.*regenerate the dataset'):
         MicroGeometry.from_dataset(old)
     edit_meta(old, lambda m: (m.pop("producer"), m.update(source="UBO2014", file="c.btf")))
     with pytest.raises(GeometryError, match="no micro-geometry to compare with.*UBO2014 c.btf"):

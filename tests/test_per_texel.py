@@ -142,7 +142,7 @@ def test_version2_test_images_must_hold_one_pair(tmp_path):
     with pytest.raises(DatasetError, match="test image 1 has one direction per texel"):
         load_dataset(path)
     edit_meta(path, lambda m: m.update(version=1))
-    with pytest.raises(DatasetError, match='needs "version": 2'):
+    with pytest.raises(DatasetError, match='"version" 1 is not supported'):
         load_dataset(path)
     with pytest.raises(ValueError, match="needs test_images"):
         DatasetWriter(tmp_path / "x", 2, 2, 2, per_texel=True)

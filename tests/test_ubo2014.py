@@ -427,6 +427,7 @@ def test_convert_to_dataset(tmp_path):
     meta = conv.convert(p, out, pairs=6, seed=2, dtype="float32")
     ds = dataset.load_dataset(out)
     assert ds.meta["source"] == "UBO2014"
+    assert ds.meta["version"] == dataset.FORMAT_VERSION and ds.meta["directions"] == "per image"
     assert ds.meta["file"] == "leather01_resampled_W400xH400_L151xV151.btf"
     assert ds.meta["effects"] == {"parallax": True, "shadows": True, "interreflections": True,
                                   "prefilter": False}

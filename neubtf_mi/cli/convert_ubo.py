@@ -37,7 +37,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="storage type of the images")
     parser.add_argument("--per-texel", action="store_true",
                         help="every texel of every training image its own (view, light) pair, "
-                             "drawn from all 151 x 151 measured pairs (dataset version 2); "
+                             "drawn from all 151 x 151 measured pairs; "
                              "--pairs is then the number of images (default 2000), the "
                              "held-out ones whole fixed-pair images")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing dataset")

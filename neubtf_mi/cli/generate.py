@@ -11,7 +11,7 @@ import argparse
 import time
 from pathlib import Path
 
-from ..data.directions import ALIASES, DISTRIBUTIONS
+from ..data.directions import DISTRIBUTIONS
 from ..data.geometry import BSDFS
 from ..data.presets import PRESETS
 
@@ -83,18 +83,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     how.add_argument("--per-texel", dest="per_texel", action="store_const", const=True,
                      default="auto",
                      help="every texel of every training image draws its own (wi, wo) (a "
-                          "Latin hypercube per texel; dataset version 2): millions of "
+                          "Latin hypercube per texel): millions of "
                           "distinct pairs for the same samples; held-out images keep fixed "
                           "pairs (the ones the per-image dataset of this seed holds out). "
                           "Default: per texel for the roughconductor base "
                           "(docs/fidelity.md), per image otherwise")
     how.add_argument("--per-image", dest="per_texel", action="store_const", const=False,
                      help="one (wi, wo) pair per image, whatever the base BSDF")
-    smp.add_argument("--distribution", choices=DISTRIBUTIONS + tuple(ALIASES),
+    smp.add_argument("--distribution", choices=DISTRIBUTIONS,
                      default="stratified",
                      help="stratified: Latin hypercube over both hemispheres (theta <= 80 "
                           "deg); specular: half of them near the mirror configuration; "
-                          "ubo2003 (old spelling: ubo): pairs drawn from the fixed "
+                          "ubo2003: pairs drawn from the fixed "
                           "81-direction Bonn UBO2003 set (convert-ubo reads UBO2014's 151)")
     smp.add_argument("--lods", type=_levels, default=None,
                      help="levels of detail: a count N (levels 0..N-1), a list like 0,2,4, or "

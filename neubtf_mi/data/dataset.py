@@ -2,19 +2,23 @@
 
 Readable with numpy alone (no Mitsuba, no pickle). See ``docs/dataset_format.md``.
 
-Layout of a dataset directory::
+Format ``neubtf-dataset`` version 2; a dataset of any other version is refused with
+an error naming its ``meta.json``, its version and this one. Layout of a dataset
+directory::
 
-    meta.json       format name/version, resolution, producer, effects, convention, split
+    meta.json       format name/version, directions, resolution, producer, effects,
+                    convention, split
     rgb.npy         [N, H, W, 3] float16 or float32, linear RGB radiance (>= 0, finite)
-    wi.npy          [N, 3] float32, unit light direction, local frame, z up (z >= 0),
-                    or (version 2) [N, H, W, 3] float16 or float32: one direction per texel
+    wi.npy          "directions": "per image": [N, 3] float32, unit light direction,
+                    local frame, z up (z >= 0); "per texel": [N, H, W, 3] float16 or
+                    float32, one direction per texel
     wo.npy          the same for the view direction (same shape as wi.npy)
     lod.npy         [N] float32, level of detail k >= 0 (footprint 2^k finest texels)
 
-Version 1 has one (wi, wo) pair per image. Version 2 also allows one pair per texel
-(``"directions": "per texel"``), as NeuMIP's data has; its test split is then made of
-*fixed-pair* images (every texel the same pair), so held-out PSNR means what it means
-for version-1 data, and models trained on either kind can be scored on the same images.
+Per image, each image has one (wi, wo) pair. Per texel, every texel has its own, as
+NeuMIP's data has; the test split is then made of *fixed-pair* images (every texel the
+same pair), so held-out PSNR means what it means per image, and models trained on
+either kind can be scored on the same images.
 
 Radiometric convention: ``rgb[n]`` is the radiance leaving towards ``wo[n]`` when the
 patch is lit by a distant light from ``wi[n]`` of unit irradiance on a plane
@@ -27,17 +31,17 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from ..atomic import replace_dir, temp_dir
+
 FORMAT_NAME = "neubtf-dataset"
-#: The version written; :data:`READ_VERSIONS` are the versions read.
+#: The one version read and written.
 FORMAT_VERSION = 2
-READ_VERSIONS = (1, 2)
-#: ``meta["directions"]``: how ``wi.npy``/``wo.npy`` are laid out.
+#: ``meta["directions"]`` (required): how ``wi.npy``/``wo.npy`` are laid out.
 PER_IMAGE, PER_TEXEL = "per image", "per texel"
 
 #: The arrays of a dataset, their file names and (for the direction arrays) dtypes.
@@ -242,13 +246,12 @@ def read_meta(path: str | os.PathLike) -> dict:
         _fail(meta_file, "must hold a JSON object")
     if meta.get("format") != FORMAT_NAME:
         _fail(meta_file, f'"format" is {meta.get("format")!r}, expected {FORMAT_NAME!r}')
-    if meta.get("version") not in READ_VERSIONS:
-        _fail(meta_file, f'"version" is {meta.get("version")!r}; this reader understands '
-                         f"versions {', '.join(map(str, READ_VERSIONS))}")
-    layout = meta.get("directions", PER_IMAGE)
-    if layout not in (PER_IMAGE, PER_TEXEL) or (meta["version"] == 1 and layout != PER_IMAGE):
-        _fail(meta_file, f'"directions" is {layout!r}; expected "{PER_IMAGE}" or '
-                         f'"{PER_TEXEL}" (the latter needs "version": 2)')
+    if meta.get("version") != FORMAT_VERSION:
+        _fail(meta_file, f'{FORMAT_NAME} "version" {meta.get("version")!r} is not supported; '
+                         f"this reader reads version {FORMAT_VERSION} only")
+    if meta.get("directions") not in (PER_IMAGE, PER_TEXEL):
+        _fail(meta_file, f'"directions" is {meta.get("directions")!r}; expected '
+                         f'"{PER_IMAGE}" or "{PER_TEXEL}"')
     return meta
 
 
@@ -284,7 +287,7 @@ def load_dataset(path: str | os.PathLike, *, check_values: bool = True) -> BTFDa
     res = meta.get("resolution")
     if res is not None and list(res) != [h, w]:
         _fail(meta_file, f'"resolution" {res} does not match rgb.npy images of {h}x{w}')
-    dir_shape = (n, 3) if meta.get("directions", PER_IMAGE) == PER_IMAGE else (n, h, w, 3)
+    dir_shape = (n, 3) if meta["directions"] == PER_IMAGE else (n, h, w, 3)
     for name, v in (("wi", wi), ("wo", wo)):
         _check_directions(path / f"{name}.npy", v, dir_shape, name)
         if len(dir_shape) == 4 and v.dtype.name not in TEXEL_DIR_DTYPES:
@@ -355,12 +358,12 @@ class DatasetWriter:
     Arrays are ``np.lib.format.open_memmap`` files in a temporary sibling directory
     ``<path>.tmp-XXXX``; :meth:`close` computes the split, writes ``meta.json`` and
     moves the directory into place (:func:`~neubtf_mi.atomic.replace_dir`), so a
-    dataset is either complete or absent, and an older one it replaces stays whole
-    until the new one is. Use as a context manager: an exception (Ctrl-C included)
+    dataset is either complete or absent, and one it replaces stays whole until the
+    new one is. Use as a context manager: an exception (Ctrl-C included)
     discards the temporary directory.
 
-    ``per_texel=True`` writes version 2's one direction per texel (``wi``/``wo``
-    chunks of [k, H, W, 3]); its held-out images must be fixed-pair images, named by
+    ``per_texel=True`` writes one direction per texel (``wi``/``wo`` chunks of
+    [k, H, W, 3]); its held-out images must be fixed-pair images, named by
     ``test_images`` (image indices), since pairs cannot be grouped as in
     :func:`split_by_pair`.
     """
@@ -389,7 +392,7 @@ class DatasetWriter:
         self.test_images = None if test_images is None else np.asarray(test_images, np.int64)
         self.dir_shape = (height, width, 3) if self.per_texel else (3,)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.tmp = Path(tempfile.mkdtemp(prefix=self.path.name + ".tmp-", dir=self.path.parent))
+        self.tmp = temp_dir(self.path)
         mm = np.lib.format.open_memmap
         self.rgb = mm(self.tmp / "rgb.npy", "w+", self.dtype, (self.n, height, width, 3))
         dir_dtype = TEXEL_DIR_DTYPE if self.per_texel else np.float32
@@ -439,7 +442,6 @@ class DatasetWriter:
 
     def close(self) -> Path:
         """Finish: check everything was written, write meta.json, move into place."""
-        from ..atomic import replace_dir
         if not self.written.all():
             missing = int(np.argmin(self.written))
             self.abort()
@@ -449,8 +451,7 @@ class DatasetWriter:
         train, test, by = self._split()
         if self.per_texel:
             _check_fixed_pairs(self.path, self.wi, self.wo, test)
-        # Per-image data stays version 1, readable by older readers.
-        meta = {"format": FORMAT_NAME, "version": FORMAT_VERSION if self.per_texel else 1,
+        meta = {"format": FORMAT_NAME, "version": FORMAT_VERSION,
                 "directions": PER_TEXEL if self.per_texel else PER_IMAGE,
                 "resolution": [self.height, self.width], "n_images": self.n,
                 "rgb_dtype": self.dtype.name, "lods": sorted(set(float(x) for x in self.lod))}

@@ -13,9 +13,6 @@ import math
 import numpy as np
 
 DISTRIBUTIONS = ("stratified", "specular", "ubo2003")
-#: Old spellings still accepted (``ubo`` was the 81-direction UBO2003 set all along; the
-#: UBO2014 data that ``convert-ubo`` reads has 151 directions).
-ALIASES = {"ubo": "ubo2003"}
 
 #: Bonn BTF sampling (UBO2003; the UBO2014 set is denser): theta in 15 degree steps,
 #: with this many azimuths per ring: 1 + 6 + 12 + 18 + 20 + 24 = 81 directions.
@@ -60,12 +57,10 @@ def default_pairs(bsdf: str, roughness: float) -> int:
     return GLOSSY_PAIRS if glossy else DEFAULT_PAIRS
 
 
-def canonical(distribution: str) -> str:
-    """The distribution's current name (old spellings mapped), or a ValueError."""
-    name = ALIASES.get(distribution, distribution)
-    if name not in DISTRIBUTIONS:
+def check_distribution(distribution: str) -> None:
+    """A ValueError unless ``distribution`` is one of :data:`DISTRIBUTIONS`."""
+    if distribution not in DISTRIBUTIONS:
         raise ValueError(f"distribution must be one of {DISTRIBUTIONS}, got {distribution!r}")
-    return name
 
 
 def spherical(theta, phi) -> np.ndarray:
@@ -96,7 +91,7 @@ def direction_pairs(n: int | None, distribution: str = "stratified", seed: int =
     (81 x 81 = 6561 pairs); ``n`` of them drawn without replacement (all if n is None).
     """
     rng = np.random.default_rng(seed)
-    distribution = canonical(distribution)
+    check_distribution(distribution)
     if distribution == "ubo2003":
         dirs = ubo_directions()
         total = len(dirs) ** 2
@@ -143,7 +138,7 @@ def texel_direction_pairs(n: int, texels: int, distribution: str = "stratified",
     """
     if n < 1 or texels < 1:
         raise ValueError(f"texel_direction_pairs: n and texels must be >= 1, got {n}, {texels}")
-    distribution = canonical(distribution)
+    check_distribution(distribution)
     rng = np.random.default_rng(seed)
     if distribution == "ubo2003":
         dirs = ubo_directions()

@@ -49,8 +49,8 @@ from .dataset import max_levels
 from ..seeds import SEED_STRIDE
 from ..variant import ensure_variant
 from .dataset import DatasetWriter, split_by_pair
-from .directions import (canonical, default_pairs, default_per_texel, direction_pairs,
-                         texel_direction_pairs)
+from .directions import (check_distribution, default_pairs, default_per_texel,
+                         direction_pairs, texel_direction_pairs)
 from .geometry import (ALBEDO_FILE, HEIGHT_FILE, bsdf_dict, geometry_record, make_mesh,
                        mesh_arrays, surface_z)
 
@@ -300,7 +300,7 @@ def generate(height: np.ndarray, albedo: np.ndarray, out, *, height_scale: float
         wi, wo = (np.asarray(a, np.float32).reshape(-1, 3) for a in directions)
         distribution = "explicit"
     else:
-        distribution = canonical(distribution)
+        check_distribution(distribution)
         if directions == "auto":
             directions = default_pairs(bsdf, roughness)
         wi, wo = direction_pairs(int(directions), distribution, seed)

@@ -187,8 +187,8 @@ class MicroGeometry:
                     "conversion), not rendered by `neubtf generate` from a height field")
             raise GeometryError(
                 f"{meta_file}: no \"geometry\" record (height field, albedo, base BSDF, "
-                "scale, period, units); the dataset was generated before the generator "
-                "recorded it. Regenerate it with the same `neubtf generate` options")
+                "scale, period, units) to compare with; regenerate the dataset with the "
+                "same `neubtf generate` options")
         missing = [k for k in ("height", "albedo", "height_scale", "base_bsdf", "period")
                    if k not in record]
         if missing:

@@ -1,9 +1,9 @@
 """UBO2014 ``.btf`` -> the neubtf dataset format (``neubtf convert-ubo``).
 
 Reads with :mod:`neubtf_mi.data.ubo2014`, writes with :class:`~neubtf_mi.data.dataset.DatasetWriter`.
-Per image (version 1): each stored image is one measured (view, light) pair. Per texel
-(version 2): each texel of each training image its own pair of all 22,801, the
-held-out images whole fixed-pair images. numpy only. See ``docs/ubo2014.md``.
+Per image: each stored image is one measured (view, light) pair. Per texel: each
+texel of each training image its own pair of all 22,801, the held-out images whole
+fixed-pair images. numpy only. See ``docs/ubo2014.md``.
 """
 
 from __future__ import annotations

@@ -72,10 +72,6 @@ class PyramidMLP:
         return mlp.evaluate(self.net, features + extra)
 
 
-#: The old name of :class:`PyramidMLP` (it was never a ``drjit.nn.Module``).
-Module = PyramidMLP
-
-
 class NeuralBTF:
     """A neural BTF of a given :class:`ModelConfig`.
 

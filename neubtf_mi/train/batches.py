@@ -2,7 +2,7 @@
 
 A *sample* is one texel ``(x, y)`` of one image ``n`` of the dataset: the query
 ``(uv, wi[n], wo[n], lod[n])`` and the target ``rgb[n, y, x]``; with per-texel
-directions (dataset version 2) the query's pair is ``wi[n, y, x], wo[n, y, x]``,
+directions the query's pair is ``wi[n, y, x], wo[n, y, x]``,
 gathered with the same index as the target (one gather per query either way).
 
 Where in the texel? The generator renders texel ``(x, y)`` at level ``k`` as

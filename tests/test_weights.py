@@ -54,6 +54,7 @@ def _rewrite(path, change):
     (lambda a, h: a.pop("offset.mlp.2.bias"), "missing arrays"),
     (lambda a, h: h["config"].update(channels=5), "shape"),
     (lambda a, h: h["config"].update(bogus=1), "unknown keys"),
+    (lambda a, h: h.update(info=[1]), "header 'info' is not an object"),
 ])
 def test_bad_files_fail_with_a_message_naming_the_file(small_model, tmp_path, change, message):
     path = weights.save(small_model, tmp_path / "bad.npz")

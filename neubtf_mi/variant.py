@@ -77,9 +77,10 @@ def require_variant() -> str:
             f"(GPU) before using it, or neubtf_mi.set_variant() (reads ${ENV_VAR}).")
     if not is_supported(variant):
         raise VariantError(
-            f"Mitsuba variant {variant!r} is not supported by neubtf_mi: its networks "
-            f"are Dr.Jit JIT code returning RGB. Use one of {SUPPORTED_VARIANTS}, e.g. "
-            "mi.set_variant('llvm_ad_rgb').")
+            f"Mitsuba variant {variant!r} is active, and the neubtf plugins need a JIT RGB "
+            f"variant ({' or '.join(SUPPORTED_VARIANTS)}): their networks are Dr.Jit JIT "
+            "code returning RGB. Call mi.set_variant('llvm_ad_rgb') first, or "
+            "neubtf_mi.set_variant().")
     return variant
 
 

@@ -2,7 +2,7 @@
      `neubtf train`, see docs/training.md): four spheres side by side on a ground
      plane, lit by a constant environment and a sun, as in scenes/preview.xml.
      Render:  neubtf render scenes/gallery.xml -o gallery
-     Swap one:  neubtf render scenes/gallery.xml -D m1=materials/rocks.npz -->
+     Swap one:  neubtf render scenes/gallery.xml -D m1=materials/bumps.npz -->
 <scene version="3.0.0">
     <default name="m1" value="materials/bricks.npz"/>
     <default name="m2" value="materials/leather.npz"/>

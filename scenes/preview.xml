@@ -1,7 +1,7 @@
 <!-- Preview scene of a neural BTF material: a sphere on a ground plane, lit by a
      constant environment and a sharp sun (directional light).
      Render:  neubtf render scenes/preview.xml -o preview
-     Swap the material:  neubtf render scenes/preview.xml -D material=materials/other.npz -->
+     Swap the material:  neubtf render scenes/preview.xml -D material=materials/bricks.npz -->
 <scene version="3.0.0">
     <default name="material" value="materials/bumps.npz"/>
     <default name="spp" value="64"/>

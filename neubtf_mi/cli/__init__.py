@@ -35,6 +35,17 @@ COMMANDS = (
 )
 
 
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1 (``--threads 0`` or ``-2`` is an argparse error)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
 #: Top-level options followed by a value (``--threads 2``, ``--variant cuda_ad_rgb``).
 TAKES_VALUE = ("--threads", "--variant")
 
@@ -50,6 +61,22 @@ def command_of(argv: list[str]) -> str | None:
     return None
 
 
+class HelpFormatter(argparse.RawDescriptionHelpFormatter,
+                    argparse.ArgumentDefaultsHelpFormatter):
+    """Descriptions as written; ``(default: X)`` after an option's help only where it
+    informs: not when the help already states its default, the default is None (the
+    help says what happens then), the option is a flag (``--no-parallax``'s stored
+    True is no default a user sets), or the option is required."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if ("default" in text.lower() or action.default in (None, argparse.SUPPRESS, [])
+                or isinstance(action.default, bool) or action.nargs == 0
+                or action.required):
+            return text
+        return super()._get_help_string(action)
+
+
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     """The parser; only ``command``'s sub-parser gets its arguments (its module imported)."""
     parser = argparse.ArgumentParser(
@@ -57,7 +84,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
         description="Neural BTF materials for Mitsuba 3 (Dr.Jit). Pipeline: "
                     "generate data -> train -> eval -> render.",
         formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--threads", type=int, default=None,
+    parser.add_argument("--threads", type=positive_int, default=None,
                         help="Dr.Jit worker threads (default: all cores)")
     # The choices are neubtf_mi.variant.SUPPORTED_VARIANTS (a test checks), written
     # out because importing that module loads Mitsuba, and --help stays instant.
@@ -67,7 +94,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, module, help_text in COMMANDS:
         p = sub.add_parser(name, help=help_text, description=help_text,
-                           formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                           formatter_class=HelpFormatter)
         p.set_defaults(_module=module)
         if name == command:
             importlib.import_module(module).add_arguments(p)

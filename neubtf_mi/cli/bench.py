@@ -17,7 +17,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="image size (the scene's 'res' parameter)")
     p.add_argument("--repeats", type=int, default=3, help="timed renders per measurement")
     p.add_argument("--modes", nargs="+", choices=MODES, default=list(MODES),
-                   help="execution modes to measure")
+                   help=f"execution modes to measure (default: {' '.join(MODES)})")
     p.add_argument("--json", type=Path, default=None, help="also write the results as JSON")
 
 

@@ -7,6 +7,8 @@ import sys
 
 import numpy as np
 
+from . import positive_int
+
 
 def add_arguments(parser) -> None:
     parser.add_argument("weights", help="trained material (.npz from neubtf train)")
@@ -19,7 +21,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--images", metavar="OUT.png", default=None,
                         help="write reference | reconstruction | error images of a few "
                              "held-out directions side by side")
-    parser.add_argument("--n-images", type=int, default=4, help="directions in --images")
+    parser.add_argument("--n-images", type=positive_int, default=4, help="directions in --images")
 
 
 def evaluation_report(model, dataset, split="test", speed=False) -> dict:
@@ -50,6 +52,8 @@ def comparison_image(model, dataset, path, n: int = 4, split="test") -> None:
     from ..color import srgb_encode
     from ..train.batches import single_lod, texel_queries
 
+    if n < 1:
+        raise ValueError(f"comparison image {path}: n={n} directions; it needs at least 1")
     idx = np.asarray(dataset.test_indices if split == "test" else dataset.train_indices)
     if len(idx) == 0:
         raise ValueError(f"{dataset.path}: the {split} split is empty; no images to compare")

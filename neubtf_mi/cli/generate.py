@@ -94,7 +94,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                      default="stratified",
                      help="stratified: Latin hypercube over both hemispheres (theta <= 80 "
                           "deg); specular: half of them near the mirror configuration; "
-                          "ubo2003 (old spelling: ubo): pairs drawn from the fixed "
+                          "ubo2003 (alias ubo): pairs drawn from the fixed "
                           "81-direction Bonn UBO2003 set (convert-ubo reads UBO2014's 151)")
     smp.add_argument("--lods", type=_levels, default=None,
                      help="levels of detail: a count N (levels 0..N-1), a list like 0,2,4, or "
@@ -169,7 +169,7 @@ def run(args) -> int:
         height = load_height(args.height)
         albedo = (load_albedo(args.albedo) if args.albedo is not None
                   else np.full(height.shape + (3,), 0.5, np.float32))
-        meta = {"material": args.height.stem,
+        meta = {"material": args.out.resolve().name,      # the dataset's, not the map's
                 "producer": {"height_map": str(args.height),
                              "albedo_map": None if args.albedo is None else str(args.albedo)}}
         t0 = time.perf_counter()

@@ -38,6 +38,15 @@ def pick_pairs(ds, n: int) -> list[np.ndarray]:
     return [images[inverse == c][np.argsort(lod[inverse == c])] for c in chosen]
 
 
+def sheet_title(ds) -> str:
+    """The dataset's folder name, and its material when that is another name (a
+    preset's, a measured material's): ``data/suite/bricks`` -> ``bricks``,
+    ``data/mine`` made from the preset bricks -> ``mine (bricks)``."""
+    name = Path(ds.path).resolve().name
+    material = ds.meta.get("material")
+    return name if not material or material == name else f"{name} ({material})"
+
+
 def contact_sheet(path, output, pairs: int = 4, exposure: float | None = None,
                   tiles: int = 2) -> Path:
     import matplotlib
@@ -65,8 +74,7 @@ def contact_sheet(path, output, pairs: int = 4, exposure: float | None = None,
                               interpolation="nearest")
             axes[r, c].set_title(f"lod {ds.lod[i]:g}\nwi {ti:.0f}°/{pi_:.0f}° "
                                  f"wo {to:.0f}°/{po:.0f}°", fontsize=7)
-    name = ds.meta.get("material", Path(path).name)
-    fig.suptitle(f"{name}: {len(ds)} images, effects {ds.effects}", fontsize=8)
+    fig.suptitle(f"{sheet_title(ds)}: {len(ds)} images, effects {ds.effects}", fontsize=8)
     output = Path(output)
     output.parent.mkdir(parents=True, exist_ok=True)
     atomic_savefig(fig, output, dpi=100)      # a half-written sheet never replaces a good one

@@ -20,17 +20,25 @@ def _define(text: str):
     return name.strip(), value
 
 
+def _not_positive(value: str) -> bool:
+    try:
+        return int(value) < 1
+    except ValueError:
+        return False
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("scene", type=Path, help="Mitsuba 3 scene file (.xml)")
     p.add_argument("-o", "--output", type=Path, default=None,
-                   help="output image: .png (sRGB 8 bit), .exr (linear float), or a name "
-                        "without suffix for both (default: the scene's name, both formats)")
+                   help="output image: .png or .jpg (sRGB 8 bit), .exr (linear float), or "
+                        "a name without suffix for .png and .exr (default: the scene's name, "
+                        "both formats); another suffix is an error")
     p.add_argument("--spp", type=int, default=None,
                    help="samples per pixel (default: the scene's sampler)")
     p.add_argument("-D", dest="defines", type=_define, action="append", default=[],
                    metavar="NAME=VALUE",
                    help="set a scene parameter declared with <default name=...> "
-                        "(e.g. -D res=256 -D material=materials/rocks.npz)")
+                        "(e.g. -D res=256 -D material=materials/bumps.npz)")
     p.add_argument("--mode", choices=MODES, default="wavefront",
                    help="Dr.Jit execution mode: 'wavefront' runs the network as "
                         "straight-line kernels (fast; memory bounded by --max-paths), "
@@ -41,7 +49,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args) -> int:
-    from ..render.driver import render, write_image
+    from ..render.driver import FilmSizeError, image_targets, render, write_image
     from ..render.emitter_choice import stock_estimator_note
     from ..render.xml import load_file
 
@@ -51,13 +59,19 @@ def run(args) -> int:
         raise ValueError(f"--spp must be >= 1, got {args.spp}")
     if args.max_paths < 1:
         raise ValueError(f"--max-paths must be >= 1, got {args.max_paths}")
+    output = args.output or Path(args.scene.stem)
+    image_targets(output)                 # an unwritable suffix fails before the render
     scene = load_file(args.scene, **dict(args.defines))
     note = stock_estimator_note(scene)
     if note:
         print(f"note: {args.scene}: {note}", file=sys.stderr)
-    image, seconds = render(scene, spp=args.spp, mode=args.mode, seed=args.seed,
-                            max_paths=args.max_paths)
-    output = args.output or Path(args.scene.stem)
+    try:
+        image, seconds = render(scene, spp=args.spp, mode=args.mode, seed=args.seed,
+                                max_paths=args.max_paths)
+    except FilmSizeError as exc:
+        given = [f"-D {n}={v}" for n, v in args.defines if _not_positive(v)]
+        raise FilmSizeError(f"{args.scene}: {exc}"
+                            + (f" (check {', '.join(given)})" if given else "")) from None
     files = write_image(image, output)
     print(f"rendered {args.scene} in {seconds:.2f} s ({args.mode}) -> "
           + ", ".join(str(f) for f in files))

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import sys
+from pathlib import Path
 
 from ..model.config import ANGULAR_INPUTS
 from ..train.loss import LOSSES
@@ -86,6 +87,9 @@ def options_from_args(args) -> TrainOptions:
 def add_arguments(parser) -> None:
     parser.add_argument("data", help="dataset directory (neubtf generate / convert-ubo)")
     parser.add_argument("-o", "--output", required=True, help="weights file to write (.npz)")
+    parser.add_argument("--overwrite", action="store_true",
+                        help="replace an existing output (a run that continues the "
+                             "output's own checkpoint needs no --overwrite)")
     add_model_arguments(parser)
     add_budget_arguments(parser)
     g = parser.add_argument_group("checkpoints and progress")
@@ -114,10 +118,14 @@ def run(args) -> int:
 
     if not args.output.endswith(".npz"):
         raise ValueError(f"--output {args.output}: weights files end in .npz")
+    resume = True if args.resume else False if args.restart else "auto"
+    if (Path(args.output).exists() and not args.overwrite
+            and not (resume and _continues(args))):
+        raise FileExistsError(f"--output {args.output}: already exists; pass --overwrite to "
+                              "replace it")
     dataset = load_dataset(args.data)
     cfg = dataset_config(dataset, args.config, seed=args.seed, **model_overrides(args))
     opts = options_from_args(args)
-    resume = True if args.resume else False if args.restart else "auto"
     print(f"training {config_name(cfg)} ({cfg.sampling}/{cfg.activation}, {cfg.channels} ch x "
           f"{cfg.levels} levels from {cfg.resolution}^2, MLP {cfg.depth}x{cfg.hidden}, "
           f"parallax={cfg.parallax}) on {dataset.path}: {opts.steps} steps of "
@@ -141,9 +149,16 @@ def run(args) -> int:
 
 def _sampler_phase_pending(output) -> bool:
     """The BTF phase finished (``output`` written) and the sampler's was interrupted."""
-    from pathlib import Path
     from ..train.sampler_fit import sampler_checkpoint_path
     return Path(output).is_file() and sampler_checkpoint_path(output).is_file()
+
+
+def _continues(args) -> bool:
+    """Whether this run continues an interrupted run of the same output (its checkpoint,
+    or with ``--sampler`` its sampler phase's), which then writes the output."""
+    from ..train.checkpoint import checkpoint_path
+    return (checkpoint_path(args.output).is_file()
+            or (args.sampler and _sampler_phase_pending(args.output)))
 
 
 def _train_sampler(args, model, resume, info=None) -> int:

@@ -41,7 +41,6 @@ def _angles(text: str) -> tuple[float, float]:
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.description = DESCRIPTION
-    p.formatter_class = argparse.RawDescriptionHelpFormatter
     d = Setup()
     p.add_argument("weights", type=Path, help="trained material (.npz)")
     p.add_argument("data", type=Path,
@@ -57,8 +56,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "displaced by the height field, the neural render the smooth sphere; "
                         "the view is fixed and every local (light, view) pair shows at once")
     p.add_argument("--tiles", type=int, default=None,
-                   help=f"plane: copies of the patch per side (default: {d.tiles}); sphere: "
-                        f"patches from pole to pole, twice that around (default: "
+                   help=f"plane: copies of the patch per side; sphere: patches from pole "
+                        f"to pole, twice that around (default: plane {d.tiles}, sphere "
                         f"{SPHERE_TILES})")
     p.add_argument("--spp", type=int, default=d.spp,
                    help=f"samples per pixel of every render (default: {d.spp})")

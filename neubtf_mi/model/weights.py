@@ -118,11 +118,17 @@ def read(path) -> tuple[dict, dict[str, np.ndarray]]:
     path = Path(path)
     if not path.is_file():
         raise WeightsError(f"{path}: no such weights file")
+    # np.load takes anything that is not an archive or an .npy for a pickle, and its
+    # error advises loading it "unsafely": weights are never unpickled.
+    if not zipfile.is_zipfile(path):
+        raise WeightsError(f"{path}: not a weights file (a weights file is an .npz archive "
+                           "written by neubtf train)")
     try:
         with np.load(path, allow_pickle=False) as npz:
             arrays = {k: npz[k] for k in npz.files}
     except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
-        raise WeightsError(f"{path}: not a readable .npz weights file ({exc})") from None
+        why = "it holds Python objects" if "pickle" in str(exc) else str(exc)
+        raise WeightsError(f"{path}: not a readable weights file ({why})") from None
     if "header" not in arrays:
         raise WeightsError(f"{path}: no 'header' entry; not a {FORMAT_NAME} file")
     try:

@@ -1,4 +1,4 @@
-"""The render driver: render a scene that uses ``neubtf`` materials, write PNG/EXR atomically.
+"""The render driver: render a scene that uses ``neubtf`` materials, write PNG/JPEG/EXR atomically.
 
 :func:`render` is what ``neubtf render``, the benchmarks and the validation call.
 It renders in passes (:mod:`neubtf_mi.render.passes`: the execution modes, the
@@ -21,7 +21,26 @@ import mitsuba as mi
 from ..atomic import atomic_target
 from .passes import DEFAULT_MAX_PATHS, MODES, check_mode, execution_mode, passes, pass_seed
 
-__all__ = ["DEFAULT_MAX_PATHS", "MODES", "render", "write_image"]
+__all__ = ["DEFAULT_MAX_PATHS", "IMAGE_SUFFIXES", "FilmSizeError", "MODES", "image_targets",
+           "render", "write_image"]
+
+#: Suffixes :func:`write_image` writes: 8-bit sRGB ones, and linear float32 ``.exr``.
+SRGB_SUFFIXES = (".png", ".jpg", ".jpeg")
+IMAGE_SUFFIXES = SRGB_SUFFIXES + (".exr",)
+
+
+class FilmSizeError(ValueError):
+    """The scene's film has no pixels (a zero width or height)."""
+
+
+def check_film(sensor) -> None:
+    """Raise :class:`FilmSizeError` for a film of zero width or height: Mitsuba loads
+    it, and rendering it fails deep in Dr.Jit (``jit_var_shr(...): operands have
+    incompatible sizes``)."""
+    width, height = (int(v) for v in sensor.film().crop_size())
+    if width < 1 or height < 1:
+        raise FilmSizeError(f"the film is {width} x {height} pixels; its width and height "
+                            "must be >= 1")
 
 
 def render(scene, spp: int | None = None, mode: str = "wavefront", seed: int = 0,
@@ -35,6 +54,7 @@ def render(scene, spp: int | None = None, mode: str = "wavefront", seed: int = 0
     integrator is called once per pass here. ``integrator`` overrides the
     scene's, as for ``mi.render``.
     """
+    check_film(scene.sensors()[0])
     spp_scene = scene.sensors()[0].sampler().sample_count()
     if spp is None:
         spp = spp_scene
@@ -83,18 +103,32 @@ def _write_bitmap(bitmap: "mi.Bitmap", path: Path) -> None:
             dr.set_thread_count(threads)
 
 
+def image_targets(path) -> list[Path]:
+    """The files :func:`write_image` writes for ``path``: itself for a suffix of
+    :data:`IMAGE_SUFFIXES`, ``<path>.png`` and ``<path>.exr`` for none; another
+    suffix raises ``ValueError`` (rather than writing files of other names)."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix in IMAGE_SUFFIXES:
+        return [path]
+    if suffix:
+        raise ValueError(f"{path}: cannot write {path.suffix!r} images; name a "
+                         f"{', '.join(IMAGE_SUFFIXES)} file, or give no suffix for both "
+                         f"{path.stem}.png and {path.stem}.exr")
+    return [path.with_suffix(".png"), path.with_suffix(".exr")]
+
+
 def write_image(image, path) -> list[Path]:
     """Write ``image`` (linear RGB tensor) to ``path``.
 
-    ``.png`` (sRGB, 8 bit) or ``.exr`` (linear, float32); any other or no suffix
-    writes both ``<path>.png`` and ``<path>.exr``. Returns the files written.
+    ``.png``/``.jpg``/``.jpeg`` (sRGB, 8 bit) or ``.exr`` (linear, float32); no
+    suffix writes both ``<path>.png`` and ``<path>.exr``; any other suffix is an
+    error (:func:`image_targets`). Returns the files written.
     """
-    path = Path(path)
-    targets = [path] if path.suffix.lower() in (".png", ".exr") else \
-        [path.with_suffix(".png"), path.with_suffix(".exr")]
+    targets = image_targets(path)
     bitmap = mi.Bitmap(image)
     for target in targets:
-        if target.suffix.lower() == ".png":
+        if target.suffix.lower() in SRGB_SUFFIXES:
             out = bitmap.convert(mi.Bitmap.PixelFormat.RGB, mi.Struct.Type.UInt8, srgb_gamma=True)
         else:
             out = bitmap.convert(mi.Bitmap.PixelFormat.RGB, mi.Struct.Type.Float32,

@@ -22,6 +22,7 @@ from pathlib import Path
 
 import mitsuba as mi
 
+from ..variant import VariantError, is_supported, require_variant
 from .bsdf import PLUGIN_NAME
 
 # An opening (or self-closing) <bsdf ...> tag; attribute values cannot contain
@@ -43,6 +44,21 @@ def _rewrite_tag(match: re.Match) -> str:
     return f"<bsdf{rest}>{child}" + ("</bsdf>" if self_closing else "")
 
 
+# ``neubtf`` and ``neubtf_path`` (render/integrator.py, which cannot be imported
+# under a scalar variant to read its name).
+_USES_PLUGIN = re.compile(r"""\btype\s*=\s*["']%s(_\w+)?["']""" % PLUGIN_NAME)
+
+
+def check_variant(text: str, where: str) -> None:
+    """Refuse a scene that uses a ``neubtf`` plugin while no JIT RGB variant is active:
+    Mitsuba would say only ``Plugin "neubtf" not found!``."""
+    if not is_supported(mi.variant()) and _USES_PLUGIN.search(text):
+        try:
+            require_variant()
+        except VariantError as exc:
+            raise VariantError(f"{where}: {exc}") from None
+
+
 def rewrite(text: str) -> str:
     """``text`` with every ``neubtf`` BSDF's ``weights`` attribute made a child."""
     return _BSDF_TAG.sub(_rewrite_tag, text)
@@ -60,6 +76,7 @@ def add_to_neubtf(text: str, children: str) -> str:
 
 def load_string(string: str, *args, **kwargs):
     """``mi.load_string`` that also accepts ``<bsdf type="neubtf" weights=...>``."""
+    check_variant(string, "scene string")
     return mi.load_string(rewrite(string), *args, **kwargs)
 
 
@@ -86,6 +103,7 @@ def load_file(path, *args, **kwargs):
     """
     path = Path(path)
     text = path.read_text()
+    check_variant(text, str(path))
     new = rewrite(text)
     if new == text:
         return mi.load_file(str(path), *args, **kwargs)

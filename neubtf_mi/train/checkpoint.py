@@ -22,6 +22,7 @@ so restoring ``step`` restores the sampler exactly. Writing is atomic
 from __future__ import annotations
 
 import json
+import sys
 import zipfile
 from pathlib import Path
 
@@ -86,8 +87,9 @@ def checkpoint_to_resume(ckpt, resume):
 def resume_state(ckpt, resume, opt, history: dict, mismatch) -> tuple[int, float, dict]:
     """Where a run starts: ``(step, elapsed seconds, history)``, with ``opt`` restored
     from the checkpoint it continues (:func:`checkpoint_to_resume`), or ``(0, 0.0,
-    history)`` for a fresh start. ``mismatch(header)`` says why a checkpoint is not this
-    run's (a non-empty string), or returns None when it is."""
+    history)`` for a fresh start; a resumed run says so on stderr (one line).
+    ``mismatch(header)`` says why a checkpoint is not this run's (a non-empty
+    string), or returns None when it is."""
     found = checkpoint_to_resume(ckpt, resume)
     if found is None:
         return 0, 0.0, history
@@ -97,12 +99,17 @@ def resume_state(ckpt, resume, opt, history: dict, mismatch) -> tuple[int, float
         raise ValueError(f"{ckpt}: checkpoint of a different run ({why}); use the same "
                          "settings, or --restart (resume=False) to discard it")
     restore_optimizer(ckpt, opt, arrays)
-    return int(header["step"]), float(header.get("elapsed", 0.0)), header.get("history", history)
+    step = int(header["step"])
+    print(f"resuming from {ckpt} at step {step}", file=sys.stderr)
+    return step, float(header.get("elapsed", 0.0)), header.get("history", history)
 
 
 def read_checkpoint(path) -> tuple[dict, dict]:
     """``(header, arrays)`` of a checkpoint file; raises :class:`CheckpointError`."""
     path = Path(path)
+    if not zipfile.is_zipfile(path):
+        raise CheckpointError(f"{path}: not a checkpoint (not an .npz archive); delete it or "
+                              "pass --restart to start over")
     try:
         with np.load(path, allow_pickle=False) as npz:
             arrays = {k: npz[k] for k in npz.files}

@@ -266,3 +266,27 @@ def test_python_api_example_runs_scaled_down(tmp_path):
     assert "dB linear PSNR" in run.stdout and "rendered in" in run.stdout
     assert list(mi.Bitmap(str(out / "weave_preview.exr")).size()) == [8, 8]
     assert weights.info(out / "weave.npz")["info"]["training"]["steps"] == 3
+
+
+def test_train_sampler_phase_continues_without_overwrite(data, tmp_path, capsys, monkeypatch):
+    """``train --sampler`` interrupted in its sampler phase has written the BTF: the same
+    command (no --overwrite) continues that phase instead of refusing the output."""
+    from neubtf_mi.train import sampler_fit
+    out = tmp_path / "m.npz"
+    argv = ["train", str(data), *TRAIN, "-o", str(out), "--sampler", "--sampler-steps", "3",
+            "--sampler-batch", "256"]
+    real = sampler_fit.fit_sampler
+
+    def interrupted(*args, **kwargs):
+        def stop(step, record):
+            if step == 1:
+                raise KeyboardInterrupt
+        return real(*args, callback=stop, log_every=1, **kwargs)
+    monkeypatch.setattr(sampler_fit, "fit_sampler", interrupted)
+    assert main(argv) == 130
+    monkeypatch.setattr(sampler_fit, "fit_sampler", real)
+    assert out.is_file() and sampler_fit.sampler_checkpoint_path(out).is_file()
+    capsys.readouterr()
+    assert main(argv) == 0
+    assert "resuming from" in capsys.readouterr().err
+    assert weights.load(out).sampler is not None

@@ -2,7 +2,7 @@
 
     python examples/python_api.py [--preset weave] [--steps 600] [--out out/example]
     python examples/python_api.py --threads 1 --resolution 8 --directions 16 --steps 5 \
-        --sampler-steps 5 --res 16 --spp 1             # a smoke test: seconds
+        --sampler-steps 5 --res 16 --spp 1             # a smoke test: 20 s
 
 Takes a minute or two on 2 cores at the defaults below (32² texels, 600 steps, a
 256² render at 32 spp).
@@ -16,6 +16,7 @@ import argparse
 from pathlib import Path
 
 import neubtf_mi
+from neubtf_mi.cli import positive_int
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -29,7 +30,7 @@ def main(argv=None):
     p.add_argument("--sampler-steps", type=int, default=300, help="sampler training steps")
     p.add_argument("--res", type=int, default=256, help="rendered pixels per side")
     p.add_argument("--spp", type=int, default=32, help="samples per pixel")
-    p.add_argument("--threads", type=int, default=None,
+    p.add_argument("--threads", type=positive_int, default=None,
                    help="Dr.Jit worker threads (default: all cores)")
     p.add_argument("--out", type=Path, default=Path("out/example"), help="output folder")
     args = p.parse_args(argv)
@@ -47,7 +48,7 @@ def main(argv=None):
     from neubtf_mi.train.sampler_fit import SamplerOptions, fit_sampler
 
     # 1. data: a Mitsuba-rendered micro-geometry BTF (docs/generator.md)
-    data = args.out / "data" / args.preset
+    data = args.out / "data" / f"{args.preset}_{args.resolution}px_{args.directions}"
     if not (data / "meta.json").is_file():
         generate_preset(args.preset, data, resolution=args.resolution,
                         directions=args.directions)

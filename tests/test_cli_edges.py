@@ -26,7 +26,8 @@ from test_train import make_dataset  # noqa: E402
 from neubtf_mi.cli import COMMANDS, main  # noqa: E402
 from neubtf_mi.model import weights  # noqa: E402
 from neubtf_mi.train import trainer  # noqa: E402
-from neubtf_mi.train.checkpoint import CheckpointError, checkpoint_path, read_checkpoint  # noqa: E402,E501
+from neubtf_mi.train.checkpoint import (  # noqa: E402
+    CheckpointError, checkpoint_path, read_checkpoint)
 
 ROOT = Path(__file__).resolve().parents[1]
 PREVIEW = ROOT / "scenes" / "preview.xml"

@@ -169,7 +169,7 @@ def run(args) -> int:
         height = load_height(args.height)
         albedo = (load_albedo(args.albedo) if args.albedo is not None
                   else np.full(height.shape + (3,), 0.5, np.float32))
-        meta = {"material": args.height.stem,
+        meta = {"material": args.out.resolve().name,      # the dataset's, not the map's
                 "producer": {"height_map": str(args.height),
                              "albedo_map": None if args.albedo is None else str(args.albedo)}}
         t0 = time.perf_counter()

@@ -2,17 +2,16 @@
 
 Trains the poster's four configurations at several step budgets, plus a sweep
 of sizes (channels, levels, hidden width) of configuration 4, on the given
-materials; writes ``<out>/accuracy_vs_time.json`` and a two-panel PNG with the
-Pareto fronts marked. The runs are jobs of the job runner (``--ray`` runs them
+materials; writes ``docs/results/accuracy_vs_time.json`` (``--result``) and, with
+``--plot``, a two-panel PNG with the Pareto fronts marked. The runs are jobs of the job runner (``--ray`` runs them
 as Ray tasks); finished runs are reused (weights under ``--cache``).
 
     python benchmarks/accuracy_vs_time.py --suite out/ablation/data \\
-        --materials bricks,leather --out docs/results --threads 1
+        --materials bricks,weave --threads 1 --plot docs/results/accuracy_vs_time.png
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import sys
@@ -24,6 +23,8 @@ neubtf_mi.set_variant()
 
 import drjit as dr  # noqa: E402
 import numpy as np  # noqa: E402
+
+import _common  # noqa: E402
 
 from neubtf_mi.data import load_dataset  # noqa: E402
 from neubtf_mi.model import config_name  # noqa: E402
@@ -61,13 +62,14 @@ def pareto(points):
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--suite", required=True)
-    ap.add_argument("--materials", default="bricks,leather")
+    ap = _common.parser(__doc__, "accuracy_vs_time.json")
+    ap.add_argument("--suite", required=True, help="folder of datasets (an ablation suite)")
+    ap.add_argument("--materials", default="bricks,leather", help="datasets of the suite")
     ap.add_argument("--steps", default="100,300,1000", help="budgets for configs 1-4")
     ap.add_argument("--size-steps", type=int, default=300, help="budget of the size sweep")
-    ap.add_argument("--batch", type=int, default=ABLATION_OPTIONS.batch_size)
-    ap.add_argument("--out", default="docs/results")
+    ap.add_argument("--batch", type=int, default=ABLATION_OPTIONS.batch_size,
+                    help="queries per step")
+    ap.add_argument("--plot", default=None, metavar="PNG", help="also draw the two panels")
     ap.add_argument("--cache", default="out/accuracy_vs_time", help="weights of the runs")
     ap.add_argument("--reuse", default="out/ablation/weights",
                     help="weights of `neubtf ablate` runs to reuse where the settings match")
@@ -119,14 +121,15 @@ def main(argv=None) -> int:
               f"{rec['mb']:.3f} MB", file=sys.stderr, flush=True)
     front_t = pareto([(r["mean_seconds"], r["mean_psnr"]) for r in records])
     front_q = pareto([(r["ns_per_query"], r["mean_psnr"]) for r in records])
-    out = Path(args.out)
-    result = {"materials": list(suite), "threads": dr.thread_count(), "records": records,
+    result = {"command": _common.command_line(argv), "materials": list(suite), "threads": dr.thread_count(), "records": records,
               "pareto_training_time": [records[i]["label"] + f" @{records[i]['steps']}"
                                        for i in front_t],
               "pareto_inference": [records[i]["label"] + f" @{records[i]['steps']}"
                                    for i in front_q]}
-    atomic_write_text(out / "accuracy_vs_time.json", json.dumps(result, indent=1))
-    plot(records, front_t, front_q, out / "accuracy_vs_time.png", list(suite))
+    if _common.result_path(args) is not None:
+        atomic_write_text(_common.result_path(args), json.dumps(result, indent=1))
+    if args.plot:
+        plot(records, front_t, front_q, Path(args.plot), list(suite))
     return 0
 
 

@@ -1,6 +1,8 @@
 """A switched-off effect costs nothing: timings of the model with and without them.
 
-    python benchmarks/bench_effects.py [--queries 262144] [--config 4]
+    python benchmarks/bench_effects.py [--queries 262144] [--config 4] [--threads 1]
+
+Writes the table to ``docs/results/bench_effects.md`` (``--result``).
 
 All numbers are ratios to a baseline measured in the same run (the machine is
 shared): the *decoder alone* -- bilinear lookups of every pyramid level at one
@@ -20,22 +22,25 @@ with no parallax and no level-of-detail code at all.
 
 from __future__ import annotations
 
-import argparse
 import statistics
 import sys
 
+import _common
+
 
 def main(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--queries", type=int, default=512 * 512)
-    p.add_argument("--config", default="4", help="poster configuration 1-4")
-    p.add_argument("--resolution", type=int, default=256)
-    p.add_argument("--repeats", type=int, default=7)
+    p = _common.parser(__doc__, "bench_effects.md", threads=1)
+    p.add_argument("--queries", type=int, default=512 * 512, help="queries per evaluation")
+    p.add_argument("--config", default="4", help="poster configuration 1-4 (default 4)")
+    p.add_argument("--resolution", type=int, default=256,
+                   help="finest pyramid level, texels per side (default 256)")
+    p.add_argument("--repeats", type=int, default=7, help="timed runs per round (default 7)")
     args = p.parse_args(argv)
 
     import neubtf_mi
     neubtf_mi.set_variant()
     import drjit as dr
+    dr.set_thread_count(args.threads)
     from neubtf_mi.model import NeuralBTF, poster_config
     from neubtf_mi.model import mlp
     from neubtf_mi.model.pyramid import bilinear
@@ -73,13 +78,14 @@ def main(argv=None):
         for k, fn in cases.items():
             times[k].append(median_time(fn, args.repeats))
     base = statistics.median(times["decoder alone (baseline)"])
-    print(f"configuration {args.config} ({cfg.sampling}/{cfg.activation}), {n:,} queries, "
-          f"{cfg.levels} levels from {cfg.resolution}²")
-    print("| case | ms | × baseline | M queries/s |")
-    print("|---|---|---|---|")
-    for k in cases:
-        t = statistics.median(times[k])
-        print(f"| {k} | {t * 1e3:.1f} | {t / base:.2f} | {n / t / 1e6:.1f} |")
+    with _common.recorded(args, argv):
+        print(f"configuration {args.config} ({cfg.sampling}/{cfg.activation}), {n:,} queries, "
+              f"{cfg.levels} levels from {cfg.resolution}², {args.threads} thread(s)\n")
+        print("| case | ms | × baseline | M queries/s |")
+        print("|---|---|---|---|")
+        for k in cases:
+            t = statistics.median(times[k])
+            print(f"| {k} | {t * 1e3:.1f} | {t / base:.2f} | {n / t / 1e6:.1f} |")
     return 0
 
 

@@ -3,34 +3,37 @@
     python benchmarks/bench_integrators.py [--truth-spp 256] [--spp 4 16 64]
                                            [--plot docs/results/render_accuracy_vs_time.png]
 
+Both tables go to ``docs/results/bench_integrators.md`` (``--result``).
+
 1. Speed of the ways to render the preview scene (``--res``, ``--speed-spp``),
    medians of ``--repeats`` after a compiling render, interleaved, as ratios to
-   the first release's ``neubtf render`` (stock ``path``, wavefront passes,
-   constant lod), all measured in this run:
+   ``neubtf render`` with stock ``path`` (wavefront passes, constant lod), all
+   measured in this run:
    ``mi.render(scene)`` on the shipped ``neubtf_path`` scene, ``neubtf render``
    of it, and plain ``mi.render`` with stock ``path`` (Dr.Jit's symbolic mode).
 2. Accuracy against time: for the preview scene and the far plane
    (``scenes/far_plane.xml``), truth = stock ``path``, ``lod_mode=fixed``,
-   ``lod=0``, at ``--truth-spp``; then ``path`` (constant lod 0, the first
-   release's rendering) and ``neubtf_path`` (footprint lod) at each ``--spp``,
+   ``lod=0``, at ``--truth-spp``; then ``path`` (constant lod 0) and
+   ``neubtf_path`` (footprint lod) at each ``--spp``,
    both wavefront: seconds (of a render after a warm-up one at the same spp)
    and PSNR (linear RGB). ``--plot`` draws PSNR against seconds.
 """
 
 from __future__ import annotations
 
-import argparse
 import statistics
 import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+import _common
+
+ROOT = _common.ROOT
 FIXED_LOD0 = '<string name="lod_mode" value="fixed"/>'
 
 
 def stock(xml: str) -> str:
-    """The first release's rendering: stock ``path`` and a constant lod 0."""
+    """The scene rendered by stock ``path`` with a constant lod 0."""
     if "$lod_mode" in xml:          # far_plane.xml: its own parameters
         return xml.replace('<default name="integrator" value="neubtf_path"/>',
                            '<default name="integrator" value="path"/>').replace(
@@ -41,17 +44,25 @@ def stock(xml: str) -> str:
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--res", type=int, default=256)
-    p.add_argument("--speed-spp", type=int, default=16)
-    p.add_argument("--repeats", type=int, default=3)
-    p.add_argument("--truth-spp", type=int, default=256)
-    p.add_argument("--spp", type=int, nargs="+", default=[4, 16, 64])
-    p.add_argument("--accuracy-res", type=int, default=128, help="preview scene size (part 2)")
-    p.add_argument("--plot", type=Path, default=None)
-    p.add_argument("--skip-speed", action="store_true")
-    p.add_argument("--skip-accuracy", action="store_true")
+    p = _common.parser(__doc__, "bench_integrators.md")
+    p.add_argument("--res", type=int, default=256, help="preview size of part 1 (default 256)")
+    p.add_argument("--speed-spp", type=int, default=16, help="spp of part 1 (default 16)")
+    p.add_argument("--repeats", type=int, default=3, help="timed renders per case (median)")
+    p.add_argument("--truth-spp", type=int, default=256, help="spp of the truth (part 2)")
+    p.add_argument("--spp", type=int, nargs="+", default=[4, 16, 64],
+                   help="spp of the compared renders (part 2; default 4 16 64)")
+    p.add_argument("--accuracy-res", type=int, default=128, help="preview size of part 2")
+    p.add_argument("--plot", type=Path, default=None, help="also draw PSNR against seconds")
+    p.add_argument("--skip-speed", action="store_true", help="skip part 1")
+    p.add_argument("--skip-accuracy", action="store_true", help="skip part 2")
     args = p.parse_args(argv)
+    with _common.recorded(args, argv):
+        _run(args)
+    return 0
+
+
+def _run(args) -> None:
+    """Print both parts' tables."""
 
     import neubtf_mi
     neubtf_mi.set_variant()
@@ -80,7 +91,7 @@ def main(argv=None):
                 dr.sync_thread()
             return run
         cases = {
-            "neubtf render, path + constant lod (first release)": lambda: render(old),
+            "neubtf render, path + constant lod": lambda: render(old),
             "mi.render, neubtf_path (footprint lod)": mi_render(new),
             "neubtf render, neubtf_path (footprint lod)": lambda: render(new),
             "mi.render, path + constant lod (symbolic)": mi_render(path_sym),
@@ -95,13 +106,13 @@ def main(argv=None):
                 times[k].append(time.perf_counter() - t0)
         base = statistics.median(times[next(iter(cases))])
         print(f"preview.xml at {args.res}², {args.speed_spp} spp")
-        print("| how | seconds | × first release's neubtf render |\n|---|---|---|")
+        print("| how | seconds | × neubtf render with path |\n|---|---|---|")
         for k in cases:
             t = statistics.median(times[k])
             print(f"| {k} | {t:.2f} | {t / base:.2f} |", flush=True)
 
     if args.skip_accuracy:
-        return 0
+        return
     scenes = {"preview": (preview, dict(res=str(args.accuracy_res))),
               "far plane": (ROOT / "scenes/far_plane.xml", {})}
     records = []
@@ -121,7 +132,6 @@ def main(argv=None):
                       f"{q['psnr_srgb']:.2f} |", flush=True)
     if args.plot:
         plot(records, args.plot, args.truth_spp)
-    return 0
 
 
 def plot(records, path, truth_spp):

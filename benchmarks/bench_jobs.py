@@ -17,11 +17,13 @@ generated under ``<out>/data`` when missing (32² texels, 192 pairs, levels
 
     python benchmarks/bench_jobs.py --steps 1000 --fresh  # ~15 min on 2 cores
     python benchmarks/bench_jobs.py --steps 5000 --out out/bench_jobs_5000
+
+The table goes to ``docs/results/bench_jobs.md`` (``--result``); the table and
+every number behind it to ``<out>/bench_jobs.{md,json}``.
 """
 
 from __future__ import annotations
 
-import argparse
 import shutil
 import sys
 import time
@@ -29,13 +31,14 @@ from pathlib import Path
 
 import numpy as np
 
+import _common
 import neubtf_mi
 
 neubtf_mi.set_variant()
 
 import drjit as dr  # noqa: E402
 
-from neubtf_mi.atomic import atomic_write_report  # noqa: E402
+from neubtf_mi.atomic import atomic_write_report, atomic_write_text  # noqa: E402
 from neubtf_mi.jobs.ablation import DEFAULT_SUITE, generate_suite  # noqa: E402
 from neubtf_mi.jobs.job import Job  # noqa: E402
 from neubtf_mi.jobs.runner import run_jobs
@@ -74,14 +77,13 @@ def same(a: str, b: str) -> bool:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", default="out/bench_jobs")
-    ap.add_argument("--materials", default=",".join(DEFAULT_SUITE[:4]))
-    ap.add_argument("--steps", type=int, default=1000)
-    ap.add_argument("--batch", type=int, default=1 << 14)
-    ap.add_argument("--threads", type=int, default=2, help="Dr.Jit threads of the in-process run")
+    ap = _common.parser(__doc__, "bench_jobs.md", threads=2)
+    ap.add_argument("--out", default="out/bench_jobs", help="data, weights and the full report")
+    ap.add_argument("--materials", default=",".join(DEFAULT_SUITE[:4]),
+                    help="presets of the suite")
+    ap.add_argument("--steps", type=int, default=1000, help="training steps per job")
+    ap.add_argument("--batch", type=int, default=1 << 14, help="queries per step")
     ap.add_argument("--node-ip", default="127.0.0.1", help="the local Ray instance's address")
-    ap.add_argument("--docs", default="docs/results", help="where bench_jobs.{md,json} go")
     ap.add_argument("--fresh", action="store_true",
                     help="also run C (a fresh worker per job, max_calls=1)")
     ap.add_argument("--repeat", type=int, default=1,
@@ -126,9 +128,10 @@ def main(argv=None) -> int:
                    if args.fresh else "")
               + "Overhead per job = (slots × wall of the jobs − Σ the tasks' own wall) / jobs: "
               "worker start, imports, scheduling and idle slots at the end.", ""]
-    md = "\n".join(lines)
-    for d in (out, Path(args.docs)):
-        atomic_write_report(d, "bench_jobs", md, res)
+    md = f"$ {_common.command_line(argv)}\n\n" + "\n".join(lines)
+    atomic_write_report(out, "bench_jobs", md, res)
+    if _common.result_path(args) is not None:
+        atomic_write_text(_common.result_path(args), md)
     print(md)
     return 0
 

@@ -1,6 +1,6 @@
 """Footprint level of detail on a far, grazing, tiled plane (``scenes/far_plane.xml``).
 
-    python benchmarks/bench_lod.py [--truth-spp 1024] [--spp 4 64] [--json out.json]
+    python benchmarks/bench_lod.py [--truth-spp 1024] [--spp 4 64]
                                    [--image docs/results/far_plane.png]
 
 Truth: Mitsuba's stock ``path`` at ``--truth-spp`` with ``lod_mode=fixed``,
@@ -14,31 +14,35 @@ Truth: Mitsuba's stock ``path`` at ``--truth-spp`` with ``lod_mode=fixed``,
 
 It prints PSNR (linear RGB and sRGB) against the truth and the render time
 (both integrators run wavefront, in passes), as a Markdown table.
+The rows go to ``docs/results/bench_lod.json`` (``--result``).
 ``--image`` writes a strip: truth | path lod 0 | best constant lod |
 ``neubtf_path``, at the first ``--spp``.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-SCENE = ROOT / "scenes" / "far_plane.xml"
+import _common
+
+SCENE = _common.ROOT / "scenes" / "far_plane.xml"
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--truth-spp", type=int, default=1024)
-    p.add_argument("--spp", type=int, nargs="+", default=[4, 64])
-    p.add_argument("--cone-scales", type=float, nargs="*", default=[0.5, 2.0])
-    p.add_argument("--width", type=int, default=160)
-    p.add_argument("--height", type=int, default=96)
-    p.add_argument("--material", default="materials/weave.npz")
-    p.add_argument("--json", type=Path, default=None)
-    p.add_argument("--image", type=Path, default=None)
+    p = _common.parser(__doc__, "bench_lod.json")
+    p.add_argument("--truth-spp", type=int, default=1024, help="spp of the truth (default 1024)")
+    p.add_argument("--spp", type=int, nargs="+", default=[4, 64],
+                   help="spp of the compared renders (default 4 64)")
+    p.add_argument("--cone-scales", type=float, nargs="*", default=[0.5, 2.0],
+                   help="cone_scale values besides 1 (default 0.5 2)")
+    p.add_argument("--width", type=int, default=160, help="image width (default 160)")
+    p.add_argument("--height", type=int, default=96, help="image height (default 96)")
+    p.add_argument("--material", default="materials/weave.npz",
+                   help="weights file, relative to scenes/ (default materials/weave.npz)")
+    p.add_argument("--image", type=Path, default=None,
+                   help="also write the strip truth | path lod 0 | best constant | neubtf_path")
     args = p.parse_args(argv)
 
     import neubtf_mi
@@ -98,9 +102,10 @@ def main(argv=None):
         print(f"{spp} spp: neubtf_path ({DEFAULT_AXIS}) {ours['psnr_linear']:.2f} dB; best "
               f"constant ({best['case']}) {best['psnr_linear']:.2f} dB; "
               f"margin {ours['psnr_linear'] - best['psnr_linear']:+.2f} dB")
-    if args.json:
-        atomic_write_text(args.json, json.dumps(
-            {"command": "python benchmarks/bench_lod.py " + " ".join(argv or sys.argv[1:]),
+    result = _common.result_path(args)
+    if result is not None:
+        atomic_write_text(result, json.dumps(
+            {"command": _common.command_line(argv),
              "truth_spp": args.truth_spp, "truth_seconds": t_truth, "lod_range": [lo, hi],
              "rows": rows}, indent=1))
     if args.image:

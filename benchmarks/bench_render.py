@@ -2,24 +2,24 @@
 
     python benchmarks/bench_render.py [--res 256] [--spp 16] [--baked]
 
-(in ``$NEUBTF_VARIANT``, ``llvm_ad_rgb`` when unset)
+(in ``$NEUBTF_VARIANT``, ``llvm_ad_rgb`` when unset; the table goes to
+``docs/results/bench_render.md``, ``--result``)
 
 Prints, for the ``wavefront`` and ``symbolic`` modes, the render time with the
 neural material divided by the time with Mitsuba's ``diffuse`` BSDF, and divided
 by (diffuse + the network evaluated alone on as many queries), all measured in
-this run. ``--baked`` adds the third way a Python BSDF can run (see DESIGN.md):
-the MLP weights baked into the kernel as literal constants (a hand-unrolled
-decoder; not differentiable, recompiled for every weight set). It is measured
-here only, to document the choice; the product does not use it.
+this run. ``--baked`` adds the third way a Python BSDF can run: the MLP weights baked
+into the kernel as literal constants (a hand-unrolled decoder; not
+differentiable, recompiled for every weight set). It is measured here only, to
+document the choice; the product does not use it.
 """
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+import _common
 
 
 def baked_decoder(model):
@@ -56,11 +56,12 @@ def baked_decoder(model):
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--scene", type=Path, default=ROOT / "scenes/preview.xml")
-    p.add_argument("--res", type=int, default=256)
-    p.add_argument("--spp", type=int, default=16)
-    p.add_argument("--repeats", type=int, default=3)
+    p = _common.parser(__doc__, "bench_render.md")
+    p.add_argument("--scene", type=Path, default=_common.ROOT / "scenes/preview.xml",
+                   help="scene to render (default scenes/preview.xml)")
+    p.add_argument("--res", type=int, default=256, help="image width and height (default 256)")
+    p.add_argument("--spp", type=int, default=16, help="samples per pixel (default 16)")
+    p.add_argument("--repeats", type=int, default=3, help="timed renders per case (median)")
     p.add_argument("--baked", action="store_true", help="also time literal-baked weights")
     args = p.parse_args(argv)
 
@@ -71,19 +72,22 @@ def main(argv=None):
     from neubtf_mi.render.driver import render
 
     r = bench_render(args.scene, spp=args.spp, repeats=args.repeats, res=str(args.res))
-    print(f"variant {variant}")
-    print(format_results(r))
+    baked = None
     if args.baked:
         scene = load_scene(args.scene, res=str(args.res))
         from neubtf_mi.model import mlp as mlp_mod
         models = {id(s.bsdf().model): s.bsdf().model for s in scene.shapes()
                   if type(s.bsdf()).__name__ == "NeuBTF"}
         originals = [baked_decoder(m) for m in models.values()]
-        t = median_time(lambda: render(scene, spp=args.spp, mode="symbolic"), args.repeats)
+        baked = median_time(lambda: render(scene, spp=args.spp, mode="symbolic"), args.repeats)
         mlp_mod.evaluate = originals[0]
-        sym = r["modes"]["symbolic"]
-        print(f"| baked literals (symbolic) | {t:.3f} | {sym['diffuse_s']:.3f} | | | "
-              f"{t / sym['diffuse_s']:.2f} | |")
+    with _common.recorded(args, argv):
+        print(f"variant {variant}")
+        print(format_results(r))
+        if baked is not None:
+            sym = r["modes"]["symbolic"]
+            print(f"| baked literals (symbolic) | {baked:.3f} | {sym['diffuse_s']:.3f} | | | "
+                  f"{baked / sym['diffuse_s']:.2f} | |")
     return 0
 
 

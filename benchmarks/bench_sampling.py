@@ -8,7 +8,7 @@ each integrator: a plane tiled 3 x 3 with the material, seen at 40 degrees from
 grazing, ``max_depth`` 2, ``--res``² pixels, rendered by the wavefront driver
 (:func:`neubtf_mi.render.driver.render`).
 
-* lighting ``env``: a constant environment of radiance 1 (the issue's baseline);
+* lighting ``env``: a constant environment of radiance 1;
   ``env+emitter``: a constant environment of 0.2 plus a small bright spherical
   emitter (radius 0.05, radiance 400) above the plane, where MIS between
   emitter and BSDF sampling decides the noise.
@@ -44,24 +44,25 @@ independent estimates of the scene's own integrator per camera ray
 of the second term: no unbiased sampler with the same pixel samples goes below it,
 and ``cosine / floor`` is the largest gain at equal spp any sampler (or any
 estimator) can reach in this scene. The inner estimates use the learned sampler, so
-the ``1 / k`` remainder is the smaller one. Under ``env`` with ``path`` this is the
-first stop's oracle (``A(uv)``, the directional albedo, evaluated directly per pixel
-sample), which it replaces: the two agree within 6 % (docs/rendering.md).
+the ``1 / k`` remainder is the smaller one. Under ``env`` with ``path`` it agrees
+within 6 % with the directional albedo ``A(uv)`` evaluated directly per pixel sample.
 
 Stock baselines (``--stock``): the same plane with Mitsuba's ``roughplastic``
-(alpha 0.2, its own GGX sampling) and ``diffuse``, as in issue 15's table.
-Writes ``--json`` and a plot (``--plot``) of the equal-time gain per case.
+(alpha 0.2, its own GGX sampling) and ``diffuse``.
+Writes ``docs/results/bench_sampling.json`` (``--result``) and, with ``--plot``, a
+bar chart of the gain per case.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import statistics
 import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+import _common
+
+ROOT = _common.ROOT
 LIGHTS = ("env", "env+emitter")
 INTEGRATORS = ("path", "neubtf_path")
 #: ``--integrators bsdf_only``: Mitsuba's ``direct`` with BSDF samples only (no emitter
@@ -296,7 +297,7 @@ def measure(scenes: dict, ref_scenes: list, args, oracle=None, integrator=None,
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = _common.parser(__doc__, "bench_sampling.json")
     p.add_argument("--materials", default="bumps,grooves,bricks",
                    help="names in scenes/materials/ (or .npz paths) carrying a sampler")
     p.add_argument("--lights", default=",".join(LIGHTS))
@@ -328,8 +329,8 @@ def main(argv=None) -> int:
                         "tabulated from the BTF itself (oracle_mis_image; one seed)")
     p.add_argument("--oracle-mis-grid", type=int, default=16,
                    help="bins per side of that tabulated sampler")
-    p.add_argument("--json", default=str(ROOT / "docs/results/bench_sampling.json"))
-    p.add_argument("--plot", default=str(ROOT / "docs/results/bench_sampling.png"))
+    p.add_argument("--plot", default=None, metavar="PNG",
+                   help="also draw the gains (docs/results/bench_sampling.png)")
     args = p.parse_args(argv)
     if not (args.env_sampling_weight >= 0 and args.env_sampling_weight < float("inf")):
         p.error(f"--env-sampling-weight must be a finite number >= 0, got "
@@ -394,9 +395,11 @@ def main(argv=None) -> int:
     settings = {k: getattr(args, k) for k in ("res", "spp", "ref_spp", "seeds", "repeats",
                                               "clock", "time_spp", "threads",
                                               "env_sampling_weight")}
-    from neubtf_mi.atomic import atomic_target
-    with atomic_target(args.json) as tmp:
-        Path(tmp).write_text(json.dumps({"settings": settings, "rows": rows}, indent=1))
+    from neubtf_mi.atomic import atomic_write_text
+    if _common.result_path(args) is not None:
+        atomic_write_text(_common.result_path(args), json.dumps(
+            {"command": _common.command_line(argv), "settings": settings, "rows": rows},
+            indent=1))
     if args.plot:
         plot([r for r in rows if "gain_equal_time" in r], args.plot)
     return 0

@@ -18,8 +18,8 @@ parallax=True)``), batch size and thread count this measures:
   ``btf_loss``, backward, Adam, lr 1e-3), and from it ``step/fwd`` (goal:
   <= 4), steps/s and M queries/s;
 * ``plain-AD ms`` (``--plain``): the same step with Dr.Jit's own autodiff of
-  the same function (no GEMM MLP backward, no expanded scatters): the
-  "before" of ``neubtf_mi.model.gemm_backward``;
+  the same function (no GEMM MLP backward, no expanded scatters): what
+  ``neubtf_mi.model.gemm_backward`` saves;
 * ``torch ms``: the same network, loss and optimiser in PyTorch eager mode
   (``benchmarks/torch_peer.py``, started from our initial weights,
   ``torch.set_num_threads`` = Dr.Jit's thread count) on the CPU, or on the GPU
@@ -63,7 +63,8 @@ queries), from the step time at 2^20 and the largest thread count measured
 (linearly extrapolated from the largest batch when 2^20 is not measured).
 
 ``--quick`` measures batches 16,384 and 65,536 at 2 threads only (explicit
-``--batches`` / ``--threads`` still win).
+``--batches`` / ``--threads`` still win). The report goes to
+``docs/results/bench_train.md`` (``--result``); ``--json`` adds every number.
 """
 
 from __future__ import annotations
@@ -77,6 +78,8 @@ import shlex
 import subprocess
 import sys
 from pathlib import Path
+
+import _common
 
 HERE = Path(__file__).resolve().parent
 
@@ -323,10 +326,7 @@ def _row_cells(results, c, b, t):
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(
-        description=__doc__.split("\n\n")[0],
-        epilog="Times are minima over --repeats warm repetitions; every cell is "
-               "measured in its own process. See the module docstring for details.")
+    p = _common.parser(__doc__, "bench_train.md")
     p.add_argument("--configs", type=_ints, default=[1, 2, 3, 4],
                    help="poster configurations, comma-separated (default 1,2,3,4)")
     p.add_argument("--batches", type=_ints, default=None,
@@ -345,8 +345,9 @@ def main(argv=None):
                    help="where the PyTorch peer runs (auto: cuda when the variant is "
                         "cuda_ad_rgb and torch has CUDA, else cpu)")
     p.add_argument("--plain", action="store_true",
-                   help="also time the step with Dr.Jit's plain autodiff (the old path)")
-    p.add_argument("--json", type=Path, default=None, help="also write the results here")
+                   help="also time the step with Dr.Jit's plain autodiff")
+    p.add_argument("--json", type=Path, default=None,
+                   help="also write every number (and each cell's raw times) as JSON here")
     p.add_argument("--_cell", default=None, help=argparse.SUPPRESS)
     args = p.parse_args(argv)
 
@@ -369,10 +370,15 @@ def main(argv=None):
         if c not in (1, 2, 3, 4):
             p.error(f"--configs: {c} is not a poster configuration (1-4)")
 
+    with _common.recorded(args, argv):
+        _bench(args, command, variant, batches, threads)
+    return 0
+
+
+def _bench(args, command, variant, batches, threads) -> None:
+    """Measure every cell in its own process and print the report."""
     torch_version = None if args.no_torch else _torch_version()
     torch_device = _torch_device(args.torch_device, variant) if torch_version else None
-    print(f"$ {command}")
-    print()
     omp = ""
     if torch_version:
         omp = (f" (OMP_WAIT_POLICY={os.environ['OMP_WAIT_POLICY']})"
@@ -408,7 +414,6 @@ def main(argv=None):
 
     _report(args, command, batches, threads, impls, checks, results, torch_version,
             variant, torch_device)
-    return 0
 
 
 def _report(args, command, batches, threads, impls, checks, results, torch_version,
@@ -535,7 +540,7 @@ def _report(args, command, batches, threads, impls, checks, results, torch_versi
                       for k, v in results.items()],
             "full_budget_hours": {str(c): v for c, v in estimates.items()},
         }, indent=1))
-        print(f"\nwrote {args.json}")
+        print(f"\nwrote {args.json}", file=sys.stderr)
 
 
 if __name__ == "__main__":

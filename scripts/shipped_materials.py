@@ -9,11 +9,11 @@ one job per preset on the job runner (neubtf_mi.jobs.runner), in this process or
 Ray with --ray. A finished file of the same run is kept; a checkpoint makes an
 interrupted run resume.
 
-    python benchmarks/shipped_materials.py --threads 1
-    python benchmarks/shipped_materials.py --presets rocks --steps 3000
-    python benchmarks/shipped_materials.py --ray          # the presets in parallel
-    python benchmarks/shipped_materials.py --restamp --data DIR   # provenance only
-    python benchmarks/shipped_materials.py --sampler --presets bumps,grooves,bricks
+    python scripts/shipped_materials.py --threads 1
+    python scripts/shipped_materials.py --presets rocks --steps 3000
+    python scripts/shipped_materials.py --ray          # the presets in parallel
+    python scripts/shipped_materials.py --restamp --data DIR   # provenance only
+    python scripts/shipped_materials.py --sampler --presets bumps,grooves,bricks
 
 ``--sampler`` trains nothing of the BTF: it adds (or replaces) the learned
 importance sampler of existing weights files in place

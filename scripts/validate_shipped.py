@@ -2,11 +2,11 @@
 
 Needs the shipped materials' datasets (the generator is deterministic: `neubtf
 generate --preset NAME --out out/shipped/data/NAME` gives the data they were trained
-on byte for byte; `python benchmarks/shipped_materials.py` makes them too):
+on byte for byte; `python scripts/shipped_materials.py` makes them too):
 
     for m in bumps bricks leather weave grooves; do
         neubtf --threads 1 generate --preset $m --out out/shipped/data/$m; done
-    python benchmarks/validate_shipped.py --threads 1
+    python scripts/validate_shipped.py --threads 1
 
 Writes docs/results/validate_<material>.png and _sphere.png, docs/results/validate.json,
 and prints the Markdown table of docs/results/validate.md.

@@ -1,0 +1,80 @@
+"""What every benchmark shares: its argument parser and its one result file.
+
+Every benchmark writes one current result under ``docs/results/`` (``--result``;
+``--result -`` prints only), the file the docs cite. A benchmark that prints
+Markdown records what it prints with :func:`recorded`; one that writes JSON
+writes ``args.result`` itself through :mod:`neubtf_mi.atomic`.
+
+Import-light on purpose: ``--help`` loads neither Dr.Jit nor Mitsuba.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import os
+import shlex
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "docs" / "results"
+
+
+def parser(doc: str, result: str, threads: int | None = None) -> argparse.ArgumentParser:
+    """An argument parser described by ``doc`` (a module docstring), with
+    ``--result`` (default ``docs/results/<result>``) and, unless ``threads`` is
+    None, ``--threads`` (Dr.Jit worker threads, default ``threads``)."""
+    p = argparse.ArgumentParser(description=doc.strip().split("\n\n")[0],
+                                epilog="\n\n".join(doc.strip().split("\n\n")[1:]),
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--result", default=str(RESULTS / result), metavar="PATH",
+                   help=f"where the result goes (default docs/results/{result}; "
+                        "'-': print only)")
+    if threads is not None:
+        p.add_argument("--threads", type=int, default=threads,
+                       help=f"Dr.Jit worker threads (default {threads})")
+    return p
+
+
+def result_path(args) -> Path | None:
+    """The ``--result`` path, or None for ``--result -``."""
+    return None if args.result == "-" else Path(args.result)
+
+
+def command_line(argv=None) -> str:
+    """The command that ran this benchmark, as a user would type it."""
+    raw = sys.argv[1:] if argv is None else list(argv)
+    return shlex.join(["python", os.path.relpath(sys.argv[0])] + raw)
+
+
+class _Tee(io.TextIOBase):
+    def __init__(self, stream):
+        self.stream, self.text = stream, io.StringIO()
+
+    def write(self, s):
+        self.text.write(s)
+        return self.stream.write(s)
+
+    def flush(self):
+        self.stream.flush()
+
+
+@contextlib.contextmanager
+def recorded(args, argv=None):
+    """Print the command line, then copy everything printed inside the block to
+    the ``--result`` file (atomically, once the block finishes without error)."""
+    tee = _Tee(sys.stdout)
+    sys.stdout = tee
+    try:
+        print(f"$ {command_line(argv)}\n")
+        yield
+    finally:
+        sys.stdout = tee.stream
+    path = result_path(args)
+    if path is not None:
+        from neubtf_mi.atomic import atomic_write_text
+        path.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(path, tee.text.getvalue())
+        print(f"wrote {path}")

@@ -4,7 +4,7 @@
 
 Takes a minute or two on 2 cores at the defaults below (32² texels, 600 steps).
 The shipped materials are made the same way, with larger budgets, by
-``python benchmarks/shipped_materials.py`` (64², ``neubtf train``'s defaults).
+``python scripts/shipped_materials.py`` (64², ``neubtf train``'s defaults).
 """
 
 from __future__ import annotations

@@ -42,7 +42,7 @@ PRESETS = ("bumps", "bricks", "leather", "weave", "grooves")
 #: Per preset, model overrides and training options beyond configuration 4's defaults.
 #: grooves: its glints need the MSE loss and a wider model: 35.15 dB at the default
 #: view on the plane against 33.41 (mse alone), 34.13 (mse, 4x the steps) and 33.09
-#: (the defaults), all on per-texel data (docs/results/texel_directions.md).
+#: (the defaults), all on per-texel data (docs/fidelity.md).
 RECIPES = {"grooves": ({"channels": 8, "hidden": 64}, {"loss": "mse"})}
 #: Per preset, ``neubtf train-sampler`` options beyond its defaults (separable 8 x 8 bins).
 #: grooves: separable with 4 bands of rows (40 outputs). Its glints are narrow: one

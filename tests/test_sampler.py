@@ -498,7 +498,7 @@ def test_renders_with_the_learned_sampler(sampled_model):
 
 def test_shipped_glossy_materials_carry_a_sampler_and_preview_uses_it():
     """After retraining a shipped material, rerun
-    ``python benchmarks/shipped_materials.py --sampler --presets bumps,grooves,bricks``."""
+    ``python scripts/shipped_materials.py --sampler --presets bumps,grooves,bricks``."""
     from pathlib import Path
     root = Path(__file__).resolve().parents[1]
     for name in ("bumps", "grooves"):

@@ -129,7 +129,7 @@ def compare(test, reference, block: int = 8) -> Comparison:
     return Comparison(float(t.mean() / scale), float(np.abs(t - r).mean() / scale))
 
 
-#: The acceptance bounds (issue 14): means within 3 %, block difference within
+#: The acceptance bounds: means within 3 %, block difference within
 #: 2× the diffuse control's in the same scene or 0.02, whichever is larger.
 MEAN_TOLERANCE, CONTROL_FACTOR, BLOCK_FLOOR = 0.03, 2.0, 0.02
 

@@ -3,7 +3,7 @@
 A :class:`Job` is everything that fixes one training run: a dataset directory,
 a poster configuration with model overrides, :class:`TrainOptions`, the
 weights file to write, and how many Dr.Jit threads it runs on. ``neubtf
-ablate``, ``neubtf train-suite``, ``benchmarks/shipped_materials.py`` and the
+ablate``, ``neubtf train-suite``, ``scripts/shipped_materials.py`` and the
 sweeps build lists of jobs and hand them to :func:`run_jobs`::
 
     from neubtf_mi.jobs import Job, run_jobs

@@ -51,7 +51,7 @@ At more than one thread the peer is measured twice, with OpenMP's default
 wait policy and with ``OMP_WAIT_POLICY=PASSIVE``, and the faster counts
 (marked ``P`` when it is PASSIVE; both are in the JSON), unless the caller's
 environment sets ``OMP_WAIT_POLICY``, which is then used alone. Neither is
-always better on the 2-core development VM: idle, PASSIVE doubled a 2-thread
+always better on a 2-core VM: idle, PASSIVE doubled a 2-thread
 step (config 4, 16,384 queries: 190 vs 95 ms); with another job on the CPU,
 the default made it 10x slower (3-4 s vs 0.3 s, config 1), the spinning worker
 taking the CPU from the thread that has work. The ratio is taken against the

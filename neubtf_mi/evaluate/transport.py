@@ -3,8 +3,8 @@
 A material is right under light tracing when Mitsuba's light tracer
 (``ptracer``, which calls the BSDF with ``TransportMode.Importance``) and its
 path tracer (``path``, ``TransportMode.Radiance``) render the same image. This
-module holds the scene and the comparison that ``tests/test_transport.py`` and
-``benchmarks/bench_transport.py`` share:
+module holds the scene and the comparison that ``tests/test_transport.py``
+uses:
 
 * :func:`lit_plane`: a textured plane seen obliquely, lit by a point light from
   another side (so parallax, masking and cast shadows differ between the two

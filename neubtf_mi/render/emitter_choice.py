@@ -16,7 +16,7 @@ under a constant environment (``benchmarks/bench_sampling.py``, bumps, equal spp
 the learned BSDF sampler gains 3.39x over the cosine this way, 2.02x under
 ``path``'s MIS with the environment's samples, and a scene lit by the environment
 alone needs one BSDF evaluation per bounce, not two, and no shadow ray. On the
-preview (an environment and a sun; ``benchmarks/bench_uniform_env.py``) the error
+preview (an environment and a sun) the error
 at 16 spp is 8.5x lower: every emitter sample goes to the sun.
 
 A *uniform environment* is an infinite emitter that is neither a delta

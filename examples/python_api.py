@@ -7,7 +7,7 @@
 Takes a minute or two on 2 cores at the defaults below (32² texels, 600 steps, a
 256² render at 32 spp).
 The shipped materials are made the same way, with larger budgets, by
-``python benchmarks/shipped_materials.py`` (64², ``neubtf train``'s defaults).
+``python scripts/shipped_materials.py`` (64², ``neubtf train``'s defaults).
 """
 
 from __future__ import annotations

@@ -3,8 +3,8 @@
 A material is right under light tracing when Mitsuba's light tracer
 (``ptracer``, which calls the BSDF with ``TransportMode.Importance``) and its
 path tracer (``path``, ``TransportMode.Radiance``) render the same image. This
-module holds the scene and the comparison that ``tests/test_transport.py`` and
-``benchmarks/bench_transport.py`` share:
+module holds the scene and the comparison that ``tests/test_transport.py``
+uses:
 
 * :func:`lit_plane`: a textured plane seen obliquely, lit by a point light from
   another side (so parallax, masking and cast shadows differ between the two
@@ -129,7 +129,7 @@ def compare(test, reference, block: int = 8) -> Comparison:
     return Comparison(float(t.mean() / scale), float(np.abs(t - r).mean() / scale))
 
 
-#: The acceptance bounds (issue 14): means within 3 %, block difference within
+#: The acceptance bounds: means within 3 %, block difference within
 #: 2× the diffuse control's in the same scene or 0.02, whichever is larger.
 MEAN_TOLERANCE, CONTROL_FACTOR, BLOCK_FLOOR = 0.03, 2.0, 0.02
 

@@ -9,10 +9,10 @@ one job per preset on the job runner (neubtf_mi.jobs.runner), in this process or
 Ray with --ray. A finished file of the same run is kept; a checkpoint makes an
 interrupted run resume.
 
-    python benchmarks/shipped_materials.py --threads 1
-    python benchmarks/shipped_materials.py --presets rocks --steps 3000
-    python benchmarks/shipped_materials.py --ray          # the presets in parallel
-    python benchmarks/shipped_materials.py --sampler --presets bumps,grooves,bricks
+    python scripts/shipped_materials.py --threads 1
+    python scripts/shipped_materials.py --presets rocks --steps 3000
+    python scripts/shipped_materials.py --ray          # the presets in parallel
+    python scripts/shipped_materials.py --sampler --presets bumps,grooves,bricks
 
 ``--sampler`` trains nothing of the BTF: it adds (or replaces) the learned
 importance sampler of existing weights files in place
@@ -35,7 +35,7 @@ PRESETS = ("bumps", "bricks", "leather", "weave", "grooves")
 #: Per preset, model overrides and training options beyond configuration 4's defaults.
 #: grooves: its glints need the MSE loss and a wider model: 35.15 dB at the default
 #: view on the plane against 33.41 (mse alone), 34.13 (mse, 4x the steps) and 33.09
-#: (the defaults), all on per-texel data (docs/results/texel_directions.md).
+#: (the defaults), all on per-texel data (docs/fidelity.md).
 RECIPES = {"grooves": ({"channels": 8, "hidden": 64}, {"loss": "mse"})}
 #: Per preset, ``neubtf train-sampler`` options beyond its defaults (separable 8 x 8 bins).
 #: grooves: separable with 4 bands of rows (40 outputs). Its glints are narrow: one

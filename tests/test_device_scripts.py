@@ -107,3 +107,47 @@ def test_device_check_refuses_bad_arguments_before_doing_anything(tmp_path):
     assert out.returncode == 2 and "is not empty" in out.stderr
     assert (tmp_path / "res" / "summary.md").read_text() == "a finished result"
     assert "--quick" in _check("--help").stdout
+
+
+spec = importlib.util.spec_from_file_location("junit_summary", ROOT / "scripts/junit_summary.py")
+junit_summary = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(junit_summary)
+
+OUTCOMES = '''
+import pytest
+def test_passes(): pass
+@pytest.mark.skip(reason="LLVM only: one thread")
+def test_marked(): pass
+@pytest.mark.parametrize("i", [1, 2])
+def test_inside(i): pytest.skip("LLVM only: one thread")
+def test_other_reason(): pytest.skip("no GPU")
+def test_fails(): assert 1 == 2, "one is not two"
+def test_xfails(): pytest.xfail("known")
+'''
+
+
+def test_junit_summary_lists_every_skipped_test_under_its_reason(tmp_path):
+    (tmp_path / "test_outcomes.py").write_text(OUTCOMES)
+    (tmp_path / "test_whole.py").write_text(
+        "import pytest\npytest.skip('needs ray', allow_module_level=True)\n")
+    xml = tmp_path / "out.xml"
+    subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-p",
+                    "no:randomly", "--junitxml", str(xml), "."], cwd=tmp_path,
+                   capture_output=True, timeout=120)
+    s = junit_summary.summarise(xml)
+    assert s["counts"] == {"passed": 1, "failed": 1, "errors": 0, "skipped": 4, "xfailed": 1,
+                           "modules skipped": 1}
+    assert s["skipped"] == {
+        "LLVM only: one thread": ["test_outcomes::test_marked", "test_outcomes::test_inside[1]",
+                                  "test_outcomes::test_inside[2]"],
+        "no GPU": ["test_outcomes::test_other_reason"],
+        "needs ray": ["test_whole (whole module)"]}
+    assert [name for name, _ in s["failed"]] == ["test_outcomes::test_fails"]
+    text = junit_summary.markdown(s)
+    assert text.startswith("1 passed, 1 failed, 0 errors, 4 skipped, 1 xfailed; "
+                           "1 module(s) skipped whole\n")
+    assert ("- LLVM only: one thread (3): test_outcomes::test_marked, "
+            "test_outcomes::test_inside[1], test_outcomes::test_inside[2]") in text
+    assert "- test_outcomes::test_fails: AssertionError: one is not two" in text
+    (tmp_path / "not.xml").write_text("<html/>")
+    assert junit_summary.main([str(tmp_path / "not.xml")]) == 1

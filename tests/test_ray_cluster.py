@@ -12,13 +12,17 @@ from __future__ import annotations
 
 import pytest
 
-import neubtf_mi
+from optional import require
+
+require("ray", extra="cluster")
+
+import neubtf_mi  # noqa: E402
 
 neubtf_mi.set_variant()
 
 from neubtf_mi.jobs import ray_backend  # noqa: E402
 from neubtf_mi.jobs.job import Job  # noqa: E402
-from neubtf_mi.jobs.runner import run_jobs
+from neubtf_mi.jobs.runner import run_jobs  # noqa: E402
 
 from ray_helpers import loopback_violations, make_suite, same_weights  # noqa: E402
 

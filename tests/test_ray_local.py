@@ -15,14 +15,18 @@ import time
 
 import pytest
 
-import neubtf_mi
+from optional import require
+
+require("ray", extra="cluster")
+
+import neubtf_mi  # noqa: E402
 
 neubtf_mi.set_variant()
 
 from neubtf_mi.jobs import ray_backend  # noqa: E402
 from neubtf_mi.train.checkpoint import checkpoint_path  # noqa: E402
 from neubtf_mi.jobs.job import Job, run_job, running_path  # noqa: E402
-from neubtf_mi.jobs.runner import run_jobs
+from neubtf_mi.jobs.runner import run_jobs  # noqa: E402
 from neubtf_mi.jobs.suite import train_suite  # noqa: E402
 
 from ray_helpers import loopback_violations, make_suite, same_weights  # noqa: E402

@@ -67,8 +67,10 @@ def _is_loopback_host(host: str | None) -> bool:
 
 
 def import_ray(loopback: bool = False):
-    """``import ray`` with a message that says how to install it; ``loopback``:
-    make Ray keep 127.0.0.1 as the node address (see the module docstring)."""
+    """``import ray`` with a message that says how to install it when Ray is not
+    installed (an installed Ray that fails to import raises its own error);
+    ``loopback``: make Ray keep 127.0.0.1 as the node address (see the module
+    docstring)."""
     if loopback:
         if sys.modules.get("ray") is not None:
             from ray._private import ray_constants
@@ -80,7 +82,9 @@ def import_ray(loopback: bool = False):
         os.environ[_LOOPBACK_ENV] = "0"
     try:
         import ray
-    except ImportError:
+    except ModuleNotFoundError as exc:
+        if exc.name != "ray":          # installed, but something it imports is missing
+            raise
         raise RuntimeError(INSTALL_HINT) from None
     return ray
 

@@ -2,31 +2,55 @@
 # One prepared check for a GPU machine: the test suite and the speed benchmarks
 # in cuda_ad_rgb, every table and log in one results folder, in under 8 minutes.
 #
-#   bash scripts/device_check.sh [--variant cuda_ad_rgb] [--quick] [--wheels DIR |
-#                                --no-install] [--out DIR] [--test-timeout S]
-#                                [--maxfail N] [--caps I,T,B,R]
+#   bash scripts/device_check.sh [--variant cuda_ad_rgb] [--quick [--all-tests]]
+#                                [--wheels DIR | --no-install] [--out DIR]
+#                                [--test-timeout S] [--maxfail N] [--caps I,T,B,R]
 #
 # The machine it is written for has Python 3.12 with numpy, matplotlib, tqdm,
-# threadpoolctl, pytest, pytest-timeout and PyTorch, but no Mitsuba, Dr.Jit or
-# OpenEXR and no network: it installs the wheels that travel with the working
-# tree (scripts/device_wheels.sh makes them) with
-# `pip install --no-index --no-deps --target` and puts them on PYTHONPATH.
+# threadpoolctl, pytest, pytest-timeout and PyTorch, and no network. It lacks
+# Mitsuba, Dr.Jit and OpenEXR: the check installs the wheels that travel with
+# the working tree (scripts/device_wheels.sh makes them) with
+# `pip install --no-index --no-deps --target` and puts them on PYTHONPATH. It
+# lacks the optional Ray (.[cluster]) and flip-evaluator (.[validate]): the Ray
+# tests (tests/test_ray_*.py) skip, each module with its reason, and FLIP goes
+# unmeasured. env.txt lists every optional package of pyproject.toml with its
+# version or "not installed" and what that costs; summary.md repeats what is
+# missing under "what this machine lacks", and lists every skipped test under
+# its reason (from tests.xml, scripts/junit_summary.py). Nothing is deselected:
+# the suite runs whole (--quick runs named files, and summary.md names the rest).
 #
-# Stages, each with its own time cap (the caps add up to 450 s; a stage that
-# fails or runs out of time is reported and the next one still runs):
-#   env      the GPU (nvidia-smi), CPU, memory, Python, glibc, package versions
-#   install  the carried wheels, then a smoke test: the variant starts and a
-#            small neural BTF evaluates (45 s with env)
-#   tests    python -m pytest -x in the variant, --timeout per test (260 s)
-#   train    benchmarks/bench_train.py, configs 1-4 at 2^20 queries, with the
-#            PyTorch peer (on the GPU when torch has CUDA) (105 s)
-#   render   benchmarks/bench_render.py (40 s)
+# Stages, each with its own time cap (a stage that fails or runs out of time is
+# reported and the next one still runs). The sizes, on the GPU (the default)
+# and with --quick (a dry run of the whole script on a small CPU, e.g. the
+# 2-core development machine with --variant llvm_ad_rgb, before a GPU is lent):
+#
+#   stage    what                               on the GPU              --quick
+#   env      GPU (nvidia-smi), CPU, memory,     with install            with install
+#            Python, glibc, packages
+#   install  the carried wheels; a smoke test:  45 s                    45 s
+#            the variant starts, a small
+#            neural BTF evaluates
+#   tests    python -m pytest -x -rs in the     the whole suite,        QUICK_TESTS (below),
+#            variant, --timeout per test        260 s                   200 s
+#   train    benchmarks/bench_train.py,         2^20 queries,           65,536 queries,
+#            configs 1-4, with the PyTorch      5 repeats, 105 s        2 threads, 2 repeats,
+#            peer when torch is there (on the                           120 s
+#            GPU when torch has CUDA)
+#   render   benchmarks/bench_render.py, the    256x256, 16 spp,        64x64, 4 spp,
+#            preview scene                      3 repeats, 40 s         1 repeat, 90 s
+#   caps in all                                 450 s                   455 s
+#
+# The --quick suite, QUICK_TESTS: the variant and libLLVM, the model in its four
+# configurations, half precision (the CUDA arithmetic), the BSDF plugin, the
+# weights files, this script's own helpers and the optional-dependency skips
+# (the Ray modules, which skip without Ray). The 2-core machine runs the whole
+# suite in several minutes more than the check has; --all-tests runs it whole
+# with the --quick benchmarks (raise the tests cap: --caps 45,900,120,90).
 #
 # Options:
 #   --variant V      cuda_ad_rgb (default) or llvm_ad_rgb (a dry run on a CPU)
-#   --quick          small benchmarks (bench_train at 65,536 queries, 2 threads, 2
-#                    repeats; bench_render at 64x64, 4 spp, 1 repeat), for a dry
-#                    run on a small CPU; the suite is the same
+#   --quick          the --quick sizes above, for a dry run on a small CPU
+#   --all-tests      with --quick: the whole suite, not QUICK_TESTS
 #   --wheels DIR     where the wheels are (default device_wheels/)
 #   --no-install     use the Mitsuba and Dr.Jit already installed (a GPU machine
 #                    of one's own, after `pip install -e .`); no wheels needed
@@ -34,14 +58,16 @@
 #                    device_results/<UTC time>); it must be empty or absent
 #   --test-timeout S per-test limit of pytest-timeout (default 120)
 #   --maxfail N      stop the suite after N failures (default 1: pytest -x)
-#   --caps I,T,B,R   the stages' caps in seconds (env+install, tests, train, render)
+#   --caps I,T,B,R   the stages' caps in seconds (env+install, tests, train,
+#                    render; default 45,260,105,40, with --quick 45,200,120,90)
 #   PYTHON=...       the interpreter (default python3)
 #
-# Results folder: summary.md (each stage: status, seconds; the suite's last line;
-# the skipped tests with their reasons; the tables), env.txt, install.log,
-# tests.log + tests.xml (JUnit), bench_train.md + bench_train.json +
+# Results folder: summary.md (each stage: status, seconds; what this machine
+# lacks; the suite's last line, its counts, the skipped tests by reason, the
+# failures, and with --quick the test files not run; the tables), env.txt,
+# install.log, tests.log + tests.xml (JUnit), bench_train.md + bench_train.json +
 # bench_train.log (progress), bench_render.md + bench_render.log.
-# Exit status: 0 when every stage passed, 1 otherwise.
+# Exit status: 0 when every stage passed, 1 otherwise (2: bad arguments).
 set -uo pipefail
 SELF="$(cd "$(dirname "$0")" && pwd)/$(basename "$0")"
 cd "$(dirname "$SELF")/.."
@@ -145,9 +171,17 @@ assert dr.isfinite(value), "the smoke evaluation is not finite"
 PY
 }
 
+# The --quick suite (see the header); summary.md names the test files it leaves out.
+QUICK_TESTS=(tests/test_variant.py tests/test_llvm.py tests/test_model.py
+             tests/test_half_precision.py tests/test_bsdf.py tests/test_weights.py
+             tests/test_device_scripts.py tests/test_optional.py
+             tests/test_ray_local.py tests/test_ray_cluster.py)
+
 tests() {
+    local files=()
+    [ "$QUICK" = 1 ] && [ "$ALL_TESTS" = 0 ] && files=("${QUICK_TESTS[@]}")
     "$PYTHON" -m pytest --maxfail "$MAXFAIL" -q -rs -p no:cacheprovider --timeout "$TEST_TIMEOUT" \
-        --durations 10 --junitxml "$RESULTS/tests.xml"
+        --durations 10 --junitxml "$RESULTS/tests.xml" "${files[@]}"
 }
 
 # The stages that are shell functions run as `timeout CAP bash device_check.sh
@@ -161,11 +195,12 @@ fi
 
 VARIANT=cuda_ad_rgb
 QUICK=0
+ALL_TESTS=0
 WHEELS=device_wheels
 RESULTS=${OUT:-}
 TEST_TIMEOUT=120
 MAXFAIL=1
-CAPS=45,260,105,40
+CAPS=
 PYTHON=${PYTHON:-python3}
 
 usage() { sed -n '2,/^set -uo/p' "$SELF" | sed '$d; s/^# \{0,1\}//'; }
@@ -173,6 +208,7 @@ while [ $# -gt 0 ]; do
     case "$1" in
         --variant) VARIANT=${2:?--variant needs a value}; shift 2 ;;
         --quick) QUICK=1; shift ;;
+        --all-tests) ALL_TESTS=1; shift ;;
         --wheels) WHEELS=${2:?--wheels needs a folder}; shift 2 ;;
         --no-install) WHEELS=; shift ;;
         --out) RESULTS=${2:?--out needs a folder}; shift 2 ;;
@@ -187,6 +223,9 @@ case "$VARIANT" in
     cuda_ad_rgb|llvm_ad_rgb) ;;
     *) echo "device_check: --variant '$VARIANT': choose cuda_ad_rgb or llvm_ad_rgb" >&2; exit 2 ;;
 esac
+[ $ALL_TESTS = 0 ] || [ $QUICK = 1 ] ||
+    { echo "device_check: --all-tests goes with --quick (without it the suite runs whole)" >&2; exit 2; }
+[ -n "$CAPS" ] || CAPS=$([ $QUICK = 1 ] && echo 45,200,120,90 || echo 45,260,105,40)
 IFS=, read -r CAP_INSTALL CAP_TESTS CAP_TRAIN CAP_RENDER EXTRA <<< "$CAPS"
 for c in "$CAP_INSTALL" "$CAP_TESTS" "$CAP_TRAIN" "$CAP_RENDER"; do
     [[ "$c" =~ ^[0-9]+$ ]] || { echo "device_check: --caps '$CAPS': four whole numbers of seconds" >&2; exit 2; }
@@ -216,7 +255,7 @@ RESULTS=$(cd "$RESULTS" && pwd)
 SITE=$(mktemp -d "${TMPDIR:-/tmp}/neubtf_site.XXXXXX")
 trap 'rm -rf "$SITE"' EXIT
 WHEEL_LIST=$( [ ${#wheel_files[@]} -eq 0 ] || printf '%s\n' "${wheel_files[@]}")
-export VARIANT QUICK PYTHON SITE RESULTS TEST_TIMEOUT MAXFAIL WHEEL_LIST
+export VARIANT QUICK ALL_TESTS PYTHON SITE RESULTS TEST_TIMEOUT MAXFAIL WHEEL_LIST
 export PYTHONPATH="$SITE:$REPO${PYTHONPATH:+:$PYTHONPATH}"
 export NEUBTF_VARIANT=$VARIANT
 export PYTHONDONTWRITEBYTECODE=1          # leave the working tree as it came
@@ -225,7 +264,7 @@ SUMMARY=$RESULTS/summary.md
 STATUS=0
 
 {
-    echo "# neubtf device check, $VARIANT$([ $QUICK = 1 ] && echo ' (--quick)')"
+    echo "# neubtf device check, $VARIANT$([ $QUICK = 1 ] && echo " (--quick$([ $ALL_TESTS = 1 ] && echo ', --all-tests'))")"
     echo
     echo "started $(date -u '+%Y-%m-%d %H:%M:%S UTC'); caps (s): env+install $CAP_INSTALL, tests $CAP_TESTS, train $CAP_TRAIN, render $CAP_RENDER"
     echo
@@ -303,6 +342,15 @@ fi
         echo "$(grep -E '[0-9]+ (passed|failed|errors?|skipped)' "$RESULTS/tests.log" | tail -1)"
         echo
         "$PYTHON" scripts/junit_summary.py "$RESULTS/tests.xml" 2>&1
+        if [ $QUICK = 1 ] && [ $ALL_TESTS = 0 ]; then
+            not_run=()
+            for f in tests/test_*.py; do
+                [[ " ${QUICK_TESTS[*]} " == *" $f "* ]] || not_run+=("$f")
+            done
+            echo
+            echo "not run (--quick runs ${#QUICK_TESTS[@]} test files; --all-tests or no --quick" \
+                 "for the rest): ${#not_run[@]} files: ${not_run[*]}"
+        fi
     elif [ -s "$RESULTS/tests.log" ]; then    # stopped before pytest wrote its XML
         echo
         echo "## tests (no tests.xml: from tests.log)"

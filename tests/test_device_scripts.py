@@ -8,6 +8,7 @@ from __future__ import annotations
 import base64
 import hashlib
 import importlib.util
+import re
 import subprocess
 import sys
 import zipfile
@@ -106,7 +107,18 @@ def test_device_check_refuses_bad_arguments_before_doing_anything(tmp_path):
     out = _check("--wheels", str(tmp_path / "w"), "--out", str(tmp_path / "res"))
     assert out.returncode == 2 and "is not empty" in out.stderr
     assert (tmp_path / "res" / "summary.md").read_text() == "a finished result"
+    out = _check("--all-tests")
+    assert out.returncode == 2 and "--all-tests goes with --quick" in out.stderr
     assert "--quick" in _check("--help").stdout
+
+
+def test_the_quick_suite_names_test_files_that_exist():
+    # --quick runs QUICK_TESTS; a file renamed away would fail the dry run's tests stage
+    text = (ROOT / "scripts/device_check.sh").read_text()
+    files = re.search(r"^QUICK_TESTS=\(([^)]*)\)", text, re.M).group(1).split()
+    assert len(files) >= 5 and "tests/test_ray_local.py" in files
+    missing = [f for f in files if not (ROOT / f).is_file()]
+    assert missing == [], f"scripts/device_check.sh QUICK_TESTS: no such file {missing}"
 
 
 spec = importlib.util.spec_from_file_location("junit_summary", ROOT / "scripts/junit_summary.py")

@@ -339,7 +339,7 @@ fi
         echo
         echo "## tests"
         echo
-        echo "$(grep -E '[0-9]+ (passed|failed|errors?|skipped)' "$RESULTS/tests.log" | tail -1)"
+        echo "pytest: $(grep -E '[0-9]+ (passed|failed|errors?|skipped)' "$RESULTS/tests.log" | tail -1)"
         echo
         "$PYTHON" scripts/junit_summary.py "$RESULTS/tests.xml" 2>&1
         if [ $QUICK = 1 ] && [ $ALL_TESTS = 0 ]; then

@@ -9,7 +9,6 @@ or replaced by a package that fails to import.
 
 from __future__ import annotations
 
-import importlib.util
 import os
 import subprocess
 import sys
@@ -18,14 +17,10 @@ from pathlib import Path
 import pytest
 
 from optional import missing_reason, require
+from test_device_scripts import junit_summary
 
 ROOT = Path(__file__).resolve().parents[1]
 RAY_MODULES = ["tests/test_ray_local.py", "tests/test_ray_cluster.py"]
-
-spec = importlib.util.spec_from_file_location("junit_summary",
-                                              ROOT / "scripts/junit_summary.py")
-junit_summary = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(junit_summary)
 
 
 def _pytest(tmp_path, *args):

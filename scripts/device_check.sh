@@ -43,9 +43,11 @@
 # The --quick suite, QUICK_TESTS: the variant and libLLVM, the model in its four
 # configurations, half precision (the CUDA arithmetic), the BSDF plugin, the
 # weights files, this script's own helpers and the optional-dependency skips
-# (the Ray modules, which skip without Ray). The 2-core machine runs the whole
-# suite in several minutes more than the check has; --all-tests runs it whole
-# with the --quick benchmarks (raise the tests cap: --caps 45,900,120,90).
+# (the Ray modules, which skip without Ray): about a fifth of the suite, 60 s on
+# the shared 2-core machine, where the whole suite outlasts the 260 s cap (about
+# a third of it ran in 260 s). --all-tests runs it whole with the --quick
+# benchmarks, for a larger CPU or a longer wait (raise the tests cap:
+# --caps 45,900,120,90).
 #
 # Options:
 #   --variant V      cuda_ad_rgb (default) or llvm_ad_rgb (a dry run on a CPU)

@@ -20,6 +20,7 @@ either way.
 from __future__ import annotations
 
 import math
+import weakref
 
 import drjit as dr
 import drjit.nn as nn
@@ -151,10 +152,96 @@ def unpack_layers(packed: nn.Sequential) -> list[tuple[np.ndarray, np.ndarray]]:
     return out
 
 
+# ----------------------------------------------------------------------------- literal weights
+#
+# Why. Dr.Jit 1.5's LLVM backend compiles a cooperative-vector matvec inside a
+# symbolic call (a Mitsuba BSDF dispatch in Dr.Jit's default mode: stock
+# ``path``, ``prb``, ``volpath`` under plain ``mi.render``) with one 16-lane
+# ``llvm.masked.gather`` per weight: a callable reads its buffers through
+# per-lane pointers (drjit-core ``src/llvm_coop_vec.cpp``, the ``callable_depth
+# > 0`` branches), where a kernel outside a call loads each weight once and
+# broadcasts it. Measured without neubtf (``benchmarks/bench_symbolic.py
+# --minimal``: a 40-32-32-3 ReLU MLP on 65,536 queries, one thread): straight
+# code 0.012 s, in a symbolic loop 0.017 s, in a symbolic ``dr.switch`` 0.23 s,
+# the same switch evaluated 0.016 s.
+#
+# What. Where a call is being recorded on LLVM and a network's weights need no
+# gradient, :func:`evaluate` traces the network with its weights as literal
+# constants instead (:func:`_literal_forward`): the same layers, the same
+# activations and the same order of fused multiply-adds as the matvec (bias
+# first, then the inputs in order), so the same values. In that same switch it
+# takes 0.010 s. The price: the kernel's code holds the weights, so it is
+# compiled once per weight set (a few seconds per material, then Dr.Jit's
+# kernel cache), and it is not differentiable in the weights, which is why a
+# buffer with gradients enabled always takes the matvec.
+#
+# The literal copy of a packed network is made outside any symbolic scope (it
+# reads the buffer back) by :func:`prepare_literals`, which the BSDF calls when
+# it is created and when its parameters change. It is used only while the
+# buffer is the one it was read from: the copy holds a reference to that
+# buffer, so Dr.Jit cannot reuse its variable index, and any write into the
+# buffer gives it a new one. A stale or missing copy falls back to the matvec:
+# slower, never wrong.
+
+#: Use literal weights inside symbolic calls on LLVM (see above). Off: always the matvec.
+LITERALS_IN_CALLS = True
+
+#: id(packed) -> (weak reference to packed, buffer, [(W, b), ...], activations); an
+#: entry goes with its network (packed modules are not hashable, hence the id).
+_LITERALS: dict[int, tuple] = {}
+
+
+def prepare_literals(packed: nn.Sequential) -> None:
+    """Keep a literal copy of ``packed``'s current weights for :func:`evaluate`.
+
+    Call outside symbolic scopes (it reads the buffer back); a no-op off LLVM.
+    """
+    if dr.backend_v(mi.Float) != dr.JitBackend.LLVM or dr.flag(dr.JitFlag.SymbolicScope):
+        return
+    buffer = packed["weights"]
+    acts = [layer for layer in packed.layers if not isinstance(layer, nn.Linear)]
+    key = id(packed)
+    alive = weakref.ref(packed, lambda _: _LITERALS.pop(key, None))
+    _LITERALS[key] = (alive, buffer, unpack_layers(packed), acts)
+
+
+def _literal_layers(packed: nn.Sequential):
+    """``(layers, activations)`` if :func:`evaluate` should trace literal weights, else None."""
+    if not (LITERALS_IN_CALLS and dr.flag(dr.JitFlag.SymbolicScope)
+            and dr.flag(dr.JitFlag.SymbolicCalls)):
+        return None
+    entry = _LITERALS.get(id(packed))
+    if entry is None:
+        return None
+    alive, buffer, layers, acts = entry
+    current = packed["weights"]
+    if alive() is not packed:
+        return None
+    if current.index != buffer.index or dr.grad_enabled(current):
+        return None
+    return layers, acts
+
+
+def _literal_forward(layers, acts, inputs: list) -> list:
+    """The network on ``inputs`` with its weights as literals (the matvec's order of FMAs)."""
+    x = list(inputs)
+    for k, (w, b) in enumerate(layers):
+        y = []
+        for o in range(w.shape[0]):
+            acc = mi.Float(float(b[o]))
+            for i in range(w.shape[1]):
+                acc = dr.fma(float(w[o, i]), x[i], acc)
+            y.append(acc)
+        x = list(acts[k](nn.CoopVec(*y))) if k < len(acts) else y
+    return x
+
+
 def evaluate(packed: nn.Sequential, inputs: list) -> list:
     """Run the MLP on a list of Dr.Jit Float arrays; returns a list of Floats.
 
-    The value is always ``packed``'s own cooperative-vector evaluation. Inside
+    The value is always ``packed``'s own network. Inside a symbolic call on
+    LLVM its weights may be traced as literals (same values, faster; see
+    "literal weights" above). Inside
     :func:`neubtf_mi.model.gemm_backward.enabled` (the training step), its
     gradient is computed with BLAS on the host where that can run (float32,
     LLVM). In half precision the inputs go in as float16 and the outputs come
@@ -165,4 +252,7 @@ def evaluate(packed: nn.Sequential, inputs: list) -> list:
         return [mi.Float(y) for y in out]
     if gemm_backward.applies():
         return gemm_backward.evaluate(packed, inputs)
+    literal = _literal_layers(packed)
+    if literal is not None:
+        return _literal_forward(*literal, inputs)
     return list(packed(nn.CoopVec(*inputs)))

@@ -123,6 +123,7 @@ import drjit as dr
 import mitsuba as mi
 
 from ..model.lobe_sampler import cos_over_pdf
+from ..model import mlp
 from .last_query import LastQuery
 from .lod import DEFAULT_AXIS, LOD_AXES, footprint_lod
 from .uv_transform import UVTransform
@@ -227,6 +228,17 @@ class NeuBTF(mi.BSDF):
         # eval_pdf's lookup and sampler parameters, for the sample call after it
         # (Mitsuba's default eval_pdf_sample; render/last_query.py)
         self._last = LastQuery()
+        self._prepare_literals()
+
+    def _prepare_literals(self):
+        """Literal copies of the networks' weights, for Mitsuba's symbolic calls on LLVM
+        (:mod:`neubtf_mi.model.mlp`, "literal weights": the same values, one compile per
+        weight set, several times faster there)."""
+        nets = [m.net for m in self.model.modules().values()]
+        if self.model.sampler is not None:
+            nets.append(self.model.sampler.net)
+        for net in nets:
+            mlp.prepare_literals(net)
 
     # -- the model query, shared by every method -----------------------------
     def _uv(self, si):
@@ -385,12 +397,12 @@ class NeuBTF(mi.BSDF):
             callback.put(name, value, mi.ParamFlags.Differentiable)
 
     def parameters_changed(self, keys=[]):
-        # Nothing to refresh: SceneParameters.update() assigns new values into
-        # the very arrays traverse() handed out (in place), and the model reads
-        # those arrays directly (the pyramid buffers, and the packed MLP buffer
-        # its layers' MatrixViews point into). tests/test_inverse_rendering.py
-        # renders after such updates.
-        pass
+        # SceneParameters.update() assigns new values into the very arrays
+        # traverse() handed out (in place), and the model reads those arrays
+        # directly (the pyramid buffers, and the packed MLP buffer its layers'
+        # MatrixViews point into). tests/test_inverse_rendering.py renders after
+        # such updates. Only the literal copies of the weights are refreshed.
+        self._prepare_literals()
 
     def to_string(self):
         src = str(self.weights_path) if self.weights_path else "<in-memory model>"

@@ -1,0 +1,225 @@
+"""Mitsuba's default (symbolic) mode against wavefront, integrator by integrator.
+
+    python benchmarks/bench_symbolic.py [--threads 1 2] [--res 128] [--spp 16]
+    python benchmarks/bench_symbolic.py --minimal      # the Dr.Jit cause, without neubtf
+
+The table goes to ``docs/results/bench_symbolic.md`` (``--result``).
+
+A user writes ``<integrator type="path"/>`` (or ``prb``, ``volpath``), loads
+the scene and calls ``mi.render(scene)``: Dr.Jit then records the integrator's
+loop and the BSDF dispatch symbolically, one megakernel. Wavefront is the
+same render with ``SymbolicLoops`` and ``SymbolicCalls`` off. For each scene,
+integrator and thread count this prints the CPU seconds of a warm render in
+both modes (``time.process_time``: all threads' CPU time, less sensitive to a
+loaded machine than the wall clock) and their ratio, medians of ``--repeats``
+interleaved renders after one compiling render of each. Scenes: the preview
+(``scenes/preview.xml``), a plane of ``bumps`` under a constant environment,
+the same plane of stock ``diffuse`` and ``roughplastic`` (controls), and a
+plane of five shipped materials in strips against the same strips all of one
+material (the cost of more materials under the default mode).
+
+``--minimal`` times a 40-32-32-3 ReLU ``drjit.nn`` MLP on 65,536 queries
+straight, inside a symbolic ``dr.while_loop``, inside a symbolic ``dr.switch``
+and an evaluated one, with the weights in a buffer and as literals
+(``neubtf_mi.model.mlp``, "literal weights").
+"""
+
+from __future__ import annotations
+
+import statistics
+import sys
+import time
+
+import _common
+
+ROOT = _common.ROOT
+MATERIALS = ROOT / "scenes" / "materials"
+FIVE = ("bumps", "bricks", "grooves", "leather", "weave")
+
+
+def plane_scene(bsdfs: list[dict], res: int, spp: int) -> dict:
+    """A square of ``len(bsdfs)`` strips (each its own BSDF) seen at 45 degrees, lit by
+    a constant environment."""
+    import mitsuba as mi
+    n = len(bsdfs)
+    scene = {"type": "scene",
+             "sensor": {"type": "perspective", "fov": 40,
+                        "to_world": mi.ScalarTransform4f().look_at(
+                            origin=[0, -2.6, 2.6], target=[0, 0, 0], up=[0, 0, 1]),
+                        "sampler": {"type": "independent", "sample_count": spp},
+                        "film": {"type": "hdrfilm", "width": res, "height": res,
+                                 "rfilter": {"type": "box"}}},
+             "env": {"type": "constant", "radiance": {"type": "rgb", "value": [1, 1, 1]}}}
+    for k, bsdf in enumerate(bsdfs):
+        x = -1 + (2 * k + 1) / n
+        scene[f"strip{k}"] = {"type": "rectangle", "bsdf": bsdf,
+                              "to_world": mi.ScalarTransform4f().translate([x, 0, 0])
+                              .scale([1 / n, 1, 1])}
+    return scene
+
+
+def neubtf(name: str, tiles: float = 4) -> dict:
+    import mitsuba as mi
+    return {"type": "neubtf", "weights": str(MATERIALS / f"{name}.npz"),
+            "to_uv": mi.ScalarTransform4f().scale([tiles, tiles, 1])}
+
+
+def scenes(res: int, spp: int) -> dict:
+    """name -> a function that loads the scene (loaded inside each thread setting)."""
+    import mitsuba as mi
+
+    import neubtf_mi
+    return {
+        "preview": lambda: neubtf_mi.load_file(str(ROOT / "scenes/preview.xml"),
+                                               res=str(res), spp=str(spp)),
+        "plane, bumps": lambda: mi.load_dict(plane_scene([neubtf("bumps")], res, spp)),
+        "plane, diffuse": lambda: mi.load_dict(plane_scene(
+            [{"type": "diffuse", "reflectance": {"type": "rgb", "value": 0.5}}], res, spp)),
+        "plane, roughplastic": lambda: mi.load_dict(plane_scene(
+            [{"type": "roughplastic", "alpha": 0.2}], res, spp)),
+        "strips, one material": lambda: mi.load_dict(plane_scene(
+            [neubtf("bumps") for _ in FIVE], res, spp)),
+        "strips, five materials": lambda: mi.load_dict(plane_scene(
+            [neubtf(m) for m in FIVE], res, spp)),
+    }
+
+
+def cpu_seconds(fn, repeats: int) -> list[float]:
+    out = []
+    for _ in range(repeats):
+        t = time.process_time()
+        fn()
+        out.append(time.process_time() - t)
+    return out
+
+
+def run_scenes(args) -> None:
+    import drjit as dr
+    import mitsuba as mi
+
+    from neubtf_mi.render.driver import render
+    integrators = {name: mi.load_dict({"type": name, "max_depth": args.max_depth})
+                   for name in args.integrators}
+    print(f"{args.res}² px, {args.spp} spp, max depth {args.max_depth}; CPU seconds of a warm "
+          f"render (median of {args.repeats}), symbolic / wavefront\n")
+    print("| scene | integrator | threads | wavefront s | symbolic s | symbolic / wavefront |")
+    print("|---|---|---|---|---|---|")
+    ratios = {}
+    for threads in args.threads:
+        dr.set_thread_count(threads)
+        for scene_name, load in scenes(args.res, args.spp).items():
+            if args.scenes and scene_name not in args.scenes:
+                continue
+            scene = load()
+            for name, integrator in integrators.items():
+                if name == "neubtf_path" and "neubtf" not in scene_name and scene_name != "preview" \
+                        and "bumps" not in scene_name and "strips" not in scene_name:
+                    continue          # a stock BSDF: neubtf_path is stock path there
+
+                def one(mode, integrator=integrator, scene=scene):
+                    img, _ = render(scene, spp=args.spp, mode=mode, seed=1, integrator=integrator)
+                    dr.eval(img)
+                    dr.sync_thread()
+                for mode in ("wavefront", "symbolic"):
+                    one(mode)                       # compile (and Dr.Jit's kernel cache)
+                times = {"wavefront": [], "symbolic": []}
+                for _ in range(args.repeats):       # interleaved
+                    for mode in times:
+                        times[mode] += cpu_seconds(lambda: one(mode), 1)
+                w, s = (statistics.median(times[m]) for m in ("wavefront", "symbolic"))
+                ratios[(scene_name, name, threads)] = s / w
+                print(f"| {scene_name} | {name} | {threads} | {w:.3f} | {s:.3f} | {s / w:.2f} |",
+                      flush=True)
+    for threads in args.threads:
+        one_m = [r for (sc, i, t), r in ratios.items() if t == threads and sc.startswith("strips, one")]
+        if one_m:
+            print(f"\n{threads} thread(s): the worst symbolic / wavefront over the neural scenes: "
+                  f"{max(r for (sc, i, t), r in ratios.items() if t == threads and 'diffuse' not in sc and 'rough' not in sc):.2f}")
+
+
+def run_minimal(args) -> None:
+    """The cause, without neubtf: a drjit.nn MLP inside a symbolic call."""
+    import drjit as dr
+    import drjit.nn as nn
+    import mitsuba as mi
+    import numpy as np
+
+    from neubtf_mi.model import mlp
+    dr.set_thread_count(args.threads[0])
+    n = 1 << 16
+    structure = mlp.mlp_structure(40, 32, 2, 3, "relu")
+    layers = mlp.init_layers(40, 32, 2, 3, "relu", 30.0, np.random.default_rng(0))
+    net = mlp.pack_layers(structure, layers)
+    acts = [layer for layer in net.layers if not isinstance(layer, nn.Linear)]
+    x = [dr.arange(mi.Float, n) * (1e-6 * (i + 1)) for i in range(40)]
+    dr.eval(x)
+
+    def buffer(xs):
+        y = list(net(nn.CoopVec(*xs)))
+        return y[0] + y[1] + y[2]
+
+    def literal(xs):
+        y = mlp._literal_forward(layers, acts, xs)
+        return y[0] + y[1] + y[2]
+
+    def straight(f):
+        return lambda: f(x)
+
+    def loop(f):
+        def run():
+            def body(i, acc):
+                return i + 1, acc + f(x)
+            return dr.while_loop((mi.UInt32(0), mi.Float(0)), lambda i, acc: i < 1, body)[1]
+        return run
+
+    def call(f, symbolic):
+        def run():
+            with dr.scoped_set_flag(dr.JitFlag.SymbolicCalls, symbolic):
+                return dr.switch(dr.zeros(mi.UInt32, n), [f, lambda xs: xs[0]], x)
+        return run
+
+    cases = {"straight": straight, "symbolic loop": loop,
+             "symbolic call": lambda f: call(f, True), "evaluated call": lambda f: call(f, False)}
+    print(f"a 40-32-32-3 ReLU MLP on {n:,} queries, {args.threads[0]} thread(s), CPU seconds "
+          f"(median of {args.repeats}, after a compiling run)\n")
+    print("| where | weights in a buffer | weights as literals |")
+    print("|---|---|---|")
+    for where, wrap in cases.items():
+        row = []
+        for f in (buffer, literal):
+            fn = wrap(f)
+
+            def timed(fn=fn):
+                dr.eval(fn())
+                dr.sync_thread()
+            timed()
+            row.append(statistics.median(cpu_seconds(timed, args.repeats)))
+        print(f"| {where} | {row[0]:.4f} | {row[1]:.4f} |", flush=True)
+
+
+def main(argv=None):
+    p = _common.parser(__doc__, "bench_symbolic.md")
+    p.add_argument("--threads", type=int, nargs="+", default=[1, 2],
+                   help="Dr.Jit thread counts to measure (default 1 2)")
+    p.add_argument("--res", type=int, default=128, help="image size (default 128)")
+    p.add_argument("--spp", type=int, default=16, help="samples per pixel (default 16)")
+    p.add_argument("--max-depth", type=int, default=3, help="integrators' max_depth (default 3)")
+    p.add_argument("--repeats", type=int, default=3, help="timed renders per case (median)")
+    p.add_argument("--integrators", nargs="+", default=["path", "prb", "volpath", "neubtf_path"],
+                   help="integrators to compare (default path prb volpath neubtf_path)")
+    p.add_argument("--scenes", nargs="+", default=None, metavar="NAME",
+                   help="only these scenes (names as in the table)")
+    p.add_argument("--minimal", action="store_true",
+                   help="time the Dr.Jit cause without neubtf instead of the scenes")
+    args = p.parse_args(argv)
+    if args.minimal and args.result.endswith("bench_symbolic.md"):
+        args.result = args.result.replace("bench_symbolic.md", "bench_symbolic_minimal.md")
+    with _common.recorded(args, argv):
+        import neubtf_mi
+        neubtf_mi.set_variant("llvm_ad_rgb")
+        (run_minimal if args.minimal else run_scenes)(args)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

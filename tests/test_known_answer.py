@@ -18,7 +18,7 @@ import pytest
 from neubtf_mi.model import NeuralBTF, poster_config, weights
 from neubtf_mi.train.fit import make_optimizer
 from neubtf_mi.train.batches import ArraySampler
-from neubtf_mi.train.trainer import TrainOptions, run_steps
+from neubtf_mi.train.trainer import BTFFit, TrainOptions, run_steps
 
 from conftest import random_dirs
 
@@ -43,10 +43,10 @@ def fitted(tmp_path_factory):
     sampler = ArraySampler(uv, wi, wo, 0.0, rgb, batch_size=8192, seed=0)
     history = {"loss": [], "psnr": []}
     # 300 steps at 3e-3, then 400 at 5e-4: the one training loop, on arrays.
-    run_steps(model, opt, sampler, TrainOptions(steps=300, lr=3e-3, schedule="constant"),
-              history=history)
-    run_steps(model, opt, sampler, TrainOptions(steps=700, lr=5e-4, schedule="constant"),
-              start=300, history=history)
+    run_steps(BTFFit(model, sampler, TrainOptions(steps=300, lr=3e-3, schedule="constant"),
+                     opt=opt), history=history)
+    run_steps(BTFFit(model, sampler, TrainOptions(steps=700, lr=5e-4, schedule="constant"),
+                     opt=opt), start=300, history=history)
     path = weights.save(model, tmp_path_factory.mktemp("ka") / "lambert.npz")
     return path, history["loss"]
 

@@ -9,10 +9,8 @@ import numpy as np
 import pytest
 from mitsuba.chi2 import ChiSquareTest, SphericalDomain
 
-from neubtf_mi.model import NeuralBTF, histogram_sampler, lobe_sampler, poster_config, weights
-from neubtf_mi.model.histogram_sampler import (HistogramConfig, HistogramSampler,
-                                               SeparableConfig, SeparableSampler)
-from neubtf_mi.model.lobe_sampler import LobeSampler, SamplerConfig
+from neubtf_mi.model import NeuralBTF, importance_sampler, poster_config, weights
+from neubtf_mi.model.importance_sampler import ImportanceSampler, SamplerConfig
 from neubtf_mi.train.sampler_fit import (SamplerOptions, fit_sampler, relative_variance,
                                          sampler_checkpoint_path)
 
@@ -23,29 +21,10 @@ CTX = mi.BSDFContext()
 GRAZING = [0.999, 0.0, 0.0447]
 
 
-def glossy_sampler(model, seed=0, **cfg):
-    """A sampler whose lobes vary over the texture: a narrow offset GGX lobe (alpha ~0.1-0.3)
-    carrying ~70 % of the density, so the chi^2 test sees a sharp, non-centred lobe, and
-    (unless ``tilt=False``) a cosine lobe around a normal tilted by ~30-40 degrees."""
-    s = LobeSampler.create(SamplerConfig(seed=seed, **cfg), model.cfg.features)
-    layers = s.layers()
-    w, _ = layers[-1]
-    rng = np.random.default_rng(seed)
-    w = (w * 10 + rng.normal(0, 0.2, w.shape)).astype(np.float32)
-    bias = [-1.0, -2.0, -1.0, 0.3, -0.2] + ([0.4, -0.3] if s.cfg.tilt else [])
-    layers[-1] = (w, np.array(bias, np.float32))
-    s.set_layers(layers)
-    model.sampler = s
-    return model
-
-
-def histogram(model, seed=0, bins=8, separable=False, **cfg):
-    """A histogram sampler whose bin masses vary over the texture and the view, with
-    peaks ~e^4 times the flattest bins, so the chi^2 test sees a far-from-cosine density.
-    ``separable``: the row-times-column kind (:class:`SeparableSampler`)."""
-    config, cls = ((SeparableConfig, SeparableSampler) if separable
-                   else (HistogramConfig, HistogramSampler))
-    s = cls.create(config(seed=seed, bins=bins, **cfg), model.cfg.features)
+def histogram(model, seed=0, bins=8, **cfg):
+    """A sampler whose bin masses vary over the texture and the view, with peaks ~e^4
+    times the flattest bins, so the chi^2 test sees a far-from-cosine density."""
+    s = ImportanceSampler.create(SamplerConfig(seed=seed, bins=bins, **cfg), model.cfg.features)
     layers = s.layers()
     w, b = layers[-1]
     rng = np.random.default_rng(seed)
@@ -59,30 +38,21 @@ def fresh_model():
     return NeuralBTF.create(poster_config(4, resolution=16, hidden=16, seed=5))
 
 
-@pytest.fixture(params=["lobes", "histogram", "separable", "banded"])
+@pytest.fixture(params=["one band", "two bands"])
 def sampled_model(request):
-    """A small material with a sampler of each kind (``banded``: separable, 2 bands)."""
-    if request.param == "lobes":
-        return glossy_sampler(fresh_model())
-    if request.param == "banded":
-        return histogram(fresh_model(), separable=True, bands=2)
-    return histogram(fresh_model(), separable=request.param == "separable")
+    """A small material with a sampler of one band of rows, or of two."""
+    return histogram(fresh_model(), bands=1 if request.param == "one band" else 2)
 
 
-def kind(bsdf):
-    return bsdf.model.sampler.cfg.kind
-
-
-def _chi2(bsdf, view, uv=(0.3, 0.6), sample_count=400_000, ires=None):
+def _chi2(bsdf, view, uv=(0.3, 0.6), sample_count=400_000, ires=32):
     """Mitsuba's chi^2 test of ``bsdf.sample`` against ``bsdf.pdf`` at one query.
 
-    ``ires``: quadrature points per cell side integrating the pdf; a histogram's
-    density jumps at bin edges inside the test's cells, which 4 points miss by
-    several percent (the test then rejects a correct sampler), so it gets 32. At
-    16, a separable sampler with the 5 % cosine share (steeper jumps than at 10 %)
-    integrated to 1.0028 and was rejected at p = 0.006; at 32 it integrates to
-    1.0013 and passes (the error halves with the points: quadrature, not the
-    sampler).
+    ``ires``: quadrature points per cell side integrating the pdf; the density
+    jumps at bin edges inside the test's cells, which 4 points miss by several
+    percent (the test then rejects a correct sampler). At 16, a sampler with
+    the 5 % cosine share integrated to 1.0028 and was rejected at p = 0.006; at
+    32 it integrates to 1.0013 and passes (the error halves with the points:
+    quadrature, not the sampler).
 
     The stock BSDFAdapter drops samples of zero weight; a shadowed texel has
     zero BTF where the sampler does put density, so here a sample counts
@@ -101,7 +71,7 @@ def _chi2(bsdf, view, uv=(0.3, 0.6), sample_count=400_000, ires=None):
 
     test = ChiSquareTest(domain=SphericalDomain(), sample_func=sample_functor,
                          pdf_func=pdf_functor, sample_dim=3, sample_count=sample_count,
-                         res=71, ires=ires or (4 if kind(bsdf) == "lobes" else 32))
+                         res=71, ires=ires)
     return test.run(significance_level=0.01, quiet=True), test
 
 
@@ -110,60 +80,35 @@ def _chi2(bsdf, view, uv=(0.3, 0.6), sample_count=400_000, ires=None):
 def test_chi2_passes_on_the_learned_density(sampled_model, view):
     ok, test = _chi2(make_bsdf(sampled_model), np.float32(view))
     assert ok, test.messages
-    # a lobe sends mass below the horizon (invalid samples), never more than 1 in total;
-    # a histogram is all on the hemisphere
-    assert 0.3 < test.pdf_sum[0] <= 1.01
-    if sampled_model.sampler.cfg.kind != "lobes":
-        assert test.pdf_sum[0] > 0.97
+    # every bin is on the hemisphere: the density integrates to 1
+    assert 0.97 < test.pdf_sum[0] <= 1.01
 
 
-def test_chi2_passes_on_an_untilted_sampler():
-    """A sampler of the first design (5 outputs, the cosine lobe on the normal)."""
-    model = glossy_sampler(fresh_model(), tilt=False)
-    assert model.sampler.cfg.n_out == 5
-    ok, test = _chi2(make_bsdf(model), np.float32([0.6, -0.3, 0.7416198]))
-    assert ok, test.messages
-
-
-@pytest.mark.parametrize("lobe", ["ggx_pdf", "tilted_pdf"])
-def test_chi2_rejects_a_lobe_pdf_off_by_20_percent(monkeypatch, lobe):
-    """The test has power: the GGX or the tilted lobe's density scaled by 1.2 is rejected."""
-    bsdf = make_bsdf(glossy_sampler(fresh_model()))
-    real = getattr(lobe_sampler, lobe)
-    monkeypatch.setattr(lobe_sampler, lobe, lambda *a: 1.2 * real(*a))
-    ok, test = _chi2(bsdf, np.float32([0.6, -0.3, 0.7416198]))
-    assert not ok
-
-
-@pytest.mark.parametrize("bins,separable", [(1, False), (3, False), (3, True)])
-def test_chi2_passes_on_other_bin_counts(bins, separable):
-    """One bin is the cosine itself; an odd count puts bin edges off the square's centre."""
-    ok, test = _chi2(make_bsdf(histogram(fresh_model(), seed=2, bins=bins, separable=separable)),
+@pytest.mark.parametrize("bins,bands", [(1, 1), (3, 1), (4, 4)])
+def test_chi2_passes_on_other_bin_counts(bins, bands):
+    """One bin is the cosine itself; an odd count puts bin edges off the square's centre;
+    as many bands as rows is the full histogram."""
+    ok, test = _chi2(make_bsdf(histogram(fresh_model(), seed=2, bins=bins, bands=bands)),
                      np.float32([0.6, -0.3, 0.7416198]), sample_count=200_000)
     assert ok, test.messages
 
 
-@pytest.mark.parametrize("separable,bands", [(False, 1), (True, 1), (True, 2)],
-                         ids=["histogram", "separable", "banded"])
-def test_chi2_rejects_histogram_masses_off_by_20_percent(monkeypatch, separable, bands):
-    """The test has power on the histograms too: their bins' density scaled by 1.2 in
-    ``pdf`` (sampling unchanged; the separable one scales both factors) is rejected."""
-    extra = {"bands": bands} if separable else {}
-    bsdf = make_bsdf(histogram(fresh_model(), separable=separable, **extra))
-    real = histogram_sampler.select_bin
-    monkeypatch.setattr(histogram_sampler, "select_bin", lambda *a: 1.2 * real(*a))
+@pytest.mark.parametrize("bands", [1, 2], ids=["one band", "two bands"])
+def test_chi2_rejects_bin_masses_off_by_20_percent(monkeypatch, bands):
+    """The test has power: the bins' density scaled by 1.2 in ``pdf`` (sampling
+    unchanged; both the row and the column factor scaled) is rejected."""
+    bsdf = make_bsdf(histogram(fresh_model(), bands=bands))
+    real = importance_sampler.select_bin
+    monkeypatch.setattr(importance_sampler, "select_bin", lambda *a: 1.2 * real(*a))
     ok, test = _chi2(bsdf, np.float32([0.6, -0.3, 0.7416198]))
     assert not ok
 
 
-@pytest.mark.parametrize("separable,bands", [(False, 1), (True, 1), (True, 2)],
-                         ids=["histogram", "separable", "banded"])
-def test_histogram_pdf_is_the_bin_mass_relative_to_the_cosine(separable, bands):
-    """At a bin's centre the density is cos/pi (c + (1 - c) N^2 P_b), P_b the softmax of the
-    logits (separable: a row's softmax times a column's; banded: times the column
-    softmax of the row's band), recomputed here with numpy."""
-    extra = {"bands": bands} if separable else {}
-    model = histogram(fresh_model(), bins=4, separable=separable, **extra)
+@pytest.mark.parametrize("bands", [1, 2], ids=["one band", "two bands"])
+def test_pdf_is_the_bin_mass_relative_to_the_cosine(bands):
+    """At a bin's centre the density is cos/pi (c + (1 - c) N^2 P_b), P_b a row's softmax
+    of the logits times the column softmax of the row's band, recomputed here with numpy."""
+    model = histogram(fresh_model(), bins=4, bands=bands)
     s = model.sampler
     n = 4
     centres = np.float32([[(i + 0.5) / n, (j + 0.5) / n] for j in range(n) for i in range(n)])
@@ -176,19 +121,16 @@ def test_histogram_pdf_is_the_bin_mass_relative_to_the_cosine(separable, bands):
         e = np.exp(x - x.max())
         return e / e.sum()
     # bin b = iy n + ix, the order of `centres`
-    if separable:
-        rows = softmax(logits[:n])
-        cols = [softmax(logits[k:k + n]) for k in range(n, len(logits), n)]
-        assert len(cols) == bands
-        p = np.concatenate([rows[iy] * cols[iy // (n // bands)] for iy in range(n)])
-    else:
-        p = softmax(logits)
+    rows = softmax(logits[:n])
+    cols = [softmax(logits[k:k + n]) for k in range(n, len(logits), n)]
+    assert len(cols) == bands
+    p = np.concatenate([rows[iy] * cols[iy // (n // bands)] for iy in range(n)])
     np.testing.assert_allclose(np.exp([to_np(x)[0] for x in s.log_probs(feats, view)]), p,
                                rtol=1e-5)
     got = to_np(s.pdf(s(feats, view), view, light))
     z = to_np(light)[:, 2]
     c = s.cfg.cosine_share
-    assert c == (0.05 if separable else 0.1)              # each kind's default share
+    assert c == 0.05                                      # the default share
     np.testing.assert_allclose(got, z / math.pi * (c + (1 - c) * n * n * p), rtol=1e-5)
 
 
@@ -196,9 +138,9 @@ def test_walk_picks_by_mass_and_reuses_the_sample():
     """walk(): the first bin whose cumulative mass exceeds u S, zero-mass bins never
     picked, and u's position inside the chosen bin's share, uniform in [0, 1)."""
     masses = [mi.Float(0.0), mi.Float(1.0), mi.Float(0.0), mi.Float(3.0)]
-    hist = histogram_sampler.Histogram(masses, mi.Float(4.0))
+    hist = importance_sampler.Histogram(masses, mi.Float(4.0))
     u = mi.Float([0.0, 0.1, 0.2499, 0.25, 0.625, 0.9999999, 1.0])
-    chosen, rest = histogram_sampler.walk(hist, u)
+    chosen, rest = importance_sampler.walk(hist, u)
     assert list(to_np(chosen)) == [1, 1, 1, 3, 3, 3, 3]
     np.testing.assert_allclose(to_np(rest)[:6], [0.0, 0.4, 0.9996, 0.0, 0.5, 1.0],
                                atol=1e-5)
@@ -206,7 +148,7 @@ def test_walk_picks_by_mass_and_reuses_the_sample():
     # many uniform u: bins by mass, the reused sample uniform inside each
     n = 1 << 16
     u = mi.Float((np.arange(n) + 0.5) / n)
-    chosen, rest = (to_np(x) for x in histogram_sampler.walk(hist, u))
+    chosen, rest = (to_np(x) for x in importance_sampler.walk(hist, u))
     np.testing.assert_allclose(np.bincount(chosen, minlength=4) / n, [0, 0.25, 0, 0.75],
                                atol=1e-4)
     for b in (1, 3):
@@ -232,11 +174,9 @@ def test_weight_times_pdf_is_eval_and_pdf_is_consistent(sampled_model):
     np.testing.assert_allclose(pdf, bs_pdf, rtol=1e-5, atol=1e-7)
     ok = bs_pdf > 0
     assert 0.5 < ok.mean() and np.any(np.abs(value[ok]) > 0)
-    if sampled_model.sampler.cfg.kind == "lobes":
-        assert ok.mean() < 1.0          # GGX reflections below the horizon: invalid samples
     np.testing.assert_allclose(weight[ok] * bs_pdf[ok, None], value[ok], rtol=1e-3, atol=1e-6)
     assert np.all(weight[~ok] == 0)
-    # the sampling is the mixture's, not the cosine's
+    # the sampling is the bins', not the cosine's
     wo = to_np(bs.wo)
     assert np.abs(bs_pdf[ok] - wo[ok, 2] / math.pi).max() > 0.1
 
@@ -290,7 +230,7 @@ def test_hostile_inputs_give_no_nan_and_bounded_weights(sampled_model):
     n = len(views) * len(s2) * 2
     v = np.repeat(views, len(s2) * 2, 0)
     u2 = np.tile(np.repeat(s2, 2, 0), (len(views), 1))
-    u1 = np.tile(np.float32([0.01, 0.99]), len(views) * len(s2))   # cosine / GGX lobe
+    u1 = np.tile(np.float32([0.01, 0.99]), len(views) * len(s2))   # cosine / the bins
     uv = np.tile(np.float32([[0.3, 0.3], [1e6, -3.5]]), (n // 2, 1))
     si = interaction(uv, v)
     bs, weight = bsdf.sample(CTX, si, mi.Float(u1), pt2(u2))
@@ -334,94 +274,96 @@ def test_weights_file_round_trip_and_version_1(sampled_model, small_model, tmp_p
         make_bsdf(v1, sampling="learned")
     with pytest.raises(Exception, match="'sampling' must be one of"):
         make_bsdf(sampled_model, sampling="ggx")
-    # a sampler written before the tilted lobe (no "tilt" key, 5 outputs) loads untilted
-    five = glossy_sampler(NeuralBTF.create(poster_config(4, resolution=16, hidden=16, seed=5)),
-                          tilt=False)
-    path5 = weights.save(five, tmp_path / "five.npz")
-    with np.load(path5) as npz:
-        arrays5 = dict(npz)
-    header5 = json.loads(arrays5["header"].tobytes())
-    del header5["sampler"]["tilt"], header5["sampler"]["max_tilt"], header5["sampler"]["kind"]
-    arrays5["header"] = np.frombuffer(json.dumps(header5).encode(), np.uint8)
-    np.savez(path5, **arrays5)
-    loaded5 = weights.load(path5)
-    assert loaded5.sampler.cfg.tilt is False and loaded5.sampler.cfg.n_out == 5
-    a, _ = make_bsdf(five).sample(CTX, si, s1, s2)
-    b, _ = make_bsdf(loaded5).sample(CTX, si, s1, s2)
-    assert np.array_equal(to_np(a.wo), to_np(b.wo))
     # a sampler header without its arrays is named
-    header["version"], header["sampler"] = 2, SamplerConfig().to_dict()
+    header["version"], header["sampler"] = 3, SamplerConfig().to_dict()
     arrays["header"] = np.frombuffer(json.dumps(header).encode(), np.uint8)
     np.savez(old, **arrays)
     with pytest.raises(weights.WeightsError, match="missing arrays.*sampler.mlp"):
         weights.load(old)
 
 
+def test_a_sampler_of_another_kind_is_named(tmp_path):
+    """A weights file whose sampler record names a kind this package does not have."""
+    import json
+    path = weights.save(histogram(fresh_model()), tmp_path / "lobes.npz")
+    with np.load(path) as npz:
+        arrays = dict(npz)
+    header = json.loads(arrays["header"].tobytes())
+    header["sampler"] = {"kind": "lobes", "hidden": 16, "depth": 2, "cosine_share": 0.1}
+    arrays["header"] = np.frombuffer(json.dumps(header).encode(), np.uint8)
+    np.savez(path, **arrays)
+    with pytest.raises(weights.WeightsError) as err:
+        weights.load(path)
+    message = str(err.value)
+    assert str(path) in message and "kind 'lobes' is not supported" in message
+    assert "\n" not in message
+
+
 def test_bad_sampler_settings_are_named():
     with pytest.raises(ValueError, match="cosine_share"):
         SamplerConfig(cosine_share=0.0)
-    with pytest.raises(ValueError, match="proposal_share"):
-        SamplerOptions(proposal_share=1.0)
-    with pytest.raises(ValueError, match="max_tilt"):
-        SamplerConfig(max_tilt=-1.0)
+    with pytest.raises(ValueError, match="bands=3 must divide bins=8"):
+        SamplerConfig(bands=3)
+    with pytest.raises(ValueError, match="bins"):
+        SamplerConfig(bins=0)
+    with pytest.raises(ValueError, match="lr_final"):
+        SamplerOptions(lr_final=0.0)
 
 
-def test_training_lowers_the_estimator_variance(small_model):
-    """Trained, the lobe sampler beats its initial state on ``Var[f/p]`` and nears the cosine's."""
-    small_model.sampler = LobeSampler.create(SamplerConfig(seed=1), small_model.cfg.features)
-    before = relative_variance(small_model, 64, 128)
-    fit_sampler(small_model, SamplerOptions(steps=80, batch_size=2048, lr=1e-2, seed=1),
-                SamplerConfig(seed=1))
-    after = relative_variance(small_model, 64, 128)
-    assert after["cosine"] == pytest.approx(before["cosine"])     # the BTF is frozen
-    assert after["learned"] < 0.8 * before["learned"], (before, after)
-    # this random BTF is nearly diffuse: the sampler learns to be (almost) the cosine
-    assert after["learned"] < 1.1 * after["cosine"], after
-
-
-@pytest.mark.parametrize("config", [HistogramConfig, SeparableConfig],
-                         ids=["histogram", "separable"])
-def test_histogram_training_beats_the_cosine_on_a_directional_btf(config):
-    """A random BTF with a strong light dependence (a decoder whose output layer is scaled
-    up): the trained histogram sampler needs fewer samples than the cosine, and more
-    steps need fewer still."""
+def directional_model():
+    """A random BTF with a strong light dependence (a decoder whose output layer is
+    scaled up)."""
     model = fresh_model()
     layers = model.decoder.layers()
     w, b = layers[-1]
     layers[-1] = (w * 6, b)
     model.decoder.set_layers(layers)
-    cfg = config(bins=4, seed=1)
+    return model
+
+
+def test_training_beats_the_cosine_on_a_directional_btf(capsys):
+    """The trained sampler needs fewer samples than the cosine, and more steps need
+    fewer still; the progress bar shows the variance gain, which the loop measures on
+    its fixed queries and which agrees with the gain measured by sampling."""
+    model = directional_model()
+    cfg = SamplerConfig(bins=4, seed=1)
     fit_sampler(model, SamplerOptions(steps=5, batch_size=2048, seed=1), cfg)
     short = relative_variance(model, 64, 128)
-    fit_sampler(model, SamplerOptions(steps=100, batch_size=2048, seed=1), cfg)
+    result = fit_sampler(model, SamplerOptions(steps=100, batch_size=2048, seed=1), cfg,
+                         eval_every=50, progress=True)
     long = relative_variance(model, 64, 128)
     assert long["cosine"] == pytest.approx(short["cosine"])       # the BTF is frozen
     assert long["learned"] < 0.7 * long["cosine"], long
     assert long["learned"] < 0.8 * short["learned"], (short, long)
+    gains = result.history["variance_gain"]
+    assert [s for s, _ in gains] == [50, 100]
+    assert "f/pdf variance gain=" in capsys.readouterr().err
+    sampled = relative_variance(model, 256, 256)
+    assert gains[-1][1] == pytest.approx(sampled["cosine"] / sampled["learned"], rel=0.15)
+    assert result.info["sampler"]["variance_gain"] == gains[-1][1]
 
 
 def test_interrupted_training_resumes_exactly(small_model, tmp_path):
-    """For the default (separable) sampler; the others' batches take the same checkpoint path."""
+    """Interrupted after its checkpoint at step 3 and resumed: the weights of a straight run."""
     opts = SamplerOptions(steps=6, batch_size=1024, seed=2)
     out_a, out_b = tmp_path / "a.npz", tmp_path / "b.npz"
     fit_sampler(small_model, opts, output=out_a)
     ref = weights.load(out_a).sampler.layers()
 
-    def stop(step, loss):
-        raise KeyboardInterrupt
+    def stop(step, record):
+        if step == 3:
+            raise KeyboardInterrupt
     with pytest.raises(KeyboardInterrupt):
-        fit_sampler(small_model, opts, output=out_b, checkpoint_every=3, log_every=3,
-                    callback=stop)
+        fit_sampler(small_model, opts, output=out_b, checkpoint_every=3, callback=stop)
     assert sampler_checkpoint_path(out_b).exists() and not out_b.exists()
     result = fit_sampler(small_model, opts, output=out_b, checkpoint_every=3)
-    assert result["info"]["resumed_from"] == 3
+    assert result.info["sampler"]["resumed_from"] == 3
     assert not sampler_checkpoint_path(out_b).exists()
     for (a, b), (c, d) in zip(weights.load(out_b).sampler.layers(), ref):
         assert np.array_equal(a, c) and np.array_equal(b, d)
     # another run's checkpoint is refused, not silently continued
     with pytest.raises(KeyboardInterrupt):
-        fit_sampler(small_model, opts, output=out_b, checkpoint_every=3, log_every=3,
-                    callback=stop)
+        fit_sampler(small_model, opts, output=out_b, checkpoint_every=3, callback=stop)
     with pytest.raises(ValueError, match="different run"):
         fit_sampler(small_model, SamplerOptions(steps=6, batch_size=1024, seed=3), output=out_b)
 
@@ -435,39 +377,34 @@ def test_cli_adds_a_sampler_without_data_and_never_clobbers(small_model, tmp_pat
             "--no-progress"]
     assert main(args) == 0
     assert src.read_bytes() == before                       # the input is left alone
-    assert weights.load(out).sampler.cfg.cosine_share == 0.05   # the separable kind's default
+    assert weights.load(out).sampler.cfg.cosine_share == 0.05   # the default
     assert "relative variance" in capsys.readouterr().out
     assert main(args) == 1                                  # an existing output is refused
     assert "already exists" in capsys.readouterr().err
     assert main(["info", str(out)]) == 0
-    assert "sampler: learned separable (8 × 8 bins, row × column)" in capsys.readouterr().out
-    lobes = tmp_path / "m_l.npz"
-    assert main(args[:3] + [str(lobes)] + args[4:] + ["--kind", "lobes"]) == 0
-    assert weights.load(lobes).sampler.cfg.kind == "lobes"
-    assert weights.load(lobes).sampler.cfg.cosine_share == 0.1   # each kind its own default
-    assert main(["info", str(lobes)]) == 0
-    assert "sampler: learned lobes (tilted cosine + GGX)" in capsys.readouterr().out
-    full = tmp_path / "m_h.npz"
-    assert main(args[:3] + [str(full)] + args[4:] + ["--kind", "histogram", "--bins", "6"]) == 0
-    assert weights.load(full).sampler.cfg.n_out == 36
-    assert main(["info", str(full)]) == 0
-    assert "sampler: learned histogram (6 × 6 bins)" in capsys.readouterr().out
-    shared = tmp_path / "m_c.npz"
-    assert main(args[:3] + [str(shared)] + args[4:] + ["--cosine-share", "0.25"]) == 0
-    assert weights.load(shared).sampler.cfg.cosine_share == 0.25
+    assert "sampler: learned (8 × 8 bins, row × column)" in capsys.readouterr().out
+    # a material with a sampler: another output gets a new one, the input is untouched
+    sampled = out.read_bytes()
+    again = tmp_path / "m_again.npz"
+    assert main(["train-sampler", str(out), "-o", str(again)] + args[4:]) == 0
+    err = capsys.readouterr().err
+    assert f"{out} has a sampler; {again} gets a new one ({out} is left as it is)" in err
+    assert "replacing" not in err and out.read_bytes() == sampled
+    assert main(["train-sampler", str(again), "-o", str(again)] + args[4:]) == 0
+    assert f"{again}: replacing its sampler" in capsys.readouterr().err
+    custom = tmp_path / "m_c.npz"
+    assert main(args[:3] + [str(custom)] + args[4:] + ["--cosine-share", "0.25", "--bins", "6",
+                                                       "--hidden", "8"]) == 0
+    cfg = weights.load(custom).sampler.cfg
+    assert (cfg.cosine_share, cfg.bins, cfg.hidden, cfg.n_out) == (0.25, 6, 8, 12)
     banded = tmp_path / "m_b.npz"
     assert main(args[:3] + [str(banded)] + args[4:] + ["--bands", "2"]) == 0
     assert weights.load(banded).sampler.cfg.n_out == 24
     assert main(["info", str(banded)]) == 0
     assert "(8 × 8 bins, row × column, 2 bands of rows)" in capsys.readouterr().out
-    assert main(args[:3] + [str(tmp_path / "y.npz")] + args[4:] + ["--kind", "histogram",
-                                                                   "--bands", "2"]) == 1
-    assert "--bands" in capsys.readouterr().err
     assert main(args[:3] + [str(tmp_path / "z.npz")] + args[4:] + ["--bands", "3"]) == 1
     assert "bands=3 must divide bins=8" in capsys.readouterr().err
-    assert main(args[:3] + [str(tmp_path / "x.npz")] + args[4:] + ["--kind", "lobes",
-                                                                   "--bins", "4"]) == 1
-    assert "--bins" in capsys.readouterr().err
+    assert not (tmp_path / "z.npz").exists()
 
 
 def test_renders_with_the_learned_sampler(sampled_model):
@@ -501,7 +438,7 @@ def test_shipped_glossy_materials_carry_a_sampler_and_preview_uses_it():
     ``python benchmarks/shipped_materials.py --sampler --presets bumps,grooves,bricks``."""
     from pathlib import Path
     root = Path(__file__).resolve().parents[1]
-    for name in ("bumps", "grooves"):
+    for name in ("bumps", "bricks", "grooves"):
         assert weights.read(root / "scenes/materials" / f"{name}.npz")[0]["sampler"] is not None
     scene = mi.load_file(str(root / "scenes/preview.xml"), res=8, spp=1)
     assert any("sampling = learned" in str(s.bsdf()) for s in scene.shapes())

@@ -14,7 +14,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args) -> int:
     from ..model.config import ModelConfig, config_name
-    from ..model.samplers import config_from_dict
+    from ..model.importance_sampler import SamplerConfig
     from ..model.weights import info, trained_on
 
     d = info(args.weights)
@@ -31,8 +31,8 @@ def run(args) -> int:
     print(f"  trained lod range: {lo:g} .. {hi:g} (render-time lookups are clamped to it)")
     s = d["sampler"]
     if s:
-        c = config_from_dict(s)
-        print(f"  sampler: learned {c.kind} ({c.shape}), MLP {c.depth} × {c.hidden}, cosine "
+        c = SamplerConfig.from_dict(s)
+        print(f"  sampler: learned ({c.shape}), MLP {c.depth} × {c.hidden}, cosine "
               f"share {c.cosine_share:g} (the BSDF's default sampling)")
     else:
         print("  sampler: none (the BSDF samples the cosine; add one: neubtf train-sampler)")

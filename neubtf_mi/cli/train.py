@@ -151,9 +151,8 @@ def _train_sampler(args, model, resume, info=None) -> int:
     from .train_sampler import report, sampler_settings
     from ..train.sampler_fit import fit_sampler
     opts, scfg = sampler_settings(args, args.seed)
-    print(f"training the {scfg.kind} sampler ({opts.steps} steps of {opts.batch_size} BTF "
-          "evaluations)",
-          file=sys.stderr)
+    print(f"training the sampler ({scfg.shape}; {opts.steps} steps of {opts.batch_size} BTF "
+          "evaluations)", file=sys.stderr)
     return report(fit_sampler(model, opts, scfg, output=args.output, resume=resume,
                               checkpoint_every=args.checkpoint_every,
                               progress=not args.no_progress, info=info),

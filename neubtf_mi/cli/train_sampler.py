@@ -11,64 +11,39 @@ import json
 import sys
 from pathlib import Path
 
-from ..model.histogram_sampler import HistogramConfig, SeparableConfig
-from ..model.lobe_sampler import SamplerConfig
-from ..model.samplers import DEFAULT_KIND, KINDS
+from ..model.importance_sampler import SamplerConfig
 from ..train.sampler_fit import SamplerOptions
 
 
 def add_sampler_arguments(parser, prefix: str = "") -> None:
     """The sampler's size and budget (``prefix`` = ``sampler-`` inside ``neubtf train``)."""
-    c, h, sep, o = SamplerConfig(), HistogramConfig(), SeparableConfig(), SamplerOptions()
-    g = parser.add_argument_group("learned sampler")
-    g.add_argument(f"--{prefix}kind", dest="sampler_kind", choices=sorted(KINDS),
-                   default=DEFAULT_KIND,
-                   help="separable (measured best, docs/rendering.md): N x N bins on the "
-                        "cosine-warped square whose probabilities are a row's times a "
-                        "column's (2 N outputs); histogram: a softmax over all N x N bins; "
-                        "lobes: a tilted cosine lobe and a GGX lobe")
-    g.add_argument(f"--{prefix}bins", dest="sampler_bins", type=int, default=None,
-                   help=f"histogram and separable samplers: N, for N x N bins (default: "
-                        f"histogram {h.bins}, N^2 network outputs; separable {sep.bins}, "
-                        f"(1 + bands) N outputs)")
-    g.add_argument(f"--{prefix}bands", dest="sampler_bands", type=int, default=None,
-                   help=f"separable sampler: bands of rows, each with its own column "
-                        f"marginal ((1 + bands) N outputs; default {sep.bands}; 2 gained 8 %% "
-                        f"at equal spp on a glossy material, docs/training.md)")
+    c, o = SamplerConfig(), SamplerOptions()
+    g = parser.add_argument_group("learned sampler (N x N bins on the cosine-warped square, "
+                                  "each a row's probability times a column's)")
+    g.add_argument(f"--{prefix}bins", dest="sampler_bins", type=int, default=c.bins,
+                   help="N, for N x N bins")
+    g.add_argument(f"--{prefix}bands", dest="sampler_bands", type=int, default=c.bands,
+                   help="bands of rows, each with its own column probabilities (it must "
+                        "divide N; the network has (1 + bands) N outputs)")
     g.add_argument(f"--{prefix}steps", dest="sampler_steps", type=int, default=o.steps,
                    help="Adam steps of the sampler")
     g.add_argument(f"--{prefix}batch", dest="sampler_batch", type=int, default=o.batch_size,
-                   help="BTF evaluations per sampler step (lobes: one per query; histogram "
-                        "and separable: one per bin, so batch / N^2 queries)")
+                   help="BTF evaluations per sampler step, one per bin: batch / N^2 queries")
     g.add_argument(f"--{prefix}lr", dest="sampler_lr", type=float, default=o.lr,
                    help="peak learning rate (cosine decay)")
-    g.add_argument(f"--{prefix}hidden", dest="sampler_hidden", type=int, default=None,
-                   help=f"sampler MLP hidden width (default: separable {sep.hidden}, "
-                        f"histogram {h.hidden}, lobes {c.hidden})")
-    g.add_argument("--cosine-share", type=float, default=None,
-                   help=f"fixed share of plain cosine sampling (bounds the sample weight by "
-                        f"pi rho / share; default: separable {sep.cosine_share:g}, histogram "
-                        f"{h.cosine_share:g}, lobes {c.cosine_share:g})")
+    g.add_argument(f"--{prefix}hidden", dest="sampler_hidden", type=int, default=c.hidden,
+                   help="sampler MLP hidden width")
+    g.add_argument("--cosine-share", type=float, default=c.cosine_share,
+                   help="fixed share of plain cosine sampling (bounds the sample weight by "
+                        "pi rho / share)")
 
 
-def sampler_settings(args, seed: int) -> tuple[SamplerOptions, object]:
-    """The training options and the sampler configuration (of ``--kind``'s class)."""
+def sampler_settings(args, seed: int) -> tuple[SamplerOptions, SamplerConfig]:
+    """The training options and the sampler configuration of the arguments."""
     opts = SamplerOptions(steps=args.sampler_steps, batch_size=args.sampler_batch,
                           lr=args.sampler_lr, seed=seed)
-    sizes = {} if args.sampler_hidden is None else {"hidden": args.sampler_hidden}
-    if args.cosine_share is not None:
-        sizes["cosine_share"] = args.cosine_share
-    if args.sampler_bins is not None:
-        if args.sampler_kind == "lobes":
-            raise ValueError("--bins (--sampler-bins): the lobe sampler has no bins; "
-                             "they are for --kind histogram or separable")
-        sizes["bins"] = args.sampler_bins
-    if args.sampler_bands is not None:
-        if args.sampler_kind != "separable":
-            raise ValueError("--bands (--sampler-bands): only the separable sampler has "
-                             f"bands, not --kind {args.sampler_kind}")
-        sizes["bands"] = args.sampler_bands
-    cfg = KINDS[args.sampler_kind][0](seed=seed, **sizes)
+    cfg = SamplerConfig(bins=args.sampler_bins, bands=args.sampler_bands,
+                        hidden=args.sampler_hidden, cosine_share=args.cosine_share, seed=seed)
     return opts, cfg
 
 
@@ -85,7 +60,8 @@ def add_arguments(parser) -> None:
                                                             "batches")
     r = parser.add_mutually_exclusive_group()
     r.add_argument("--resume", action="store_true",
-                   help="require the output's checkpoint (<stem>.ckpt.npz) and continue it "
+                   help="require the output's checkpoint (<stem>.sampler.ckpt.npz) and "
+                        "continue it "
                         "(default: continue it automatically if it exists)")
     r.add_argument("--restart", action="store_true", help="ignore an existing checkpoint")
     parser.add_argument("--checkpoint-every", type=int, default=100,
@@ -106,7 +82,9 @@ def run(args) -> int:
                               "it (or name MATERIAL itself to add the sampler in place)")
     model = weights.load(src)
     if model.sampler is not None:
-        print(f"{src}: replacing its existing sampler", file=sys.stderr)
+        print(f"{src}: replacing its sampler" if out.resolve() == src.resolve() else
+              f"{src} has a sampler; {out} gets a new one ({src} is left as it is)",
+              file=sys.stderr)
     opts, cfg = sampler_settings(args, args.seed)
     resume = True if args.resume else False if args.restart else "auto"
     return report(fit_sampler(model, opts, cfg, output=out, resume=resume,
@@ -115,14 +93,14 @@ def run(args) -> int:
 
 
 def report(result, out, as_json: bool) -> int:
-    rec = result["info"]
+    rec = result.info["sampler"]
     if as_json:
         print(json.dumps(rec, indent=1))
     else:
         rv = rec["relative_variance"]
         print(f"{out}: sampler trained in {rec['seconds']:.1f} s "
-              f"({rec['steps_per_s']:.1f} steps/s), final loss {rec['final_loss']:.4g}; "
-              f"relative variance of f/pdf: cosine {rv['cosine']:.3g}, learned "
-              f"{rv['learned']:.3g} ({rv['cosine'] / max(rv['learned'], 1e-30):.2f}x fewer "
-              f"samples for the same error)")
+              f"({rec['steps_per_s']:.1f} steps/s); relative variance of f/pdf: cosine "
+              f"{rv['cosine']:.3g}, learned {rv['learned']:.3g} "
+              f"({rv['cosine'] / max(rv['learned'], 1e-30):.2f}x fewer samples for the same "
+              f"error)")
     return 0

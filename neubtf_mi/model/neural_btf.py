@@ -92,8 +92,9 @@ class NeuralBTF:
         #: ``(lo, hi)``: the levels of detail the training data covered. Lookups
         #: are clamped to it at render time. Until trained: every pyramid level.
         self.lod_range = (0.0, float(cfg.levels - 1))
-        #: The learned importance sampler (:class:`~neubtf_mi.model.lobe_sampler.LobeSampler`)
-        #: trained for this BTF, or None: the BSDF then samples the cosine.
+        #: The learned importance sampler trained for this BTF
+        #: (:class:`~neubtf_mi.model.importance_sampler.ImportanceSampler`), or None:
+        #: the BSDF then samples the cosine.
         #: Not part of :meth:`params`: training the BTF never touches it.
         self.sampler = None
 
@@ -198,7 +199,7 @@ class NeuralBTF:
 
         ``uv`` itself when the material has no parallax or ``parallax=False``.
         It depends on the view only, so the learned sampler
-        (:mod:`neubtf_mi.model.lobe_sampler`) reads the decoder's features there too.
+        (:mod:`neubtf_mi.model.importance_sampler`) reads the decoder's features there too.
         """
         if self.offset is None or not parallax:
             return uv

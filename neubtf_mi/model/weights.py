@@ -9,8 +9,7 @@ Format ``neubtf-weights`` version 3: one uncompressed ``.npz`` (a zip of
         {"format": "neubtf-weights", "version": 3,
          "config": {...ModelConfig fields...},
          "lod_range": [lo, hi],
-         "sampler": {"kind": "separable" | "histogram" | "lobes", ...its config fields...}
-                    or null,
+         "sampler": {"kind": "separable", ...its config fields...} or null,
          "info": {...free-form: data it was trained on, steps, PSNR...}}
 
     ``info["dataset"]`` (written by ``neubtf train``) is the provenance:
@@ -32,7 +31,7 @@ Format ``neubtf-weights`` version 3: one uncompressed ``.npz`` (a zip of
     Linear layer ``j``: ``float32 [out, in]`` and ``[out]``; ``y = W x + b``.
 ``sampler.mlp.<j>.weight`` / ``sampler.mlp.<j>.bias``
     only when ``header["sampler"]`` is set: the learned importance sampler's
-    layers (:mod:`neubtf_mi.model.samplers`, ``neubtf train-sampler``).
+    layers (:mod:`neubtf_mi.model.importance_sampler`, ``neubtf train-sampler``).
 
 Versions: 2 added the optional ``sampler``; 3 its ``kind`` (the histogram
 sampler; a version 2 sampler record has no ``kind`` and is a lobe sampler). The
@@ -55,8 +54,9 @@ from pathlib import Path
 import numpy as np
 
 from ..atomic import atomic_savez, atomic_target
-from . import mlp, samplers
+from . import mlp
 from .config import ModelConfig
+from .importance_sampler import ImportanceSampler, SamplerConfig
 from .neural_btf import NeuralBTF
 
 FORMAT_NAME = "neubtf-weights"
@@ -88,7 +88,7 @@ def expected_shapes(cfg: ModelConfig, sampler=None) -> dict[str, tuple]:
     model = NeuralBTF(cfg)   # structure only: no allocation
     shapes = {}
     if sampler is not None:
-        for j, (i, o) in enumerate(samplers.structure(sampler, cfg.features).layer_sizes()):
+        for j, (i, o) in enumerate(ImportanceSampler(sampler, cfg.features).layer_sizes()):
             shapes[f"sampler.mlp.{j}.weight"] = (o, i)
             shapes[f"sampler.mlp.{j}.bias"] = (o,)
     for name, m in model.modules().items():
@@ -142,7 +142,7 @@ def read(path) -> tuple[dict, dict[str, np.ndarray]]:
     sampler = header.get("sampler")
     if sampler is not None:
         try:
-            sampler = samplers.config_from_dict(sampler)
+            sampler = SamplerConfig.from_dict(sampler)
         except (TypeError, ValueError, AttributeError) as exc:
             raise WeightsError(f"{path}: bad sampler configuration: {exc}") from None
     expected = expected_shapes(cfg, sampler)
@@ -197,7 +197,7 @@ def load(path) -> NeuralBTF:
         m.set_layers([(arrays[f"{name}.mlp.{j}.weight"], arrays[f"{name}.mlp.{j}.bias"])
                       for j in range(n_layers)])
     if header["sampler"] is not None:
-        model.sampler = samplers.structure(header["sampler"], cfg.features)
+        model.sampler = ImportanceSampler(header["sampler"], cfg.features)
         model.sampler.set_layers([(arrays[f"sampler.mlp.{j}.weight"],
                                    arrays[f"sampler.mlp.{j}.bias"])
                                   for j in range(header["sampler"].depth + 1)])

@@ -40,7 +40,7 @@
    - |string|
    - How ``sample`` draws the light direction: ``learned``, the material's
      own learned density (a weights file with a sampler, ``neubtf train-sampler``;
-     bins on the cosine-warped square or a lobe mixture, :mod:`neubtf_mi.model.samplers`), or
+     bins on the cosine-warped square, :mod:`neubtf_mi.model.importance_sampler`), or
      ``cosine`` (cosine-weighted hemisphere). ``learned`` on a file without a sampler is an error.
      (Default: ``learned`` when the file has a sampler, else ``cosine``)
  * - to_uv
@@ -84,11 +84,9 @@ cosine-weighted on the upper hemisphere (as NeuMIP and the poster); ``sample``
 returns the weight ``eval / pdf = rho cos(theta_wo) / (cos(theta_wo) / pi) = pi *
 rho``, computed without the division, so it is bounded at grazing angles in either
 mode. ``learned`` draws from the sampler's density (``N x N`` bins on the
-cosine-warped square, their probabilities a row's times a column's or a full
-histogram, or a mixture of a tilted cosine lobe and a GGX lobe), which keeps a
-fixed share ``c`` of the plain cosine: the weight
-``rho * cos / pdf`` is at most ``pi rho / c``
-(:func:`~neubtf_mi.model.lobe_sampler.cos_over_pdf`). ``pdf`` and ``eval_pdf``
+cosine-warped square, their probabilities a row's times a column's), which keeps
+a fixed share ``c`` of the plain cosine: the weight ``rho * cos / pdf`` is at most
+``pi rho / c`` (:func:`~neubtf_mi.model.importance_sampler.cos_over_pdf`). ``pdf`` and ``eval_pdf``
 return the density of the sampling in use. The sampler is
 conditioned on the view, so it samples the light side: with
 ``TransportMode.Importance`` (``ptracer``), where the sampled direction is the
@@ -122,12 +120,11 @@ from pathlib import Path
 import drjit as dr
 import mitsuba as mi
 
-from ..model.lobe_sampler import cos_over_pdf
+from ..model.importance_sampler import cos_over_pdf
 from .last_query import LastQuery
 from .lod import DEFAULT_AXIS, LOD_AXES, footprint_lod
 from .uv_transform import UVTransform
 
-INV_PI = 1.0 / math.pi
 PLUGIN_NAME = "neubtf"
 LOD_MODES = ("footprint", "fixed")
 SAMPLINGS = ("learned", "cosine")

@@ -136,8 +136,8 @@ def heldout_subset(dataset, n_samples: int = 32768, seed: int = 1234):
 
 
 # -- batches -------------------------------------------------------------------
-# A *sampler* is any callable ``sampler(step) -> Batch`` (the training loop,
-# neubtf_mi.train.trainer.run_steps, asks one for each step's batch).
+# A *sampler* is any callable ``sampler(step) -> Batch`` (the BTF's training
+# objective, neubtf_mi.train.trainer.BTFFit, asks one for each step's batch).
 
 @dataclass
 class Batch:

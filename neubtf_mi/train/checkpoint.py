@@ -4,8 +4,10 @@ Layout (``numpy.load(path, allow_pickle=False)`` reads it):
 
 ``header``
     UTF-8 JSON as ``uint8``: ``{"format": "neubtf-checkpoint", "version": 1,
-    "step": k, "config": {...}, "run": {...training options, seed...},
-    "history": {...}, "elapsed": seconds}``.
+    "step": k, "objective": "btf" | "sampler", "config": {...}, "run": {...training
+    options, seed, data...}, "history": {...}, "elapsed": seconds}`` (``objective``,
+    ``config`` and ``run`` are the objective's ``identity``,
+    :class:`neubtf_mi.train.trainer.Objective`).
 ``param.<key>``
     the optimiser's current value of each parameter (``decoder.pyramid``,
     ``decoder.mlp``, ...), float32, flat.
@@ -15,7 +17,7 @@ Layout (``numpy.load(path, allow_pickle=False)`` reads it):
     them in ``opt.state[key] = (value, promoted, lr, (t, m, v, v_max))``.
 
 The random state is the seed: batch ``k`` is a function of ``(seed, k)`` only,
-so restoring ``step`` restores the sampler exactly. Writing is atomic
+so restoring ``step`` restores the batches exactly. Writing is atomic
 (temporary file + ``os.replace``).
 """
 
@@ -38,10 +40,12 @@ class CheckpointError(ValueError):
     """A checkpoint is unreadable or does not belong to this run."""
 
 
-def checkpoint_path(output) -> Path:
-    """Where the checkpoint of a run writing ``output`` lives: ``<stem>.ckpt.npz``."""
+def checkpoint_path(output, tag: str = "") -> Path:
+    """Where the checkpoint of a run writing ``output`` lives: ``<stem>.ckpt.npz``, or
+    ``<stem>.<tag>.ckpt.npz`` for an objective with a ``tag`` (the sampler's), so that
+    two objectives writing one output keep apart checkpoints."""
     output = Path(output)
-    return output.with_name(output.stem + ".ckpt.npz")
+    return output.with_name(output.stem + (f".{tag}" if tag else "") + ".ckpt.npz")
 
 
 def _adam_entry(opt, key):

@@ -1,9 +1,9 @@
 """The optimisation step: Dr.Jit autodiff + Adam on a neural BTF.
 
-:func:`train_step` is the one place where a step is written; the one training
-loop (:func:`neubtf_mi.train.trainer.run_steps`, behind ``neubtf train`` and
-:func:`~neubtf_mi.train.trainer.train`) calls it on a batch from a sampler
-(:mod:`neubtf_mi.train.batches`: ``sampler(step) -> Batch``).
+:func:`train_step` is the one place where a step is written; the BTF's objective
+in the one training loop (:class:`neubtf_mi.train.trainer.BTFFit`, behind
+``neubtf train`` and :func:`~neubtf_mi.train.trainer.train`) calls it on a batch
+from a batch sampler (:mod:`neubtf_mi.train.batches`: ``sampler(step) -> Batch``).
 """
 
 from __future__ import annotations

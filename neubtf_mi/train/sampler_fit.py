@@ -1,40 +1,32 @@
-"""Training the learned importance sampler of a trained, frozen neural BTF.
+"""Training the importance sampler of a trained, frozen neural BTF.
 
     from neubtf_mi.model import weights
     from neubtf_mi.train.sampler_fit import fit_sampler
     model = weights.load("bumps.npz")
     result = fit_sampler(model, output="bumps_sampled.npz")   # model.sampler is set
 
-The sampler (:mod:`neubtf_mi.model.lobe_sampler`) should draw the light
+The sampler (:mod:`neubtf_mi.model.importance_sampler`) should draw the light
 direction ``wi`` with a density ``p`` proportional to the BTF ``f(uv, wi, wo)``
 at each query ``(uv, wo, lod)``. Minimising the KL divergence from the
-normalised ``f`` to ``p`` is minimising ``-E_{wi ~ f}[log p(wi)]``; its Monte
-Carlo estimate with directions drawn from a proposal ``q`` is (Müller et al.
-2019, "Neural importance sampling"; Zeltner et al. 2024 train their sampler so)::
+normalised ``f`` to ``p`` is minimising ``-E_{wi ~ f}[log p(wi)]``; over the
+bins of the cosine-warped square it is the cross-entropy of the bin
+probabilities ``P_b`` against the BTF's own bin masses (:func:`kl_loss`).
 
-    loss = -mean( detach(f / q) * log p_theta(wi) ),   wi ~ q
-
-The Pearson chi^2 divergence (the variance of ``f / p`` itself; Müller et al.
-2019, Sec. 4: ``loss = -mean(detach(f^2 / (p q)) log p)``) was tried in its place
-and gave the same samplers: relative variance of ``f / p`` 2.22x against 2.07x
-fewer samples on ``bumps``, 5.56x / 5.47x on ``grooves``, 1.43x / 1.44x on
-``bricks`` (1,500 steps each), so KL stays.
-
-``q`` is a defensive mixture ``q = m * p_detached + (1 - m) * cos / pi``
-(:attr:`SamplerOptions.proposal_share` = m): directions from the current
-sampler refine the lobe where it already is, the cosine share keeps finding
-the parts of ``f`` it does not cover yet (a fresh sampler's lobe is nowhere
-near the highlight). Zeltner et al.'s warning that a sampler chases the
-decoder's spikes outside the data is answered by the sampler's own fixed
-cosine share, not here.
+On the square the BTF's share of bin ``b`` is the integral of ``pi rho`` over the
+bin (equal areas are equal cosine measure), so one uniform point per bin is an
+unbiased, stratified estimate of every bin's mass at once (:func:`draw_bins`):
+no proposal from the current sampler is needed, and no bin goes unseen.
 
 No dataset: the BTF is frozen and its value is the target, so ``uv`` is drawn
 uniformly on the tile, the view uniformly on the hemisphere (grazing views
-included: they are where a sampler's lobe leaves the hemisphere most), the
-level of detail uniformly in the material's trained range. Batch ``k`` is a
-function of ``(seed, k)`` (:func:`neubtf_mi.train.fit.batch_rng`), and
-checkpoints (:mod:`neubtf_mi.train.checkpoint`) store the sampler's weights and
-Adam's moments exactly, so an interrupted run resumes to the same result.
+included), the level of detail uniformly in the material's trained range.
+Batch ``k`` is a function of ``(seed, k)``
+(:func:`neubtf_mi.train.batches.batch_rng`). :class:`SamplerFit` is the
+objective that the one training loop (:func:`neubtf_mi.train.trainer.optimise`)
+runs, with its checkpoints and exact resumption. Its evaluation is the
+variance gain of ``f / pdf`` against the cosine on a fixed set of queries
+(:meth:`SamplerFit.evaluate`): what the training improves, where the loss,
+a cross-entropy bounded below by the BTF's own entropy, barely moves.
 """
 
 from __future__ import annotations
@@ -42,40 +34,35 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import math
-import sys
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import drjit as dr
 import mitsuba as mi
+import numpy as np
 
-from ..model import gemm_backward, histogram_sampler, lobe_sampler, samplers
+from ..model import gemm_backward
 from ..model import weights as weights_io
-from .checkpoint import resume_state, save_checkpoint
+from ..model.importance_sampler import ImportanceSampler, SamplerConfig
 from .batches import batch_rng
-from .trainer import _DeferredInterrupt
+from .checkpoint import checkpoint_path
+from .trainer import Objective, Run, TrainResult, learning_rate, optimise
 
 #: The optimiser's key of the sampler's packed MLP weights.
 KEY = "sampler.mlp"
-
-
-def sampler_checkpoint_path(output) -> Path:
-    """``<stem>.sampler.ckpt.npz``: apart from the BTF's ``<stem>.ckpt.npz``, so that
-    ``neubtf train --sampler`` interrupted in its second phase resumes that phase."""
-    output = Path(output)
-    return output.with_name(output.stem + ".sampler.ckpt.npz")
+#: The seed and the number of the evaluation's queries (fixed: the same set at every
+#: evaluation and for every training seed).
+EVAL_SEED = 1009
+EVAL_QUERIES = 256
 
 
 @dataclass(frozen=True)
 class SamplerOptions:
     """How the sampler is trained (with the BTF and the seed, these fix the result)."""
-    steps: int = 4000               # 2,000 before (bumps f/pdf 5.12x, now 5.39x); 1,500
-                                    # before the histogram sampler
-    batch_size: int = 1 << 13
-    lr: float = 1e-2               # 3e-3 before: f/pdf variance gain 2.07x, now 2.27x (bumps)
+    steps: int = 4000
+    batch_size: int = 1 << 13      # BTF evaluations per step: batch_size // N^2 queries
+    lr: float = 1e-2
     lr_final: float = 0.1          # cosine decay to lr * lr_final
-    proposal_share: float = 0.5    # m: share of proposals from the current sampler
     seed: int = 0
 
     def __post_init__(self):
@@ -89,90 +76,44 @@ class SamplerOptions:
             bad("lr", "must be a positive number")
         if not 0 < self.lr_final <= 1:
             bad("lr_final", "must be in (0, 1]")
-        if not 0 <= self.proposal_share < 1:
-            bad("proposal_share", "must be in [0, 1) (the rest is cosine coverage)")
 
     def learning_rate(self, step: int) -> float:
-        t = step / max(1, self.steps - 1)
-        return self.lr * (self.lr_final + (1 - self.lr_final) * 0.5 * (1 + math.cos(math.pi * t)))
+        return learning_rate(step, self.steps, self.lr, self.lr_final, "cosine")
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
 
 
 @dataclass
-class Queries:
-    """A batch of sampler-training queries and proposal directions (all detached)."""
-    uv: mi.Point2f
-    view: mi.Vector3f
-    lod: object
-    light: mi.Vector3f
-    weight: mi.Float      # f / q: the estimator's detached weight
-    features: list        # the decoder's features at the query (the sampler's input)
-
-
-def random_queries(model, opts: SamplerOptions, step: int, n: int):
-    """``(next_float32, uv, view, lod)`` of ``n`` random queries of batch ``step`` (see the
-    module doc), and the batch's stream for what else the batch draws."""
-    nxt = batch_rng(opts.seed, step, n).next_float32
-    uv = mi.Point2f(nxt(), nxt())
-    view = mi.warp.square_to_uniform_hemisphere(mi.Point2f(nxt(), nxt()))
-    lo, hi = model.lod_range
-    lod = lo if hi == lo else dr.fma(hi - lo, nxt(), lo)
-    return nxt, uv, view, lod
-
-
-def draw(model, opts: SamplerOptions, step: int) -> Queries:
-    """Batch ``step``: random queries, directions from ``q``, their weights ``f / q``."""
-    nxt, uv, view, lod = random_queries(model, opts, step, opts.batch_size)
-    pick, s1, s2 = nxt(), nxt(), mi.Point2f(nxt(), nxt())
-    m = opts.proposal_share
-    with dr.suspend_grad():
-        features = model.lookup(uv, view, lod)
-        lobes = model.sampler(features, view)
-        learned, p_now = lobe_sampler.sample(lobes, view, s1, s2)
-        cosine = mi.warp.square_to_cosine_hemisphere(s2)
-        use_learned = pick < m
-        light = dr.select(use_learned, learned, cosine)
-        p_now = dr.select(use_learned, p_now, lobe_sampler.pdf(lobes, view, light))
-        q = dr.fma(m, p_now, (1.0 - m) * dr.maximum(light.z, 0.0) / math.pi)
-        rho, cos = model.reflectance(uv, light, view, lod, features=features)
-        f = (rho.x + rho.y + rho.z) * cos / 3.0
-        weight = dr.select((q > 0) & (light.z > 0), f / dr.select(q > 0, q, 1.0), 0.0)
-    batch = Queries(uv, view, lod, light, weight, features)
-    # Materialise the batch in its own kernels: it is the backward's input.
-    dr.eval(batch.uv, batch.view, batch.lod, batch.light, batch.weight, *features)
-    return batch
-
-
-@dataclass
 class BinQueries:
-    """A histogram sampler's batch: queries and the BTF at one jittered direction per bin."""
+    """A batch of queries and the BTF at one jittered direction per bin (all detached)."""
     view: mi.Vector3f
     features: list        # the decoder's features at the query (the sampler's input)
     targets: list         # per bin b: rho (mean of RGB) at bin b's direction, per query
     norm: mi.Float        # the sum of every target of the batch (the loss's scale)
 
 
-def draw_bins(model, opts: SamplerOptions, step: int) -> BinQueries:
-    """Batch ``step`` of a histogram sampler: ``batch_size // N^2`` queries (at least one),
-    each with one direction per bin, jittered uniformly inside it.
+def random_queries(model, seed: int, step: int, n: int):
+    """``(uv, view, lod)`` of ``n`` random queries of batch ``step`` (module doc)."""
+    nxt = batch_rng(seed, step, n).next_float32
+    uv = mi.Point2f(nxt(), nxt())
+    view = mi.warp.square_to_uniform_hemisphere(mi.Point2f(nxt(), nxt()))
+    lo, hi = model.lod_range
+    lod = lo if hi == lo else dr.fma(hi - lo, nxt(), lo)
+    return uv, view, lod
 
-    On the cosine-warped square the BTF's share of bin ``b`` is the integral of
-    ``pi rho`` over the bin (equal areas are equal cosine measure), so one
-    uniform point per bin is an unbiased, stratified estimate of every bin's
-    mass at once: no proposal from the current sampler is needed, and no bin
-    goes unseen.
-    """
+
+def draw_bins(model, seed: int, step: int, queries: int) -> BinQueries:
+    """Batch ``step``: ``queries`` random queries, each with one direction per bin of
+    ``model.sampler``, jittered uniformly inside it (module doc)."""
     n = model.sampler.cfg.bins
     bins = n * n
-    queries = max(1, opts.batch_size // bins)
-    _, uv, view, lod = random_queries(model, opts, step, queries)
+    uv, view, lod = random_queries(model, seed, step, queries)
     with dr.suspend_grad():
         features = model.lookup(uv, view, lod)
         lane = dr.arange(mi.UInt32, queries * bins)
         q, b = lane // bins, lane % bins
-        jitter = batch_rng(opts.seed + 1, step, queries * bins)
+        jitter = batch_rng(seed + 1, step, queries * bins)
         point = mi.Point2f((mi.Float(b % n) + jitter.next_float32()) / n,
                            (mi.Float(b // n) + jitter.next_float32()) / n)
         light = mi.warp.square_to_cosine_hemisphere(point)
@@ -188,14 +129,15 @@ def draw_bins(model, opts: SamplerOptions, step: int) -> BinQueries:
     return batch
 
 
-def histogram_loss(model, batch: BinQueries):
+def kl_loss(model, batch: BinQueries):
     """``-sum_q sum_b T_qb log P_qb / sum T``: the forward KL of the bin masses.
 
-    Per query it is the cross-entropy of the softmax ``P`` against the
+    Per query it is the cross-entropy of the sampler's ``P`` against the
     estimated masses ``T_q`` (minimised by ``P_b = T_qb / sum_b T_qb``), weighted
-    by the query's total ``sum_b T_qb`` (the Monte Carlo KL estimator's weight,
-    as :func:`kl_loss`'s ``f / q``): bright queries, whose noise dominates an
-    image's error, count more. The GEMM backward as in :func:`kl_loss`.
+    by the query's total ``sum_b T_qb``: bright queries, whose noise dominates an
+    image's error, count more. The weight gradient is one GEMM per layer
+    (:mod:`neubtf_mi.model.gemm_backward`, as the BTF's training step): faster
+    than Dr.Jit's per-query atomics, and deterministic, which exact resumption needs.
     """
     with gemm_backward.enabled():
         log_p = model.sampler.log_probs(batch.features, batch.view)
@@ -203,32 +145,26 @@ def histogram_loss(model, batch: BinQueries):
     return -dr.sum(cross) / batch.norm
 
 
-def kl_loss(model, batch: Queries):
-    """``-mean(weight * log p_theta(light))``; differentiable in the sampler's weights.
+def variance_gain(sampler, batch: BinQueries) -> float:
+    """The cosine's variance of ``f / p`` over the sampler's, estimated on ``batch``.
 
-    The weight gradient is one GEMM per layer (:mod:`neubtf_mi.model.gemm_backward`,
-    as the BTF's training step): faster than Dr.Jit's per-query atomics, and
-    deterministic, which exact resumption needs (with atomics the float sums'
-    order, hence the last bits of every step, depend on thread timing).
+    With one uniform point per bin, ``mean_b T_b^2`` estimates the cosine's second
+    moment ``E[(f/p)^2]`` and ``mean_b T_b^2 / r_b`` the sampler's (its density
+    relative to the cosine's, ``r_b = c + (1 - c) N^2 P_b``, is constant in a bin),
+    both without bias; ``mean_b T_b`` the mean, the same for both. Returns
+    ``sum_q Var_cos / sum_q Var_learned``: the samples the sampler saves at equal
+    error, the quantity :func:`relative_variance` measures by sampling.
     """
-    with gemm_backward.enabled():
-        lobes = model.sampler(batch.features, batch.view)
-    p = lobe_sampler.pdf(lobes, batch.view, batch.light)
-    # p >= c cos / pi > 0 wherever weight > 0; the select keeps log(0) out of the graph.
-    logp = dr.log(dr.select(batch.weight > 0, p, 1.0))
-    return -dr.mean(batch.weight * logp)
-
-
-def _bins_step(model, opts, step):
-    return histogram_loss(model, draw_bins(model, opts, step))
-
-
-#: Per sampler kind, the loss of training batch ``step``: ``loss(model, opts, step)``.
-STEP_LOSSES = {
-    histogram_sampler.KIND: _bins_step,
-    histogram_sampler.SEPARABLE_KIND: _bins_step,        # the same bins, two marginals
-    lobe_sampler.KIND: lambda model, opts, step: kl_loss(model, draw(model, opts, step)),
-}
+    with dr.suspend_grad():
+        log_p = sampler.log_probs(batch.features, batch.view)
+    t = np.stack([np.asarray(x.numpy(), np.float64) for x in batch.targets])
+    p = np.exp(np.stack([np.asarray(x.numpy(), np.float64) for x in log_p]))
+    c, bins = sampler.cfg.cosine_share, len(batch.targets)
+    r = c + (1 - c) * bins * p
+    mean_sq = t.mean(0) ** 2
+    cosine = np.sum((t * t).mean(0) - mean_sq)
+    learned = np.sum((t * t / r).mean(0) - mean_sq)
+    return float(cosine / max(learned, 1e-30))
 
 
 def relative_variance(model, queries: int = 256, directions: int = 256, seed: int = 7) -> dict:
@@ -239,7 +175,6 @@ def relative_variance(model, queries: int = 256, directions: int = 256, seed: in
     per strategy (lower is better; the ratio is the sampler's gain in samples
     at equal error for a light-independent integrand).
     """
-    import numpy as np
     n = queries * directions
     rng = batch_rng(seed, 0, n)
     idx = dr.arange(mi.UInt32, n) // directions      # the same query for a block of lanes
@@ -278,100 +213,98 @@ def material_digest(model) -> str:
     return h.hexdigest()
 
 
-def fit_sampler(model, options: SamplerOptions | None = None, config=None,
-                *, output=None, resume="auto", checkpoint_every: int = 100,
-                progress: bool = False, callback=None, log_every: int = 50,
-                info: dict | None = None):
-    """Train a new sampler for ``model`` (a :class:`NeuralBTF`; left frozen) and set it.
+class SamplerFit(Objective):
+    """The objective of a new importance sampler of ``config`` for ``model`` (a
+    :class:`NeuralBTF`, left frozen): only the sampler's MLP is optimised, on
+    :func:`draw_bins` batches with :func:`kl_loss`; its evaluation
+    ``variance_gain`` is :func:`variance_gain` on a fixed set of
+    :data:`EVAL_QUERIES` queries. ``info``: the output's ``info`` besides
+    ``info["sampler"]`` (default: the model's own)."""
+
+    name = "train sampler"
+    checkpoint_tag = "sampler"
+    metrics = ("variance_gain",)
+
+    def __init__(self, model, options: SamplerOptions, config: SamplerConfig,
+                 info: dict | None = None):
+        self.model, self.options, self.cfg = model, options, config
+        self.base_info = info if info is not None else getattr(model, "info", {}) or {}
+        self.steps = options.steps
+        model.sampler = ImportanceSampler.create(config, model.cfg.features)
+        self.queries = max(1, options.batch_size // (config.bins * config.bins))
+        self.opt = dr.opt.Adam(lr=options.lr)
+        self.opt[KEY] = model.sampler.net["weights"]
+        self.identity = {"objective": "sampler", "config": config.to_dict(),
+                         "run": {"options": options.to_dict(),
+                                 "material": material_digest(model)}}
+        self.held = None
+
+    def learning_rate(self, step: int) -> float:
+        return self.options.learning_rate(step)
+
+    def step(self, step: int):
+        self.sync()
+        loss = kl_loss(self.model, draw_bins(self.model, self.options.seed, step, self.queries))
+        dr.backward(loss)
+        self.opt.step()
+        return loss
+
+    def evaluate(self) -> dict:
+        if self.held is None:
+            self.held = draw_bins(self.model, EVAL_SEED, 0, EVAL_QUERIES)
+        self.sync()
+        return {"variance_gain": variance_gain(self.model.sampler, self.held)}
+
+    def sync(self) -> None:
+        self.model.sampler.net["weights"] = self.opt[KEY]    # in place: the packed views follow
+
+    def postfix(self, history: dict) -> dict:
+        gain = history.get("variance_gain")
+        return {"f/pdf variance gain": f"{gain[-1][1]:.2f}x" if gain else "-"}
+
+    def finish(self, run: Run) -> dict:
+        loss, gain = run.history["loss"], run.history.get("variance_gain")
+        record = {"trained_by": "neubtf train-sampler", "options": self.options.to_dict(),
+                  "relative_variance": relative_variance(self.model),
+                  "variance_gain": gain[-1][1] if gain else None,
+                  "seconds": round(run.elapsed, 3),
+                  "steps_per_s": round(self.steps / max(run.elapsed, 1e-9), 3),
+                  "final_loss": loss[-1][1] if loss else None,
+                  "resumed_from": run.start or None}
+        self.model.info = {**self.base_info, "sampler": record}
+        return self.model.info
+
+
+def sampler_checkpoint_path(output) -> Path:
+    """``<stem>.sampler.ckpt.npz``: apart from the BTF's ``<stem>.ckpt.npz``, so that
+    ``neubtf train --sampler`` interrupted in its second phase resumes that phase."""
+    return checkpoint_path(output, SamplerFit.checkpoint_tag)
+
+
+def fit_sampler(model, options: SamplerOptions | None = None,
+                config: SamplerConfig | None = None, *, output=None, resume="auto",
+                eval_every: int = 100, checkpoint_every: int = 100, progress: bool = False,
+                callback=None, info: dict | None = None) -> TrainResult:
+    """Train a new sampler for ``model`` (a :class:`NeuralBTF`; left frozen) and set it:
+    :class:`SamplerFit` run by :func:`~neubtf_mi.train.trainer.optimise`.
 
     output
         weights file to write at the end (the BTF unchanged, plus the sampler;
-        ``info["sampler"]`` records how it was trained). Its checkpoint
-        (:func:`sampler_checkpoint_path`) is written every ``checkpoint_every`` steps and on
-        Ctrl-C, and removed when the run completes.
-    resume
-        ``"auto"``: continue from the output's checkpoint if there is one;
-        ``True``: require one; ``False``: start over.
-    callback
-        ``callback(step, loss)`` every ``log_every`` steps (after that step's
-        checkpoint; the loss is read back only then).
+        ``info["sampler"]`` records how it was trained); its checkpoint is
+        :func:`sampler_checkpoint_path`.
+    config
+        the sampler's (default: :class:`SamplerConfig` seeded by the options' seed).
+    resume, eval_every, checkpoint_every, progress, callback
+        as for :func:`~neubtf_mi.train.trainer.optimise`.
     info
         the ``info`` the output gets besides ``info["sampler"]`` (default: the
         model's own, e.g. what it was trained on).
 
-    Returns ``{"model", "info", "history"}``.
+    Returns the :class:`~neubtf_mi.train.trainer.TrainResult`; its ``info`` is the
+    output's, ``info["sampler"]`` the sampler's record.
     """
     opts = options or SamplerOptions()
-    cfg = config or samplers.KINDS[samplers.DEFAULT_KIND][0](seed=opts.seed)
-    if not isinstance(checkpoint_every, int) or checkpoint_every < 1:
-        raise ValueError(f"checkpoint_every={checkpoint_every!r}: must be a positive integer")
-    model.sampler = samplers.create(cfg, model.cfg.features)
-    step_loss = STEP_LOSSES[cfg.kind]
-    opt = dr.opt.Adam(lr=opts.lr)
-    opt[KEY] = model.sampler.net["weights"]
-    run = {"options": opts.to_dict(), "material": material_digest(model)}
-    ckpt = sampler_checkpoint_path(output) if output is not None else None
-
-    def mismatch(header):
-        if header.get("kind") != "sampler" or header.get("config") != cfg.to_dict() \
-                or header.get("run") != run:
-            return ("another material, sampler configuration or options, or a BTF "
-                    "training checkpoint")
-        return None
-    start, elapsed, history = resume_state(ckpt, resume, opt, {"loss": []}, mismatch)
-
-    bar = None
-    if progress:
-        from tqdm import tqdm
-        bar = tqdm(total=opts.steps, initial=start, unit="it", dynamic_ncols=True,
-                   desc="train sampler")
-    t0 = time.perf_counter()
-    try:
-        with _DeferredInterrupt() as interrupt:
-            for step in range(start, opts.steps):
-                opt.set_learning_rate(opts.learning_rate(step))
-                model.sampler.net["weights"] = opt[KEY]      # in place: the packed views follow
-                loss = step_loss(model, opts, step)
-                dr.backward(loss)
-                opt.step()
-                done = step + 1
-                logged = done % log_every == 0 or done == opts.steps
-                if logged:
-                    history["loss"].append([done, float(loss[0])])
-                    if bar is not None:
-                        bar.set_postfix(loss=f"{history['loss'][-1][1]:.4g}", refresh=False)
-                if bar is not None:
-                    bar.update(1)
-                if ckpt is not None and (done % checkpoint_every == 0 or interrupt.hit):
-                    elapsed += time.perf_counter() - t0
-                    t0 = time.perf_counter()
-                    save_checkpoint(ckpt, opt, done, {"kind": "sampler", "config": cfg.to_dict(),
-                                                      "run": run, "history": history,
-                                                      "elapsed": elapsed})
-                if interrupt.hit:
-                    where = (f"checkpoint {ckpt} written; run the same command again to resume"
-                             if ckpt is not None else "no output path, so no checkpoint")
-                    print(f"\ninterrupted after step {done}: {where}", file=sys.stderr)
-                    raise KeyboardInterrupt(f"interrupted after step {done}")
-                if logged and callback is not None:
-                    callback(done, history["loss"][-1][1])
-    finally:
-        if bar is not None:
-            bar.close()
-    model.sampler.net["weights"] = opt[KEY]
-    dr.sync_thread()
-    elapsed += time.perf_counter() - t0
-    record = {"trained_by": "neubtf train-sampler", "options": opts.to_dict(),
-              "relative_variance": relative_variance(model),
-              "seconds": round(elapsed, 3), "steps_per_s": round(opts.steps / max(elapsed, 1e-9), 3),
-              "final_loss": history["loss"][-1][1] if history["loss"] else None,
-              "resumed_from": start or None}
-    out_info = {**(info if info is not None else getattr(model, "info", {}) or {}),
-                "sampler": record}
-    model.info = out_info
-    if output is not None:
-        weights_io.save(model, output, info=out_info)
-        if ckpt.exists():
-            ckpt.unlink()
-    return {"model": model, "info": record, "history": history,
-            "output": Path(output) if output is not None else None}
+    cfg = config or SamplerConfig(seed=opts.seed)
+    return optimise(SamplerFit(model, opts, cfg, info), output=output, resume=resume,
+                    eval_every=eval_every, checkpoint_every=checkpoint_every,
+                    progress=progress, callback=callback)

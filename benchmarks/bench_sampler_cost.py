@@ -66,7 +66,7 @@ def main(argv=None) -> int:
             "lookup": lambda: model.lookup(uv, view, lod),
             "decoder (features given)": lambda: [model.reflectance(uv, view, view, lod,
                                                                    features=features)[0]],
-            "sampler MLP": lambda: sampler.outputs(features, view),
+            "sampler MLP": lambda: sampler.logits(features, view),
             "sampler parameters": lambda: [sampler(features, view)],
             "sampler.sample": lambda: list(sampler.sample(sampler(features, view), view,
                                                           s1, s2)),

@@ -188,8 +188,8 @@ def oracle_mis_image(scene, spp: int, seed: int, grid: int):
     """``path``'s estimator under a constant environment with a near-perfect BSDF sampler.
 
     Per pixel sample the BTF is tabulated on a ``grid``² jittered grid of the
-    cosine-warped square (as the histogram sampler's bins, :mod:`neubtf_mi.model.
-    histogram_sampler`, but with each bin's mass taken from the BTF itself and no
+    cosine-warped square (as the importance sampler's bins, :mod:`neubtf_mi.model.
+    importance_sampler`, but with each bin's mass taken from the BTF itself and no
     cosine share); one BSDF sample is drawn from that histogram and one environment
     sample uniformly on the sphere (what Mitsuba's ``constant`` emitter draws), and
     the two are combined with the power heuristic, as ``path`` (max depth 2) does.

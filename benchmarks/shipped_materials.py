@@ -44,13 +44,9 @@ PRESETS = ("bumps", "bricks", "leather", "weave", "grooves")
 #: view on the plane against 33.41 (mse alone), 34.13 (mse, 4x the steps) and 33.09
 #: (the defaults), all on per-texel data (docs/results/texel_directions.md).
 RECIPES = {"grooves": ({"channels": 8, "hidden": 64}, {"loss": "mse"})}
-#: Per preset, ``neubtf train-sampler`` options beyond its defaults (separable 8 x 8 bins).
-#: grooves: separable with 4 bands of rows (40 outputs). Its glints are narrow: one
-#: column marginal for all rows held less than the lobe mixture's GGX lobe (4.70x
-#: against 5.05x at equal spp under the environment and ``path``), four bands hold
-#: more. Against the lobes it shipped with, at equal time: 9.29x against 7.95x under
-#: the environment with ``neubtf_path``, 5.25x against 4.84x with ``path``, 3.62x
-#: against 3.47x beside the lamp (docs/training.md, "Bands").
+#: Per preset, ``neubtf train-sampler`` options beyond its defaults (8 x 8 bins, one band).
+#: grooves: 4 bands of rows (40 outputs): its glints are narrow, and one column
+#: marginal for all rows holds less (docs/training.md, "Bands").
 SAMPLER_RECIPES = {"grooves": ["--bands", "4"]}
 
 

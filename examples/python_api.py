@@ -47,7 +47,7 @@ def main(argv=None):
     # 3b. a learned importance sampler, with the BTF frozen (no data needed)
     sampled = fit_sampler(result.model, SamplerOptions(steps=300), output=weights,
                           info=result.info, progress=True)
-    rv = sampled["info"]["relative_variance"]
+    rv = sampled.info["sampler"]["relative_variance"]
     print(f"sampler: relative variance of f/pdf {rv['learned']:.3g} (cosine {rv['cosine']:.3g})")
     # 4. rendering: the preview scene with this material
     scene = mi.load_file(str(ROOT / "scenes/preview.xml"), material=str(weights.resolve()),

@@ -86,10 +86,10 @@ class SamplerConfig:
         width and number of hidden layers of the MLP.
     cosine_share
         ``c``: the fixed share of plain cosine sampling, in (0, 1]. Bounds the
-        sample weight by ``pi rho / c``. 0.05 gained 3.43x against 3.31x at 0.1
-        (bumps), 3.74x against 3.39x (a glossy material) and 3.46x against 3.23x
-        (bricks) at equal spp under ``neubtf_path`` and an environment, with
-        4,000 training steps.
+        sample weight by ``pi rho / c``. With 4,000 training steps, 0.05 gained
+        3.43x / 3.74x / 3.46x on bumps / a glossy material / bricks at equal spp
+        under ``neubtf_path`` and an environment, where 2,000 steps and 0.1 gained
+        3.31x / 3.39x / 3.23x.
     bands
         ``B``: the rows fall into ``B`` bands of ``N / B`` consecutive rows, each
         with a column marginal of its own; must divide ``bins``.

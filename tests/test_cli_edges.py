@@ -282,7 +282,7 @@ def test_train_sampler_phase_continues_without_overwrite(data, tmp_path, capsys,
         def stop(step, record):
             if step == 1:
                 raise KeyboardInterrupt
-        return real(*args, callback=stop, log_every=1, **kwargs)
+        return real(*args, callback=stop, **kwargs)
     monkeypatch.setattr(sampler_fit, "fit_sampler", interrupted)
     assert main(argv) == 130
     monkeypatch.setattr(sampler_fit, "fit_sampler", real)

@@ -39,7 +39,7 @@ PRESETS = ("bumps", "bricks", "leather", "weave", "grooves")
 RECIPES = {"grooves": ({"channels": 8, "hidden": 64}, {"loss": "mse"})}
 #: Per preset, ``neubtf train-sampler`` options beyond its defaults (8 x 8 bins, one band).
 #: grooves: 4 bands of rows (40 outputs): its glints are narrow, and one column
-#: marginal for all rows holds less (docs/training.md, "Bands").
+#: marginal for all rows holds less (docs/training.md, "What to expect").
 SAMPLER_RECIPES = {"grooves": ["--bands", "4"]}
 
 

@@ -1,0 +1,148 @@
+"""Mitsuba's default (symbolic) mode renders what wavefront renders, through literal weights.
+
+Under plain ``mi.render`` with a stock integrator, Dr.Jit records the BSDF
+dispatch as a symbolic call; there the networks' weights are traced as
+literals (``neubtf_mi.model.mlp``, "literal weights"). These tests hold that
+path to the same image as the weights-in-a-buffer path and as wavefront, and
+check that it is the path taken (a silent fallback would be slow, a silent
+change of function would be wrong).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import mitsuba as mi
+
+from neubtf_mi.variant import ensure_variant
+
+ensure_variant()
+
+import drjit as dr  # noqa: E402
+
+import neubtf_mi  # noqa: E402
+from neubtf_mi.model import mlp  # noqa: E402
+from neubtf_mi.render.driver import render  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+BUMPS = ROOT / "scenes" / "materials" / "bumps.npz"
+
+
+def plane(**bsdf):
+    return mi.load_dict({
+        "type": "scene",
+        "sensor": {"type": "perspective", "fov": 40,
+                   "to_world": mi.ScalarTransform4f().look_at(origin=[0, -1.1, 1.1],
+                                                              target=[0, 0, 0], up=[0, 0, 1]),
+                   "sampler": {"type": "independent", "sample_count": 4},
+                   "film": {"type": "hdrfilm", "width": 24, "height": 24,
+                            "rfilter": {"type": "box"}}},
+        "env": {"type": "constant", "radiance": {"type": "rgb", "value": [1, 1, 1]}},
+        "lamp": {"type": "point", "position": [0.5, -0.5, 1.5],
+                 "intensity": {"type": "rgb", "value": [3, 3, 3]}},
+        "plane": {"type": "rectangle",
+                  "bsdf": {"type": "neubtf", "weights": str(BUMPS), **bsdf}}})
+
+
+@pytest.fixture
+def count_literal(monkeypatch):
+    """How often the networks were traced with literal weights."""
+    calls = []
+    real = mlp._literal_forward
+
+    def counted(*args):
+        calls.append(1)
+        return real(*args)
+    monkeypatch.setattr(mlp, "_literal_forward", counted)
+    return calls
+
+
+@pytest.mark.parametrize("integrator", ["path", "prb"])
+def test_symbolic_takes_literal_weights_and_renders_the_buffer_image(integrator, count_literal,
+                                                                     monkeypatch):
+    scene = plane()
+    integ = mi.load_dict({"type": integrator, "max_depth": 3})
+    literal, _ = render(scene, mode="symbolic", seed=5, integrator=integ)
+    assert count_literal, "the symbolic render never traced literal weights"
+    monkeypatch.setattr(mlp, "LITERALS_IN_CALLS", False)
+    buffer, _ = render(scene, mode="symbolic", seed=5, integrator=integ)
+    literal, buffer = np.asarray(literal), np.asarray(buffer)
+    assert buffer.mean() > 0.05
+    assert np.abs(literal - buffer).max() <= 1e-5 * buffer.mean()
+
+
+def test_wavefront_never_takes_literal_weights(count_literal):
+    render(plane(), mode="wavefront", seed=5,
+           integrator=mi.load_dict({"type": "path", "max_depth": 3}))
+    assert not count_literal
+
+
+def test_symbolic_and_wavefront_agree_in_the_mean():
+    """Same estimator, other seeds' noise: the means agree (a symbolic path that fell
+    back to another function, a constant lod or no parallax, would not)."""
+    scene = plane(lod="1.5")
+    integ = mi.load_dict({"type": "path", "max_depth": 3})
+    sym, _ = render(scene, spp=128, mode="symbolic", seed=1, integrator=integ)
+    wav, _ = render(scene, spp=128, mode="wavefront", seed=2, integrator=integ)
+    flat, _ = render(plane(lod="1.5", parallax=False), spp=128, mode="symbolic", seed=1,
+                     integrator=integ)
+    sym, wav, flat = (blocks(np.asarray(a, np.float64)) for a in (sym, wav, flat))
+    assert abs(sym.mean() / wav.mean() - 1) < 0.01
+    same, other = rel_rmse(sym, wav), rel_rmse(flat, wav)
+    # Seeds' noise only, against what losing one effect (parallax) does to the image.
+    print(same, other)
+    assert same < 0.5 * other, (same, other)
+
+
+def blocks(img, k=6):
+    h, w, c = img.shape
+    return img[:h // k * k, :w // k * k].reshape(h // k, k, w // k, k, c).mean(axis=(1, 3))
+
+
+def rel_rmse(a, ref):
+    return float(np.sqrt(np.mean((a - ref) ** 2)) / ref.mean())
+
+
+def test_a_changed_weight_is_seen_by_the_next_symbolic_render():
+    """The literal copy follows parameter updates (mi.traverse + update)."""
+    scene = plane()
+    integ = mi.load_dict({"type": "path", "max_depth": 2})
+    before = np.asarray(render(scene, mode="symbolic", seed=3, integrator=integ)[0])
+    params = mi.traverse(scene)
+    key = next(k for k in params.keys() if k.endswith("decoder.mlp"))
+    params[key] = params[key] * 0.5
+    params.update()
+    after = np.asarray(render(scene, mode="symbolic", seed=3, integrator=integ)[0])
+    wavefront = np.asarray(render(scene, mode="wavefront", seed=3, integrator=integ)[0])
+    assert np.abs(after - before).mean() > 1e-3 * before.mean()
+    assert np.abs(after - wavefront).mean() < 0.05 * wavefront.mean()
+
+
+def test_weights_with_gradients_take_the_buffer(monkeypatch):
+    """Differentiable rendering in the weights keeps the matvec where gradients flow
+    (literals have none): prb's adjoint pass evaluates the decoder from its buffer. Its
+    primal pass runs with gradients suspended, and there literals are right."""
+    literal_nets, buffer_nets = set(), set()
+    real = mlp._literal_layers
+
+    def recorded(packed):
+        out = real(packed)
+        if dr.flag(dr.JitFlag.SymbolicScope):
+            (literal_nets if out is not None else buffer_nets).add(id(packed))
+        return out
+    monkeypatch.setattr(mlp, "_literal_layers", recorded)
+    scene = plane()
+    model = scene.shapes()[0].bsdf().model
+    params = mi.traverse(scene)
+    key = next(k for k in params.keys() if k.endswith("decoder.mlp"))
+    dr.enable_grad(params[key])
+    params.update()
+    img = mi.render(scene, params, integrator=mi.load_dict({"type": "prb", "max_depth": 2}),
+                    spp=1, seed=0)
+    dr.backward(dr.mean(img, axis=None))
+    assert id(model.decoder.net) in buffer_nets
+    assert id(model.offset.net) in literal_nets and id(model.offset.net) not in buffer_nets
+    assert dr.any(params[key].grad != 0, axis=None)

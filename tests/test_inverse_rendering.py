@@ -50,13 +50,17 @@ GRAD_SEED = int(mi.sample_tea_32(SEED, 1)[0])
 
 @pytest.mark.parametrize("buffer", ["decoder.mlp", "decoder.pyramid", "offset.mlp",
                                     "offset.pyramid"])
-def test_prb_gradient_matches_central_differences(buffer):
+def test_prb_gradient_matches_central_differences(buffer, monkeypatch):
     # Every differentiable buffer the BSDF exposes. The offset (parallax)
     # network reaches the image only through the uv it shifts the decoder's
     # lookup to; offset_scale 0.5 (10x the default) makes that shift large
     # enough to measure.
     model = NeuralBTF.create(poster_config(4, resolution=8, hidden=16, parallax=True, seed=9,
                                            offset_scale=0.5))
+    # The differences render perturbed weights without gradients: with literal
+    # weights (model/mlp.py) each would compile its own kernel. Same values either
+    # way (tests/test_symbolic.py); the buffer is the quick path for a sweep.
+    monkeypatch.setattr(mlp, "LITERALS_IN_CALLS", False)
     sc = scene(model)
     params = mi.traverse(sc)
     key = next(k for k in params.keys() if k.endswith(buffer))

@@ -122,9 +122,9 @@ def test_a_changed_weight_is_seen_by_the_next_symbolic_render():
 
 
 def test_weights_with_gradients_take_the_buffer(monkeypatch):
-    """Differentiable rendering in the weights keeps the matvec where gradients flow
-    (literals have none): prb's adjoint pass evaluates the decoder from its buffer. Its
-    primal pass runs with gradients suspended, and there literals are right."""
+    """Differentiable rendering in the weights keeps the matvec (literals have no
+    gradient), in prb's primal pass too, where gradients are suspended: literals there
+    would compile a new kernel at every step of an optimisation."""
     literal_nets, buffer_nets = set(), set()
     real = mlp._literal_layers
 
@@ -143,6 +143,6 @@ def test_weights_with_gradients_take_the_buffer(monkeypatch):
     img = mi.render(scene, params, integrator=mi.load_dict({"type": "prb", "max_depth": 2}),
                     spp=1, seed=0)
     dr.backward(dr.mean(img, axis=None))
-    assert id(model.decoder.net) in buffer_nets
+    assert id(model.decoder.net) in buffer_nets and id(model.decoder.net) not in literal_nets
     assert id(model.offset.net) in literal_nets and id(model.offset.net) not in buffer_nets
     assert dr.any(params[key].grad != 0, axis=None)

@@ -173,7 +173,9 @@ def unpack_layers(packed: nn.Sequential) -> list[tuple[np.ndarray, np.ndarray]]:
 # takes 0.010 s. The price: the kernel's code holds the weights, so it is
 # compiled once per weight set (a few seconds per material, then Dr.Jit's
 # kernel cache), and it is not differentiable in the weights, which is why a
-# buffer with gradients enabled always takes the matvec.
+# buffer with gradients enabled always takes the matvec. Code that changes
+# weights without gradients and renders after each change (a sweep) compiles
+# each time: set ``LITERALS_IN_CALLS = False`` there.
 #
 # The literal copy of a packed network is made outside any symbolic scope (it
 # reads the buffer back) by :func:`prepare_literals`, which the BSDF calls when
@@ -217,7 +219,10 @@ def _literal_layers(packed: nn.Sequential):
     current = packed["weights"]
     if alive() is not packed:
         return None
-    if current.index != buffer.index or dr.grad_enabled(current):
+    # ``index_ad``, not ``dr.grad_enabled``: a buffer being differentiated keeps
+    # the matvec also where its gradient is suspended (prb's primal pass), or
+    # every step of an optimisation would compile a kernel of its new weights.
+    if current.index != buffer.index or current.index_ad != 0:
         return None
     return layers, acts
 

@@ -217,10 +217,8 @@ class NeuBTFPath(_ADIntegrator):
         L = mi.Spectrum(0)
         β = mi.Spectrum(1)
         η = mi.Float(1)
-        # Full width from the start: loop-state compression needs a loop
-        # condition with one lane per path (a literal True would disable it).
         active = dr.full(mi.Bool, True, dr.width(ray.o)) & active
-        prev_si = dr.zeros(mi.SurfaceInteraction3f)
+        prev_si = dr.zeros(mi.Interaction3f)
         prev_bsdf_pdf = mi.Float(1.0)
         prev_bsdf_delta = mi.Bool(True)
         pi = scene.ray_intersect_preliminary(ray, coherent=True, active=active)
@@ -233,11 +231,14 @@ class NeuBTFPath(_ADIntegrator):
         # @dr.syntax turns this into dr.while_loop: symbolic (one kernel) when
         # SymbolicLoops is on, evaluated bounce by bounce under render()'s
         # wavefront mode. Every variable assigned in the body is loop state.
-        # compress=True: in evaluated mode, drop finished paths after every
-        # bounce, so later bounces run over fewer lanes (Mitsuba's C++ path
-        # does the same). It excludes max_iterations (a reverse-mode replay
-        # hint we do not need: primal only); max_depth still ends the loop.
-        while dr.hint(active, label="neubtf_path", compress=True):
+        # No loop-state compression (dr.hint's compress=True, which drops finished
+        # paths after every bounce): on LLVM, gathering the whole state of the
+        # live paths costs more than the masked lanes it saves. Measured at one
+        # thread, CPU s of a warm render, wavefront, against stock path:
+        # scenes/far_plane.xml 0.462 compressed / 0.265 not (path 0.260);
+        # preview 128², 16 spp 0.957 / 0.746 (path 0.770 / 0.812); gallery
+        # 192 x 64, 16 spp 0.810 / 0.674 (path 0.703 / 0.723).
+        while dr.hint(active, label="neubtf_path"):
             active_next = mi.Bool(active)
             si = pi.compute_surface_interaction(ray, ray_flags=mi.RayFlags.All)
             # ---- ray cone: grow to the hit, project onto the surface ----
@@ -281,7 +282,7 @@ class NeuBTFPath(_ADIntegrator):
             ray = si.spawn_ray(si.to_world(bs.wo))
             η *= bs.eta
             β *= bsdf_weight
-            prev_si = dr.detach(si, True)
+            prev_si = dr.detach(mi.Interaction3f(si.t, si.time, si.wavelengths, si.p, si.n), True)
             prev_bsdf_pdf = bs.pdf
             prev_bsdf_delta = mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
             spread = bounce_spread(spread, bs.pdf, prev_bsdf_delta)

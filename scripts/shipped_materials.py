@@ -18,6 +18,14 @@ interrupted run resume.
 importance sampler of existing weights files in place
 (``neubtf train-sampler X.npz -o X.npz``; no dataset needed), with the default
 budget and the preset's :data:`SAMPLER_RECIPES`. Rerun it after retraining a material.
+As there, a sampler is kept only where it pays in image space
+(:mod:`neubtf_mi.evaluate.sampler_gain`); otherwise the file is written without one.
+
+``--gate-samplers`` trains nothing: it measures the samplers the files already
+carry, the same way, records the numbers in each file's ``info`` and removes the
+samplers that do not pay (the BTF arrays unchanged).
+
+    python scripts/shipped_materials.py --gate-samplers --presets bumps,grooves,bricks
 """
 
 from __future__ import annotations
@@ -52,8 +60,13 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=None, help="default: neubtf train's")
     ap.add_argument("--sampler", action="store_true",
                     help="only add a learned sampler to the existing files (in place)")
+    ap.add_argument("--gate-samplers", action="store_true",
+                    help="only measure the files' samplers and remove those that do not pay")
     add_runner_arguments(ap, job_threads=False)
     args = ap.parse_args(argv)
+    if args.gate_samplers:
+        return gate_samplers([Path(args.out) / f"{n}.npz" for n in args.presets.split(",")],
+                             int(args.threads))
     if args.sampler:
         for name in args.presets.split(","):
             path = str(Path(args.out) / f"{name}.npz")
@@ -79,6 +92,34 @@ def main(argv=None) -> int:
                              checkpoint_every=100))
     rows = run_jobs(jobs, **runner_options(args))
     return 1 if any(r["status"] == "failed" for r in rows) else 0
+
+
+def gate_samplers(paths, threads: int) -> int:
+    """Measure the sampler of each file of ``paths`` that has one and keep it only where it
+    pays (:func:`neubtf_mi.cli.train_sampler.image_gate`); the verdict and the numbers go
+    into the file's ``info``."""
+    import drjit as dr
+    import neubtf_mi
+    from neubtf_mi.cli.train_sampler import image_gate
+    from neubtf_mi.evaluate.sampler_gain import describe
+    from neubtf_mi.model import weights
+    from neubtf_mi.train.sampler_fit import sampler_info
+    neubtf_mi.set_variant()
+    dr.set_thread_count(threads)
+    gate = image_gate(force=False)
+    for path in paths:
+        model = weights.load(path)
+        if model.sampler is None:
+            print(f"{path}: no sampler")
+            continue
+        record = dict(model.info.get("sampler") or {})
+        keep, record["image_gain"] = gate(model)
+        print(f"{path}: {'keeps its sampler' if keep else 'sampler REMOVED (does not pay)'}")
+        print("\n".join(describe(record["image_gain"])))
+        if not keep:
+            model.sampler = None
+        weights.save(model, path, info=sampler_info(model.info, record, keep))
+    return 0
 
 
 if __name__ == "__main__":

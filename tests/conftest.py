@@ -67,6 +67,16 @@ def any_model(request):
 
 
 @pytest.fixture
+def tiny_gate(monkeypatch):
+    """``neubtf train-sampler``'s gain measurement in image space at a tiny size
+    (under a second, not tens of seconds)."""
+    from neubtf_mi.evaluate import sampler_gain
+    monkeypatch.setattr(sampler_gain, "DEFAULT_SETTINGS",
+                        sampler_gain.GainSettings(resolution=8, spp=2, reference_spp=16,
+                                                  seeds=1))
+
+
+@pytest.fixture
 def small_model():
     return NeuralBTF.create(poster_config(4, resolution=16, hidden=16, seed=5))
 

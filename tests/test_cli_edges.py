@@ -269,13 +269,14 @@ def test_python_api_example_runs_scaled_down(tmp_path):
     assert weights.info(out / "weave.npz")["info"]["training"]["steps"] == 3
 
 
-def test_train_sampler_phase_continues_without_overwrite(data, tmp_path, capsys, monkeypatch):
+def test_train_sampler_phase_continues_without_overwrite(data, tmp_path, capsys, monkeypatch,
+                                                         tiny_gate):
     """``train --sampler`` interrupted in its sampler phase has written the BTF: the same
     command (no --overwrite) continues that phase instead of refusing the output."""
     from neubtf_mi.train import sampler_fit
     out = tmp_path / "m.npz"
     argv = ["train", str(data), *TRAIN, "-o", str(out), "--sampler", "--sampler-steps", "3",
-            "--sampler-batch", "256"]
+            "--sampler-batch", "256", "--sampler-force"]
     real = sampler_fit.fit_sampler
 
     def interrupted(*args, **kwargs):

@@ -364,13 +364,15 @@ def test_interrupted_training_resumes_exactly(small_model, tmp_path):
         fit_sampler(small_model, SamplerOptions(steps=6, batch_size=1024, seed=3), output=out_b)
 
 
-def test_cli_adds_a_sampler_without_data_and_never_clobbers(small_model, tmp_path, capsys):
+def test_cli_adds_a_sampler_without_data_and_never_clobbers(small_model, tmp_path, capsys,
+                                                            tiny_gate):
+    """(--force: whether a sampler pays is tests/test_sampler_gain.py's.)"""
     from neubtf_mi.cli import main
     src = weights.save(small_model, tmp_path / "m.npz")
     before = src.read_bytes()
     out = tmp_path / "m_s.npz"
     args = ["train-sampler", str(src), "-o", str(out), "--steps", "3", "--batch", "512",
-            "--no-progress"]
+            "--no-progress", "--force"]
     assert main(args) == 0
     assert src.read_bytes() == before                       # the input is left alone
     assert weights.load(out).sampler.cfg.cosine_share == 0.05   # the default
@@ -388,6 +390,8 @@ def test_cli_adds_a_sampler_without_data_and_never_clobbers(small_model, tmp_pat
     assert "replacing" not in err and out.read_bytes() == sampled
     assert main(["train-sampler", str(again), "-o", str(again)] + args[4:]) == 0
     assert f"{again}: replacing its sampler" in capsys.readouterr().err
+    assert weights.load(again).info["sampler"]["image_gain"]["scenes"].keys() == {
+        "sky", "sky+lamp"}
     custom = tmp_path / "m_c.npz"
     assert main(args[:3] + [str(custom)] + args[4:] + ["--cosine-share", "0.25", "--bins", "6",
                                                        "--hidden", "8"]) == 0
@@ -440,15 +444,25 @@ def test_shipped_glossy_materials_carry_a_sampler_and_preview_uses_it():
     assert any("sampling = learned" in str(s.bsdf()) for s in scene.shapes())
 
 
-def test_train_with_sampler_writes_both_phases(tmp_path):
+def test_train_with_sampler_writes_both_phases(tmp_path, tiny_gate, capsys):
     from neubtf_mi.cli import main
     from test_train import make_dataset
     data = make_dataset(tmp_path / "ds", n_pairs=4)
     out = tmp_path / "m.npz"
-    assert main(["train", str(data), "-o", str(out), "--steps", "3", "--batch", "256",
-                 "--eval-every", "3", "--sampler", "--sampler-steps", "3",
-                 "--sampler-batch", "256", "--no-progress"]) == 0
+    argv = ["train", str(data), "-o", str(out), "--steps", "3", "--batch", "256",
+            "--eval-every", "3", "--sampler", "--sampler-steps", "3", "--sampler-batch", "256",
+            "--no-progress"]
+    assert main(argv + ["--sampler-force"]) == 0
     model = weights.load(out)
     assert model.sampler is not None
     assert model.info["trained_by"] == "neubtf train"           # the BTF phase's record kept
     assert model.info["sampler"]["options"]["steps"] == 3
+    assert "image_gain" in model.info["sampler"]
+    # without --sampler-force the phase gates it as train-sampler does
+    assert main(argv + ["--overwrite"]) == 0
+    model = weights.load(out)
+    text = capsys.readouterr().out
+    kept = model.sampler is not None
+    assert ("sampler attached" if kept else "WITHOUT the sampler") in text
+    assert model.info["trained_by"] == "neubtf train"
+    assert ("sampler" in model.info) == kept and ("sampler_refused" in model.info) != kept

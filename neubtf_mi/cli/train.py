@@ -105,7 +105,8 @@ def add_arguments(parser) -> None:
     g.add_argument("--json", action="store_true", help="print the result's info as JSON")
     parser.add_argument("--sampler", action="store_true",
                         help="then train a learned importance sampler with the BTF frozen (a "
-                             "second phase, as `neubtf train-sampler`; the output carries both)")
+                             "second phase, as `neubtf train-sampler`; the output carries both "
+                             "where the sampler pays in image space)")
     from .train_sampler import add_sampler_arguments
     add_sampler_arguments(parser, prefix="sampler-")
 
@@ -163,12 +164,13 @@ def _continues(args) -> bool:
 
 def _train_sampler(args, model, resume, info=None) -> int:
     """The second phase of ``--sampler``: the sampler of the BTF just trained."""
-    from .train_sampler import report, sampler_settings
+    from .train_sampler import image_gate, report, sampler_settings
     from ..train.sampler_fit import fit_sampler
     opts, scfg = sampler_settings(args, args.seed)
     print(f"training the sampler ({scfg.shape}; {opts.steps} steps of {opts.batch_size} BTF "
           "evaluations)", file=sys.stderr)
     return report(fit_sampler(model, opts, scfg, output=args.output, resume=resume,
                               checkpoint_every=args.checkpoint_every,
-                              progress=not args.no_progress, info=info),
+                              progress=not args.no_progress, info=info,
+                              gate=image_gate(args.sampler_force)),
                   args.output, args.json)

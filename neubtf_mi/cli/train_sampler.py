@@ -3,6 +3,12 @@
 The BTF is frozen and is its own target, so no dataset is needed
 (:mod:`neubtf_mi.train.sampler_fit`). ``neubtf train --sampler`` runs the same
 phase right after training the BTF.
+
+The trained sampler is kept only where it pays: where it renders a standard
+scene (:mod:`neubtf_mi.evaluate.sampler_gain`: a tiled plane under a sky
+gradient, alone and with a small lamp) at lower error than cosine sampling in
+the same CPU time, in both. Otherwise the output has no sampler (renders sample
+the cosine) and the command prints the numbers; ``--force`` attaches it anyway.
 """
 
 from __future__ import annotations
@@ -36,6 +42,11 @@ def add_sampler_arguments(parser, prefix: str = "") -> None:
     g.add_argument("--cosine-share", type=float, default=c.cosine_share,
                    help="fixed share of plain cosine sampling (bounds the sample weight by "
                         "pi rho / share)")
+    g.add_argument(f"--{prefix}force", dest="sampler_force", action="store_true",
+                   help="attach the sampler even where it does not pay in image space (by "
+                        "default it is attached only if it renders the standard scene, sky "
+                        "alone and sky with a lamp, at lower error in equal CPU time than "
+                        "cosine sampling in both)")
 
 
 def sampler_settings(args, seed: int) -> tuple[SamplerOptions, SamplerConfig]:
@@ -47,12 +58,30 @@ def sampler_settings(args, seed: int) -> tuple[SamplerOptions, SamplerConfig]:
     return opts, cfg
 
 
+def image_gate(force: bool):
+    """The gate of :func:`~neubtf_mi.train.sampler_fit.fit_sampler`: measure the trained
+    sampler's gain in image space (:mod:`neubtf_mi.evaluate.sampler_gain`, at its
+    ``DEFAULT_SETTINGS``); keep it where it pays in both scenes, or with ``force``."""
+    from ..evaluate import sampler_gain
+
+    def gate(model):
+        s = sampler_gain.DEFAULT_SETTINGS
+        print(f"measuring the sampler's gain in image space (stock path, wavefront, "
+              f"{s.resolution}^2, {s.spp} spp x {s.seeds} seeds, reference {s.reference_spp} "
+              "spp)", file=sys.stderr)
+        record = sampler_gain.measure(model, s)
+        record["pays"] = sampler_gain.pays(record)
+        record["forced"] = bool(force and not record["pays"])
+        return record["pays"] or force, record
+    return gate
+
+
 def add_arguments(parser) -> None:
     parser.add_argument("material", help="trained weights file (.npz); it is not modified "
                                          "unless it is also the output")
     parser.add_argument("-o", "--output", required=True,
-                        help="weights file to write: the same BTF plus the sampler (.npz); may "
-                             "be MATERIAL itself")
+                        help="weights file to write: the same BTF plus the sampler where it pays "
+                             "(.npz); may be MATERIAL itself")
     parser.add_argument("--overwrite", action="store_true",
                         help="replace an existing output other than MATERIAL")
     add_sampler_arguments(parser)
@@ -81,26 +110,48 @@ def run(args) -> int:
         raise FileExistsError(f"--output {out}: already exists; pass --overwrite to replace "
                               "it (or name MATERIAL itself to add the sampler in place)")
     model = weights.load(src)
+    in_place = out.resolve() == src.resolve()
     if model.sampler is not None:
-        print(f"{src}: replacing its sampler" if out.resolve() == src.resolve() else
+        print(f"{src}: replacing its sampler (removing it if the new one does not pay)"
+              if in_place else
               f"{src} has a sampler; {out} gets a new one ({src} is left as it is)",
               file=sys.stderr)
     opts, cfg = sampler_settings(args, args.seed)
     resume = True if args.resume else False if args.restart else "auto"
     return report(fit_sampler(model, opts, cfg, output=out, resume=resume,
                               checkpoint_every=args.checkpoint_every,
-                              progress=not args.no_progress), out, args.json)
+                              progress=not args.no_progress,
+                              gate=image_gate(args.sampler_force)), out, args.json)
 
 
 def report(result, out, as_json: bool) -> int:
-    rec = result.info["sampler"]
+    """Print what the sampler phase wrote to ``out``: the sampler's training, and its
+    gain in image space with whether it was attached."""
+    from ..evaluate.sampler_gain import describe
+    attached = "sampler" in result.info
+    rec = result.info["sampler" if attached else "sampler_refused"]
     if as_json:
         print(json.dumps(rec, indent=1))
+        return 0
+    rv = rec["relative_variance"]
+    print(f"{out}: sampler trained in {rec['seconds']:.1f} s "
+          f"({rec['steps_per_s']:.1f} steps/s); relative variance of f/pdf: cosine "
+          f"{rv['cosine']:.3g}, learned {rv['learned']:.3g} "
+          f"({rv['cosine'] / max(rv['learned'], 1e-30):.2f}x fewer samples for the same "
+          f"error)")
+    gain = rec.get("image_gain")
+    if gain is None:
+        return 0
+    losing = [name for name, m in gain["scenes"].items() if m["gain"] < 1.0]
+    if not attached:
+        print(f"{out}: written WITHOUT the sampler (renders sample the cosine): it does not "
+              f"pay in image space in {' and '.join(losing)} (gain = efficiency learned / "
+              "cosine at equal CPU time, < 1); --force attaches it anyway")
+    elif losing:
+        print(f"{out}: sampler attached (forced), though it does not pay in "
+              f"{' and '.join(losing)}")
     else:
-        rv = rec["relative_variance"]
-        print(f"{out}: sampler trained in {rec['seconds']:.1f} s "
-              f"({rec['steps_per_s']:.1f} steps/s); relative variance of f/pdf: cosine "
-              f"{rv['cosine']:.3g}, learned {rv['learned']:.3g} "
-              f"({rv['cosine'] / max(rv['learned'], 1e-30):.2f}x fewer samples for the same "
-              f"error)")
+        print(f"{out}: sampler attached: it pays in image space in both scenes (gain = "
+              "efficiency learned / cosine at equal CPU time, >= 1)")
+    print("\n".join(describe(gain)))
     return 0

@@ -219,15 +219,15 @@ class SamplerFit(Objective):
     :func:`draw_bins` batches with :func:`kl_loss`; its evaluation
     ``variance_gain`` is :func:`variance_gain` on a fixed set of
     :data:`EVAL_QUERIES` queries. ``info``: the output's ``info`` besides
-    ``info["sampler"]`` (default: the model's own)."""
+    ``info["sampler"]`` (default: the model's own). ``gate``: see :func:`fit_sampler`."""
 
     name = "train sampler"
     checkpoint_tag = "sampler"
     metrics = ("variance_gain",)
 
     def __init__(self, model, options: SamplerOptions, config: SamplerConfig,
-                 info: dict | None = None):
-        self.model, self.options, self.cfg = model, options, config
+                 info: dict | None = None, gate=None):
+        self.model, self.options, self.cfg, self.gate = model, options, config, gate
         self.base_info = info if info is not None else getattr(model, "info", {}) or {}
         self.steps = options.steps
         model.sampler = ImportanceSampler.create(config, model.cfg.features)
@@ -271,8 +271,21 @@ class SamplerFit(Objective):
                   "steps_per_s": round(self.steps / max(run.elapsed, 1e-9), 3),
                   "final_loss": loss[-1][1] if loss else None,
                   "resumed_from": run.start or None}
-        self.model.info = {**self.base_info, "sampler": record}
+        keep = True
+        if self.gate is not None:
+            keep, record["image_gain"] = self.gate(self.model)
+            if not keep:
+                self.model.sampler = None
+        self.model.info = sampler_info(self.base_info, record, keep)
         return self.model.info
+
+
+def sampler_info(info: dict, record: dict, kept: bool) -> dict:
+    """``info`` with a sampler's ``record`` as ``"sampler"`` (``kept``: the file carries
+    the sampler) or as ``"sampler_refused"`` (it was trained and left out); any earlier
+    record of either kind is dropped."""
+    rest = {k: v for k, v in info.items() if k not in ("sampler", "sampler_refused")}
+    return {**rest, "sampler" if kept else "sampler_refused": record}
 
 
 def sampler_checkpoint_path(output) -> Path:
@@ -284,7 +297,7 @@ def sampler_checkpoint_path(output) -> Path:
 def fit_sampler(model, options: SamplerOptions | None = None,
                 config: SamplerConfig | None = None, *, output=None, resume="auto",
                 eval_every: int = 100, checkpoint_every: int = 100, progress: bool = False,
-                callback=None, info: dict | None = None) -> TrainResult:
+                callback=None, info: dict | None = None, gate=None) -> TrainResult:
     """Train a new sampler for ``model`` (a :class:`NeuralBTF`; left frozen) and set it:
     :class:`SamplerFit` run by :func:`~neubtf_mi.train.trainer.optimise`.
 
@@ -299,12 +312,21 @@ def fit_sampler(model, options: SamplerOptions | None = None,
     info
         the ``info`` the output gets besides ``info["sampler"]`` (default: the
         model's own, e.g. what it was trained on).
+    gate
+        ``gate(model) -> (keep, record)``, called once the sampler is trained and
+        before the output is written (``neubtf train-sampler`` measures the gain in
+        image space, :mod:`neubtf_mi.evaluate.sampler_gain`). ``record`` goes into
+        the sampler's record as ``"image_gain"``. ``keep`` False detaches the
+        sampler: ``model.sampler`` is None, the output has no sampler (renders
+        sample the cosine) and the record is ``info["sampler_refused"]`` instead.
 
     Returns the :class:`~neubtf_mi.train.trainer.TrainResult`; its ``info`` is the
-    output's, ``info["sampler"]`` the sampler's record.
+    output's, ``info["sampler"]`` the sampler's record (``info["sampler_refused"]``
+    when the gate refused it). Any earlier ``"sampler"`` or ``"sampler_refused"``
+    record of ``info`` is replaced.
     """
     opts = options or SamplerOptions()
     cfg = config or SamplerConfig(seed=opts.seed)
-    return optimise(SamplerFit(model, opts, cfg, info), output=output, resume=resume,
+    return optimise(SamplerFit(model, opts, cfg, info, gate), output=output, resume=resume,
                     eval_every=eval_every, checkpoint_every=checkpoint_every,
                     progress=progress, callback=callback)

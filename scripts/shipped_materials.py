@@ -100,12 +100,12 @@ def gate_samplers(paths, threads: int) -> int:
     into the file's ``info``."""
     import drjit as dr
     import neubtf_mi
+    neubtf_mi.set_variant()
+    dr.set_thread_count(threads)
     from neubtf_mi.cli.train_sampler import image_gate
     from neubtf_mi.evaluate.sampler_gain import describe
     from neubtf_mi.model import weights
     from neubtf_mi.train.sampler_fit import sampler_info
-    neubtf_mi.set_variant()
-    dr.set_thread_count(threads)
     gate = image_gate(force=False)
     for path in paths:
         model = weights.load(path)

@@ -435,11 +435,18 @@ def test_renders_with_the_learned_sampler(sampled_model):
 
 def test_shipped_glossy_materials_carry_a_sampler_and_preview_uses_it():
     """After retraining a shipped material, rerun
-    ``python scripts/shipped_materials.py --sampler --presets bumps,grooves,bricks``."""
+    ``python scripts/shipped_materials.py --sampler --presets bumps,grooves,bricks``.
+    Every shipped sampler was measured to pay in image space (``--gate-samplers``)."""
     from pathlib import Path
     root = Path(__file__).resolve().parents[1]
     for name in ("bumps", "bricks", "grooves"):
-        assert weights.read(root / "scenes/materials" / f"{name}.npz")[0]["sampler"] is not None
+        header = weights.read(root / "scenes/materials" / f"{name}.npz")[0]
+        assert header["sampler"] is not None
+    for path in sorted((root / "scenes/materials").glob("*.npz")):
+        header = weights.read(path)[0]
+        if header["sampler"] is not None:
+            gain = header["info"]["sampler"]["image_gain"]
+            assert gain["pays"] and all(m["gain"] >= 1 for m in gain["scenes"].values()), path
     scene = mi.load_file(str(root / "scenes/preview.xml"), res=8, spp=1)
     assert any("sampling = learned" in str(s.bsdf()) for s in scene.shapes())
 

@@ -10,8 +10,14 @@ about 53 degrees from its normal, lit by
 
 * ``sky``: a sky-gradient environment map alone (dim blue at the zenith, bright
   and warm at the horizon, dark below it; a numpy bitmap, so no file);
-* ``sky+lamp``: the same sky and a small bright sphere light above the plane
-  (the stock ``path`` integrator samples it by next-event estimation too).
+* ``sky+lamp``: the same sky and a small bright sphere light out of the frame,
+  about where the plane mirrors the camera, giving the plane's centre a quarter of
+  the sky's irradiance (:data:`LAMP_SHARE`; the stock ``path`` integrator samples
+  it by next-event estimation too). A lamp as bright as the whole sky is a poor
+  test: then the error of both strategies is dominated by what no BSDF sampler
+  changes (``path``'s choice between the two emitters, the lamp's highlight inside
+  a pixel), and every sampler measures below 1 by its time alone (measured: the
+  grooves sampler, 3.3x under the sky alone, at 0.93x).
 
 Each is rendered by the stock ``path`` integrator in wavefront mode
 (:func:`neubtf_mi.render.driver.render`), with ``sampling="learned"`` and with

@@ -35,6 +35,7 @@ import _common
 ROOT = _common.ROOT
 MATERIALS = ROOT / "scenes" / "materials"
 FIVE = ("bumps", "bricks", "grooves", "leather", "weave")
+STOCK = ("plane, diffuse", "plane, roughplastic")     # the controls: no neural material
 
 
 def plane_scene(bsdfs: list[dict], res: int, spp: int) -> dict:
@@ -112,8 +113,7 @@ def run_scenes(args) -> None:
                 continue
             scene = load()
             for name, integrator in integrators.items():
-                if name == "neubtf_path" and "neubtf" not in scene_name and scene_name != "preview" \
-                        and "bumps" not in scene_name and "strips" not in scene_name:
+                if name == "neubtf_path" and scene_name in STOCK:
                     continue          # a stock BSDF: neubtf_path is stock path there
 
                 def one(mode, integrator=integrator, scene=scene):
@@ -131,10 +131,9 @@ def run_scenes(args) -> None:
                 print(f"| {scene_name} | {name} | {threads} | {w:.3f} | {s:.3f} | {s / w:.2f} |",
                       flush=True)
     for threads in args.threads:
-        one_m = [r for (sc, i, t), r in ratios.items() if t == threads and sc.startswith("strips, one")]
-        if one_m:
-            print(f"\n{threads} thread(s): the worst symbolic / wavefront over the neural scenes: "
-                  f"{max(r for (sc, i, t), r in ratios.items() if t == threads and 'diffuse' not in sc and 'rough' not in sc):.2f}")
+        worst = max(r for (sc, _, t), r in ratios.items() if t == threads and sc not in STOCK)
+        print(f"\n{threads} thread(s): the worst symbolic / wavefront over the neural scenes: "
+              f"{worst:.2f}")
 
 
 def run_minimal(args) -> None:

@@ -24,12 +24,14 @@ ROOT = Path(__file__).resolve().parents[1]
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--preset", default="weave", help="material preset (neubtf generate)")
-    p.add_argument("--resolution", type=int, default=32, help="dataset texels per side")
-    p.add_argument("--directions", type=int, default=128, help="(wi, wo) pairs per level")
-    p.add_argument("--steps", type=int, default=600, help="training steps")
-    p.add_argument("--sampler-steps", type=int, default=300, help="sampler training steps")
-    p.add_argument("--res", type=int, default=256, help="rendered pixels per side")
-    p.add_argument("--spp", type=int, default=32, help="samples per pixel")
+    p.add_argument("--resolution", type=positive_int, default=32, help="dataset texels per side")
+    p.add_argument("--directions", type=positive_int, default=128,
+                   help="(wi, wo) pairs per level")
+    p.add_argument("--steps", type=positive_int, default=600, help="training steps")
+    p.add_argument("--sampler-steps", type=positive_int, default=300,
+                   help="sampler training steps")
+    p.add_argument("--res", type=positive_int, default=256, help="rendered pixels per side")
+    p.add_argument("--spp", type=positive_int, default=32, help="samples per pixel")
     p.add_argument("--threads", type=positive_int, default=None,
                    help="Dr.Jit worker threads (default: all cores)")
     p.add_argument("--out", type=Path, default=Path("out/example"), help="output folder")

@@ -1,7 +1,8 @@
 """Atomic outputs: write to a temporary sibling, then ``os.replace`` it over the target.
 
 A finished result is never clobbered by a half-written one: if writing fails or
-is interrupted, the temporary file is removed and the target is untouched.
+is interrupted, the temporary file is removed and the target is untouched. The
+``.npz`` files written here are read back by :func:`read_npz`, never unpickled.
 """
 
 from __future__ import annotations
@@ -9,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import os
 import tempfile
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -111,3 +113,24 @@ def atomic_savefig(fig, path, dpi: int = 110, rect=None) -> Path:
     with atomic_target(path) as tmp:
         fig.savefig(tmp, dpi=dpi, format="png")
     return Path(path)
+
+
+class NotAnArchive(ValueError):
+    """The file is not an ``.npz`` (zip) archive at all."""
+
+
+def read_npz(path) -> dict:
+    """The arrays of the ``.npz`` archive ``path``, never unpickled.
+
+    Raises :class:`NotAnArchive` for a file that is no archive (``np.load`` would
+    take it for a pickle and advise loading it "unsafely"), and ``ValueError``
+    saying why for an archive it cannot read. The caller names the file's kind.
+    """
+    if not zipfile.is_zipfile(path):
+        raise NotAnArchive(f"{path}: not an .npz archive")
+    try:
+        with np.load(path, allow_pickle=False) as npz:
+            return {k: npz[k] for k in npz.files}
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
+        raise ValueError("it holds Python objects" if "pickle" in str(exc) else str(exc)) \
+            from None

@@ -43,12 +43,11 @@ interrupted save never leaves a half-written file where a good one was.
 from __future__ import annotations
 
 import json
-import zipfile
 from pathlib import Path
 
 import numpy as np
 
-from ..atomic import atomic_savez
+from ..atomic import NotAnArchive, atomic_savez, read_npz
 from . import mlp
 from .config import ModelConfig
 from .importance_sampler import ImportanceSampler, SamplerConfig
@@ -113,17 +112,13 @@ def read(path) -> tuple[dict, dict[str, np.ndarray]]:
     path = Path(path)
     if not path.is_file():
         raise WeightsError(f"{path}: no such weights file")
-    # np.load takes anything that is not an archive or an .npy for a pickle, and its
-    # error advises loading it "unsafely": weights are never unpickled.
-    if not zipfile.is_zipfile(path):
-        raise WeightsError(f"{path}: not a weights file (a weights file is an .npz archive "
-                           "written by neubtf train)")
     try:
-        with np.load(path, allow_pickle=False) as npz:
-            arrays = {k: npz[k] for k in npz.files}
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
-        why = "it holds Python objects" if "pickle" in str(exc) else str(exc)
-        raise WeightsError(f"{path}: not a readable weights file ({why})") from None
+        arrays = read_npz(path)
+    except NotAnArchive:
+        raise WeightsError(f"{path}: not a weights file (a weights file is an .npz archive "
+                           "written by neubtf train)") from None
+    except ValueError as exc:
+        raise WeightsError(f"{path}: not a readable weights file ({exc})") from None
     if "header" not in arrays:
         raise WeightsError(f"{path}: no 'header' entry; not a {FORMAT_NAME} file")
     try:

@@ -25,13 +25,12 @@ from __future__ import annotations
 
 import json
 import sys
-import zipfile
 from pathlib import Path
 
 import drjit as dr
 import numpy as np
 
-from ..atomic import atomic_savez
+from ..atomic import NotAnArchive, atomic_savez, read_npz
 
 FORMAT_NAME = "neubtf-checkpoint"
 FORMAT_VERSION = 1
@@ -111,14 +110,13 @@ def resume_state(ckpt, resume, opt, history: dict, mismatch) -> tuple[int, float
 def read_checkpoint(path) -> tuple[dict, dict]:
     """``(header, arrays)`` of a checkpoint file; raises :class:`CheckpointError`."""
     path = Path(path)
-    if not zipfile.is_zipfile(path):
-        raise CheckpointError(f"{path}: not a checkpoint (not an .npz archive); delete it or "
-                              "pass --restart to start over")
     try:
-        with np.load(path, allow_pickle=False) as npz:
-            arrays = {k: npz[k] for k in npz.files}
+        arrays = read_npz(path)
         header = json.loads(arrays.pop("header").tobytes().decode())
-    except (OSError, ValueError, KeyError, zipfile.BadZipFile, EOFError) as exc:
+    except NotAnArchive:
+        raise CheckpointError(f"{path}: not a checkpoint (not an .npz archive); delete it or "
+                              "pass --restart to start over") from None
+    except (ValueError, KeyError) as exc:
         raise CheckpointError(f"{path}: not a readable checkpoint ({exc}); delete it or "
                               "pass --restart to start over") from None
     if header.get("format") != FORMAT_NAME or header.get("version") != FORMAT_VERSION:

@@ -17,9 +17,11 @@ import pytest
 
 import mitsuba as mi
 
-from neubtf_mi.variant import ensure_variant
+from neubtf_mi.variant import ensure_variant, is_llvm
 
 ensure_variant()
+#: Literal weights are the LLVM backend's remedy (CUDA keeps the matvec: model/mlp.py).
+LLVM = is_llvm()
 
 import drjit as dr  # noqa: E402
 
@@ -66,7 +68,7 @@ def test_symbolic_takes_literal_weights_and_renders_the_buffer_image(integrator,
     scene = plane()
     integ = mi.load_dict({"type": integrator, "max_depth": 3})
     literal, _ = render(scene, mode="symbolic", seed=5, integrator=integ)
-    assert count_literal, "the symbolic render never traced literal weights"
+    assert bool(count_literal) == LLVM, "literal weights: LLVM's symbolic calls only"
     monkeypatch.setattr(mlp, "LITERALS_IN_CALLS", False)
     buffer, _ = render(scene, mode="symbolic", seed=5, integrator=integ)
     literal, buffer = np.asarray(literal), np.asarray(buffer)
@@ -144,5 +146,6 @@ def test_weights_with_gradients_take_the_buffer(monkeypatch):
                     spp=1, seed=0)
     dr.backward(dr.mean(img, axis=None))
     assert id(model.decoder.net) in buffer_nets and id(model.decoder.net) not in literal_nets
-    assert id(model.offset.net) in literal_nets and id(model.offset.net) not in buffer_nets
+    if LLVM:
+        assert id(model.offset.net) in literal_nets and id(model.offset.net) not in buffer_nets
     assert dr.any(params[key].grad != 0, axis=None)

@@ -1,0 +1,127 @@
+"""``neubtf fit-images SCENE.xml IMAGE.exr [SCENE.xml IMAGE.exr ...] --material IN.npz -o OUT.npz``.
+
+Fits a material to images through Mitsuba's differentiable rendering
+(:mod:`neubtf_mi.render.fit_images`): each scene (its first sensor, its lights,
+a surface with a ``neubtf`` BSDF; other objects allowed) comes with the image
+its sensor should see. The scenes' ``neubtf`` BSDF renders the ``--material``
+being fitted (whatever its ``weights`` names, that file must load and have
+the same configuration, e.g. ``--material`` itself). Images are linear RGB
+(EXR, HDR, PFM); an sRGB PNG/JPEG needs ``--srgb``. The output has no learned
+sampler: one trained for the material before the fit no longer matches it
+(``neubtf train-sampler`` trains one for the fitted material).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from ..render.fit_images import FIT_CHOICES, IMAGE_LOSSES, FitOptions
+
+
+def add_arguments(parser) -> None:
+    d = FitOptions()
+    parser.add_argument("pairs", nargs="+", metavar="SCENE.xml IMAGE",
+                        help="scenes, each followed by its target image (linear EXR/HDR/PFM; "
+                             "PNG/JPEG with --srgb), as many pairs as there are views")
+    parser.add_argument("--material", required=True,
+                        help="weights file to start from (.npz): a trained material or a "
+                             "fresh one of any configuration")
+    parser.add_argument("-o", "--output", required=True, help="weights file to write (.npz)")
+    parser.add_argument("--overwrite", action="store_true",
+                        help="replace an existing output (a run that continues the "
+                             "output's own checkpoint needs no --overwrite)")
+    parser.add_argument("--bsdf-id", default=None,
+                        help="the neubtf BSDF to fit where a scene has several: its id, or "
+                             "its mi.traverse prefix (e.g. plane.bsdf)")
+    parser.add_argument("--srgb", action="store_true",
+                        help="the PNG/JPEG images are sRGB-encoded: decode them to linear "
+                             "radiance (without it they are refused)")
+    g = parser.add_argument_group("budget and optimiser")
+    g.add_argument("--steps", type=int, default=d.steps, help="Adam steps")
+    g.add_argument("--lr", type=float, default=d.lr, help="peak learning rate (cosine decay)")
+    g.add_argument("--lr-final", type=float, default=d.lr_final,
+                   help="final learning rate as a fraction of --lr")
+    g.add_argument("--spp", type=int, default=d.spp, help="samples per pixel of each render")
+    g.add_argument("--max-paths", type=int, default=d.max_paths,
+                   help="camera paths per render pass: a render of more is split into "
+                        "passes (bounds memory)")
+    g.add_argument("--images-per-step", type=int, default=d.images_per_step,
+                   help="images rendered per step, drawn at random")
+    g.add_argument("--fit", choices=tuple(FIT_CHOICES), default=d.fit,
+                   help="parameters to optimise: all, only the neural textures (pyramids) "
+                        "or only the MLPs")
+    g.add_argument("--loss", choices=IMAGE_LOSSES, default=d.loss,
+                   help="poster = MAE + 10 MSE on linear radiance; mse = 10 MSE alone")
+    g.add_argument("--seed", type=int, default=d.seed, help="seed of the renders and image "
+                                                            "draws")
+    c = parser.add_argument_group("checkpoints and progress")
+    r = c.add_mutually_exclusive_group()
+    r.add_argument("--resume", action="store_true",
+                   help="require the output's checkpoint (<stem>.ckpt.npz) and continue it "
+                        "(default: continue it automatically if it exists)")
+    r.add_argument("--restart", action="store_true", help="ignore an existing checkpoint")
+    c.add_argument("--checkpoint-every", type=int, default=50, help="steps between checkpoints")
+    c.add_argument("--eval-every", type=int, default=50,
+                   help="steps between image-loss measurements over every image")
+    c.add_argument("--no-progress", action="store_true", help="no progress bar")
+    c.add_argument("--json", action="store_true", help="print the fit's record as JSON")
+
+
+def scene_image_pairs(words: list[str]) -> list[tuple[Path, Path]]:
+    """``SCENE IMAGE SCENE IMAGE ...`` as pairs; one-line errors for a wrong count or order."""
+    if len(words) % 2:
+        raise ValueError(f"expected SCENE.xml IMAGE pairs, got {len(words)} paths (an odd "
+                         "number)")
+    pairs = [(Path(words[i]), Path(words[i + 1])) for i in range(0, len(words), 2)]
+    for scene, image in pairs:
+        if scene.suffix.lower() != ".xml":
+            raise ValueError(f"{scene}: expected a scene (.xml) before each image")
+        if not scene.is_file():
+            raise FileNotFoundError(f"{scene}: no such scene file")
+    return pairs
+
+
+def run(args) -> int:
+    from ..model import weights
+    from ..render.fit_images import Target, choose_bsdf, fit_images, load_target_image
+    from ..render.xml import load_file
+    from ..train.checkpoint import checkpoint_path
+
+    out = Path(args.output)
+    if out.suffix != ".npz":
+        raise ValueError(f"--output {out}: weights files end in .npz")
+    resume = True if args.resume else False if args.restart else "auto"
+    if (out.exists() and not args.overwrite
+            and not (resume and checkpoint_path(out).is_file())):
+        raise FileExistsError(f"--output {out}: already exists; pass --overwrite to replace it")
+    pairs = scene_image_pairs(args.pairs)
+    options = FitOptions(steps=args.steps, lr=args.lr, lr_final=args.lr_final, spp=args.spp,
+                         max_paths=args.max_paths, images_per_step=args.images_per_step,
+                         loss=args.loss, fit=args.fit, seed=args.seed)
+    model = weights.load(args.material)
+    targets = []
+    for scene_path, image_path in pairs:
+        image = load_target_image(image_path, args.srgb)
+        scene = load_file(scene_path)
+        targets.append(Target(scene, image, name=str(image_path),
+                              bsdf=choose_bsdf(scene, str(scene_path), args.bsdf_id)))
+        targets[-1].check()
+    print(f"fitting {args.material} ({options.fit}) to {len(targets)} image(s): "
+          f"{options.steps} steps of {min(options.images_per_step, len(targets))} render(s) "
+          f"at {options.spp} spp", file=sys.stderr)
+    if model.sampler is not None:
+        print(f"{args.material} has a learned sampler: {out} is written without it (it was "
+              "trained for the material before the fit and no longer matches it; retrain one "
+              f"with `neubtf train-sampler {out} -o {out}`)", file=sys.stderr)
+    result = fit_images(model, targets, options, output=out, resume=resume,
+                        eval_every=args.eval_every, checkpoint_every=args.checkpoint_every,
+                        progress=not args.no_progress)
+    record = result.info["image_fit"]
+    if args.json:
+        print(json.dumps(record, indent=1))
+        return 0
+    print(f"{out}: fitted in {record['seconds']:.1f} s ({record['steps_per_s']:.2f} steps/s); "
+          f"image loss ({options.loss}, every image at a fixed seed) {record['image_loss']:.4g}")
+    return 0

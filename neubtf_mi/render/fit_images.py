@@ -1,0 +1,394 @@
+"""Fitting a neural BTF to images: inverse rendering through Mitsuba's ``prb``.
+
+    from neubtf_mi.render.fit_images import FitOptions, Target, fit_images
+    result = fit_images(model, [Target(scene, image)], FitOptions(steps=200),
+                        output="fitted.npz")
+
+Each :class:`Target` is a loaded scene (its first sensor, its lights, a surface
+with a ``neubtf`` BSDF; other objects allowed) and the image that sensor should
+see (linear RGB radiance, ``[height, width, 3]``, the film's size), optionally
+with a mask of the pixels that count. The scenes' ``neubtf`` BSDFs must hold a
+material of ``model``'s configuration (``model`` itself through
+:func:`~neubtf_mi.render.bsdf.in_memory`, or any file of that configuration);
+each step writes the optimiser's values into them (``mi.traverse``), so every
+scene renders the one material being fitted.
+
+:class:`ImageFit` is the objective that the one training loop
+(:func:`neubtf_mi.train.trainer.optimise`) runs, with its progress bar,
+checkpoints, Ctrl-C and exact resumption (at one thread: the backward's
+scatter-adds are atomic). Step ``k``:
+
+* draws ``images_per_step`` of the targets, a function of ``(seed, k)``;
+* renders each with the scene's integrator (``prb`` in the scenes this
+  package writes; Mitsuba differentiates any of its differentiable ones)
+  through ``mi.render(scene, params, spp=spp, seed=...)``, in passes of at most
+  ``max_paths`` camera paths (the image is the spp-weighted mean of the passes;
+  the memory of a pass is bounded, the backward runs pass by pass);
+* takes ``options.loss`` (:data:`neubtf_mi.train.loss.LOSSES`: the poster's
+  ``MAE + 10 MSE`` or ``mse``, in linear radiance) over the masked pixels,
+  plus the *hinge* (:func:`hinge_loss`): the renderer clamps the network's
+  output at 0 (``NeuralBTF.reflectance``), which has no gradient below 0, so an
+  output that starts or falls negative would stay black whatever the image
+  says. The hinge pushes negative raw outputs up to 0 at random queries; it is
+  0 wherever the output is >= 0 and never changes a render (a negative output
+  and 0 render alike), so it costs the image loss nothing;
+* one Adam step on the parameters ``options.fit`` selects: ``all``, the
+  ``pyramids`` (``<module>.pyramid``) or the ``mlps`` (``<module>.mlp``).
+
+The weights stay in buffers with gradients enabled, so the BSDF keeps the
+matvec inside Mitsuba's symbolic calls (:mod:`neubtf_mi.model.mlp`, "literal
+weights"): one kernel serves every step. The evaluation (``image_loss``) is
+the image loss of every target at a fixed seed; the output is the material's
+weights file, without a learned sampler (it was trained for the BTF before
+the fit: ``neubtf train-sampler`` trains one for the fitted BTF).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+
+from ..model import config_name
+from ..seeds import SEED_STRIDE
+from ..train.batches import batch_rng
+from ..train.loss import LOSSES
+from ..train.sampler_fit import material_digest
+from ..train.trainer import Objective, Run, TrainResult, learning_rate, optimise
+from .bsdf import NeuBTF
+
+#: What ``FitOptions.fit`` may select: the parameter keys' suffixes.
+FIT_CHOICES = {"all": (".pyramid", ".mlp"), "pyramids": (".pyramid",), "mlps": (".mlp",)}
+#: Losses an image fit may use (the log variant compresses radiance; not offered).
+IMAGE_LOSSES = ("poster", "mse")
+#: The evaluation's seed (fixed: the same renders at every evaluation).
+EVAL_SEED = 1_000_003
+
+
+class FitError(ValueError):
+    """A scene or image cannot be fitted (one line, naming the file or parameter)."""
+
+
+@dataclass(frozen=True)
+class FitOptions:
+    """How the material is fitted (with the targets and the start, these fix the result)."""
+    steps: int = 300
+    lr: float = 1e-2
+    lr_final: float = 0.1          # cosine decay to lr * lr_final
+    spp: int = 4                   # samples per pixel of each render of a step
+    max_paths: int = 1 << 20       # camera paths per render pass (memory bound)
+    images_per_step: int = 1       # targets rendered per step (at most all of them)
+    loss: str = "poster"
+    fit: str = "all"               # all, pyramids or mlps
+    hinge_queries: int = 4096      # random queries of the hinge per step (0: off)
+    seed: int = 0
+
+    def __post_init__(self):
+        def bad(name, why):
+            raise ValueError(f"image fit option {name}={getattr(self, name)!r}: {why}")
+        for name in ("steps", "spp", "max_paths", "images_per_step"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+                bad(name, "must be a positive integer")
+        if not isinstance(self.hinge_queries, int) or self.hinge_queries < 0:
+            bad("hinge_queries", "must be an integer >= 0")
+        if not (math.isfinite(self.lr) and self.lr > 0):
+            bad("lr", "must be a positive number")
+        if not 0 < self.lr_final <= 1:
+            bad("lr_final", "must be in (0, 1]")
+        if self.loss not in IMAGE_LOSSES:
+            bad("loss", f"must be one of {IMAGE_LOSSES}")
+        if self.fit not in FIT_CHOICES:
+            bad("fit", f"must be one of {tuple(FIT_CHOICES)}")
+
+    def learning_rate(self, step: int) -> float:
+        return learning_rate(step, self.steps, self.lr, self.lr_final, "cosine")
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def neubtf_prefixes(scene) -> list[str]:
+    """The ``mi.traverse`` key prefixes of every ``neubtf`` BSDF of ``scene``
+    (``"plane.bsdf."``, ``"mat."``, ...), in key order."""
+    out = []
+    for key in mi.traverse(scene).keys():
+        if key.endswith("decoder.mlp"):
+            out.append(key[:-len("decoder.mlp")])
+    return out
+
+
+def bsdf_names(prefixes) -> list[str]:
+    """What ``--bsdf-id`` names: each prefix without its trailing dot."""
+    return [p[:-1] for p in prefixes]
+
+
+def choose_bsdf(scene, where: str, bsdf_id: str | None = None) -> str:
+    """The traverse prefix of the ``neubtf`` BSDF of ``scene`` to fit (``where`` names
+    the scene in errors): the only one, or the one ``bsdf_id`` names."""
+    prefixes = neubtf_prefixes(scene)
+    names = bsdf_names(prefixes)
+    if not prefixes:
+        raise FitError(f"{where}: the scene has no neubtf BSDF to fit")
+    if bsdf_id is None:
+        if len(prefixes) > 1:
+            raise FitError(f"{where}: the scene has {len(prefixes)} neubtf BSDFs "
+                           f"({', '.join(names)}); name the one to fit with --bsdf-id")
+        return prefixes[0]
+    for p, name in zip(prefixes, names):
+        if bsdf_id in (name, name.split(".")[0]):
+            return p
+    raise FitError(f"{where}: --bsdf-id {bsdf_id!r} names no neubtf BSDF of the scene "
+                   f"(it has {', '.join(names)})")
+
+
+@dataclass
+class Target:
+    """A scene, the image its first sensor should see (linear RGB ``[h, w, 3]``),
+    and optionally a mask (``[h, w]``, True where a pixel counts). ``name`` is used
+    in errors (e.g. the image's file). ``bsdf``: the traverse prefix of the
+    ``neubtf`` BSDF to fit (None: :func:`choose_bsdf`, which requires exactly one)."""
+    scene: object
+    image: np.ndarray
+    mask: np.ndarray | None = None
+    name: str = "image"
+    bsdf: str | None = None
+
+    def check(self) -> None:
+        """Raise :class:`FitError` on a bad image or mask (one line, naming it)."""
+        img = np.asarray(self.image)
+        if img.ndim != 3 or img.shape[2] != 3:
+            raise FitError(f"{self.name}: expected an RGB image [height, width, 3], "
+                           f"got shape {img.shape}")
+        if not np.isfinite(img).all():
+            bad = int((~np.isfinite(img)).any(axis=2).sum())
+            raise FitError(f"{self.name}: {bad} pixels are NaN or infinite")
+        sensors = self.scene.sensors()
+        if not sensors:
+            raise FitError(f"{self.name}: its scene has no sensor")
+        w, h = (int(x) for x in sensors[0].film().crop_size())
+        if img.shape[:2] != (h, w):
+            raise FitError(f"{self.name}: image is {img.shape[1]} x {img.shape[0]} pixels, "
+                           f"its scene's film {w} x {h}")
+        if self.mask is not None:
+            mask = np.asarray(self.mask)
+            if mask.shape != (h, w):
+                raise FitError(f"{self.name}: mask has shape {mask.shape}, the image "
+                               f"{(h, w)}")
+            if not mask.any():
+                raise FitError(f"{self.name}: the mask selects no pixel")
+        if self.bsdf is None:
+            self.bsdf = choose_bsdf(self.scene, self.name)
+
+
+def hinge_loss(model, seed: int, step: int, queries: int):
+    """``mean(|n| + 10 n^2)`` of ``n = min(raw output, 0)`` at ``queries`` random
+    ``(uv, light, view, lod)`` of step ``step``: 0 wherever the network's output
+    is >= 0 (module doc)."""
+    nxt = batch_rng(seed + 2 * SEED_STRIDE, step, queries).next_float32
+    uv = mi.Point2f(nxt(), nxt())
+    light = mi.warp.square_to_cosine_hemisphere(mi.Point2f(nxt(), nxt()))
+    view = mi.warp.square_to_uniform_hemisphere(mi.Point2f(nxt(), nxt()))
+    lo, hi = model.lod_range
+    lod = lo if hi == lo else dr.fma(hi - lo, nxt(), lo)
+    raw = model.query(uv, light, view, lod) / dr.maximum(light.z, 1e-3)
+    neg = dr.minimum(raw, 0.0)
+    return dr.mean(dr.sum(-neg + 10.0 * dr.square(neg)) / 3.0)
+
+
+class ImageFit(Objective):
+    """The objective of fitting ``model`` (a :class:`NeuralBTF`) to ``targets``
+    (:class:`Target`), module doc. ``info``: the output's ``info`` besides
+    ``info["image_fit"]`` (default: the model's own)."""
+
+    name = "fit images"
+    metrics = ("image_loss",)
+
+    def __init__(self, model, targets: list, options: FitOptions, info: dict | None = None):
+        if not targets:
+            raise FitError("no images to fit")
+        self.model, self.targets, self.options = model, list(targets), options
+        self.steps = options.steps
+        self.base_info = {k: v for k, v in (info if info is not None else
+                                             getattr(model, "info", {}) or {}).items()
+                          if k not in ("sampler", "sampler_refused", "image_fit")}
+        self.loss_fn = LOSSES[options.loss]
+        suffixes = FIT_CHOICES[options.fit]
+        self.keys = [k for k in model.params() if k.endswith(suffixes)]
+        self.arrays = model.params()
+        self.opt = dr.opt.Adam(lr=options.lr)
+        for key in self.keys:
+            self.opt[key] = model.params()[key]
+        self.scene_params = []
+        digest = hashlib.sha256()
+        for t in self.targets:
+            t.check()
+            params = mi.traverse(t.scene)
+            for key, value in model.params().items():
+                theirs = params[t.bsdf + key]
+                if dr.width(theirs) != dr.width(value):
+                    raise FitError(f"{t.name}: its scene's neubtf BSDF {t.bsdf[:-1]!r} holds "
+                                   f"a material of another configuration than the one fitted "
+                                   f"({key}: {dr.width(theirs)} values, not {dr.width(value)})")
+            self.scene_params.append(params)
+            img = np.ascontiguousarray(t.image, np.float32)
+            digest.update(img.tobytes())
+            pixels = np.arange(img.shape[0] * img.shape[1], dtype=np.uint32)
+            if t.mask is not None:
+                pixels = pixels[np.asarray(t.mask).reshape(-1).astype(bool)]
+                digest.update(pixels.tobytes())
+            t._pixels = mi.UInt32(pixels)
+            t._target = dr.gather(mi.Color3f, dr.unravel(mi.Color3f, mi.Float(img.reshape(-1))),
+                                  t._pixels)
+        self.identity = {"objective": "images", "config": model.cfg.to_dict(),
+                         "run": {"options": options.to_dict(),
+                                 "material": material_digest(model),
+                                 "images": digest.hexdigest()}}
+        self.write_scenes()
+
+    # -- the step ---------------------------------------------------------------
+    def learning_rate(self, step: int) -> float:
+        return self.options.learning_rate(step)
+
+    def chosen(self, step: int) -> list[int]:
+        """The targets step ``step`` renders: a function of ``(seed, step)`` only."""
+        n = len(self.targets)
+        m = min(self.options.images_per_step, n)
+        if m == n:
+            return list(range(n))
+        rng = np.random.default_rng([self.options.seed, step])
+        return sorted(int(i) for i in rng.choice(n, m, replace=False))
+
+    def write_scenes(self, only=None) -> None:
+        """The optimiser's current values into the model and the scenes' BSDFs
+        (``only``: those targets' scenes), in place: the arrays ``traverse`` handed
+        out stay the ones the BSDFs read (a scene holding ``model`` itself is
+        written with it)."""
+        self.sync()
+        for i in (range(len(self.targets)) if only is None else only):
+            t, params = self.targets[i], self.scene_params[i]
+            for key in self.keys:
+                params[t.bsdf + key] = self.opt[key]
+            params.update()
+
+    def render(self, i: int, seed: int):
+        """Target ``i`` rendered at ``seed`` in passes of at most ``max_paths`` paths."""
+        t, params, o = self.targets[i], self.scene_params[i], self.options
+        w, h = (int(x) for x in t.scene.sensors()[0].film().crop_size())
+        per_pass = max(1, min(o.spp, o.max_paths // (w * h)))
+        image, left, k = None, o.spp, 0
+        while left > 0:
+            spp = min(per_pass, left)
+            img = mi.render(t.scene, params, spp=spp, seed=seed + k * SEED_STRIDE)
+            part = img * (spp / o.spp)
+            image = part if image is None else image + part
+            dr.eval(image)
+            left, k = left - spp, k + 1
+        return image
+
+    def image_loss(self, i: int, image):
+        t = self.targets[i]
+        pred = dr.gather(mi.Color3f, dr.unravel(mi.Color3f, image.array), t._pixels)
+        return self.loss_fn(pred, t._target)
+
+    def step(self, step: int):
+        picks = self.chosen(step)
+        self.write_scenes(picks)
+        seed = (self.options.seed * 1_000_003 + step) % (1 << 31)
+        loss = 0.0
+        for i in picks:
+            img = self.render(i, (seed * len(self.targets) + i) % (1 << 31))
+            loss = loss + self.image_loss(i, img) / len(picks)
+        total = loss
+        if self.options.hinge_queries:
+            total = loss + hinge_loss(self.model, self.options.seed, step,
+                                      self.options.hinge_queries)
+        dr.backward(total)
+        self.opt.step()
+        return loss
+
+    def evaluate(self) -> dict:
+        self.write_scenes()
+        with dr.suspend_grad():
+            loss = sum(float(self.image_loss(i, self.render(i, EVAL_SEED + i))[0])
+                       for i in range(len(self.targets)))
+        return {"image_loss": loss / len(self.targets)}
+
+    def sync(self) -> None:
+        # In place (not NeuralBTF.set_params, which points the pyramids at new
+        # arrays): scenes that render ``model`` itself hold its arrays.
+        for key in self.keys:
+            mi.set_property(self.arrays[key], self.opt[key])
+
+    def finish(self, run: Run) -> dict:
+        self.sync()
+        dropped = self.model.sampler is not None
+        self.model.sampler = None
+        loss, ev = run.history["loss"], run.history.get("image_loss")
+        record = {"fitted_by": "neubtf fit-images", "options": self.options.to_dict(),
+                  "images": [t.name for t in self.targets],
+                  "config_name": config_name(self.model.cfg),
+                  "final_loss": loss[-1][1] if loss else None,
+                  "image_loss": ev[-1][1] if ev else None,
+                  "sampler_dropped": dropped,
+                  "seconds": round(run.elapsed, 3),
+                  "steps_per_s": round(self.steps / max(run.elapsed, 1e-9), 3),
+                  "resumed_from": run.start or None}
+        self.model.info = {**self.base_info, "image_fit": record}
+        return self.model.info
+
+
+def fit_images(model, targets: list, options: FitOptions | None = None, *, output=None,
+               resume="auto", eval_every: int = 50, checkpoint_every: int = 50,
+               progress: bool = False, callback=None, info: dict | None = None) -> TrainResult:
+    """Fit ``model`` (a :class:`NeuralBTF`, changed in place) to ``targets``
+    (:class:`Target`): :class:`ImageFit` run by :func:`~neubtf_mi.train.trainer.optimise`.
+
+    output
+        weights file to write at the end (atomic; no sampler; ``info["image_fit"]``
+        records the fit); its checkpoint is ``<stem>.ckpt.npz``.
+    resume, eval_every, checkpoint_every, progress, callback
+        as for :func:`~neubtf_mi.train.trainer.optimise`.
+    """
+    objective = ImageFit(model, targets, options or FitOptions(), info)
+    return optimise(objective, output=output, resume=resume, eval_every=eval_every,
+                    checkpoint_every=checkpoint_every, progress=progress, callback=callback)
+
+
+def load_target_image(path, srgb: bool = False) -> np.ndarray:
+    """An image file as linear RGB float32 ``[h, w, 3]``: EXR/HDR/PFM as stored
+    (linear), PNG/JPEG only with ``srgb`` (decoded from sRGB); alpha is dropped,
+    a grey image is repeated into RGB."""
+    from ..color import srgb_to_linear
+    path = Path(path)
+    if not path.is_file():
+        raise FitError(f"{path}: no such image file")
+    linear = path.suffix.lower() in (".exr", ".hdr", ".pfm")
+    if not linear and not srgb:
+        raise FitError(f"{path}: not a linear image (EXR, HDR, PFM); pass --srgb to "
+                       "decode an sRGB-encoded PNG/JPEG to linear radiance")
+    try:
+        bmp = mi.Bitmap(str(path))
+    except Exception as exc:  # Mitsuba raises RuntimeError with its own message
+        raise FitError(f"{path}: cannot read image ({exc})") from None
+    raw = np.array(bmp, copy=True)
+    data = (raw.astype(np.float32) / np.iinfo(raw.dtype).max
+            if np.issubdtype(raw.dtype, np.integer) else raw.astype(np.float32))
+    if data.ndim == 2:
+        data = data[..., None]
+    if data.shape[2] in (2, 4):
+        data = data[..., :-1]
+    if data.shape[2] == 1:
+        data = np.repeat(data, 3, axis=2)
+    if data.shape[2] != 3:
+        raise FitError(f"{path}: expected an RGB image, got {data.shape[2]} channels")
+    if not np.isfinite(data).all():
+        bad = int((~np.isfinite(data)).any(axis=2).sum())
+        raise FitError(f"{path}: {bad} pixels are NaN or infinite")
+    return srgb_to_linear(data) if (srgb and not linear) else data

@@ -1,0 +1,301 @@
+"""Fitting a material to images (neubtf_mi/render/fit_images.py, ``neubtf fit-images``).
+
+Known answer: a fresh material fitted to renders of a flat Lambertian plane
+of albedo ``a`` renders those images again (and ``rho = a / pi`` where they see it).
+"""
+
+from __future__ import annotations
+
+import math
+
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+import pytest
+
+from neubtf_mi.cli import main
+from neubtf_mi.model import NeuralBTF, poster_config, weights
+from neubtf_mi.model.importance_sampler import ImportanceSampler, SamplerConfig
+from neubtf_mi.render.bsdf import in_memory
+from neubtf_mi.render.fit_images import FitError, FitOptions, Target, fit_images
+from neubtf_mi.train.checkpoint import checkpoint_path
+
+from conftest import BIT_EXACT
+
+ALBEDO = (0.5, 0.3, 0.2)
+RES = 16
+#: (camera position, light's polar angle): two views, two lights
+VIEWS = (((0.4, -0.6, 2.2), 0.6), ((-0.8, 0.3, 2.0), 0.3))
+LAMBERT = {"type": "diffuse", "reflectance": {"type": "rgb", "value": list(ALBEDO)}}
+
+
+def light_direction(theta):
+    return [-math.sin(theta), 0.0, -math.cos(theta)]
+
+
+def scene_dict(bsdf, origin, theta, res=RES):
+    return {"type": "scene", "integrator": {"type": "prb", "max_depth": 2},
+            "sensor": {"type": "perspective", "fov": 30,
+                       "to_world": mi.ScalarTransform4f().look_at(origin=list(origin),
+                                                                  target=[0, 0, 0],
+                                                                  up=[0, 1, 0]),
+                       "film": {"type": "hdrfilm", "width": res, "height": res,
+                                "rfilter": {"type": "box"}, "pixel_format": "rgb"}},
+            "plane": {"type": "rectangle", "bsdf": bsdf},
+            "sun": {"type": "directional", "irradiance": {"type": "rgb", "value": 2.0},
+                    "direction": light_direction(theta)}}
+
+
+def fresh(seed=1):
+    return NeuralBTF.create(poster_config(3, resolution=8, hidden=16, parallax=False,
+                                          seed=seed))
+
+
+def lambert_image(origin, theta, spp=256, seed=0):
+    return np.array(mi.render(mi.load_dict(scene_dict(LAMBERT, origin, theta)), spp=spp,
+                              seed=seed))
+
+
+def targets_for(model):
+    return [Target(mi.load_dict(scene_dict({"type": "neubtf", "weights": in_memory(model)},
+                                           o, t)),
+                   lambert_image(o, t), name=f"view{i}")
+            for i, (o, t) in enumerate(VIEWS)]
+
+
+def worst_ratio_error(targets):
+    """max over the seen pixels of |render / Lambertian - 1|, at 256 spp (another seed)."""
+    worst = 0.0
+    for (o, t), tg in zip(VIEWS, targets):
+        with dr.suspend_grad():
+            img = np.array(mi.render(tg.scene, spp=256, seed=7))
+        ref = lambert_image(o, t, seed=7)
+        seen = ref.mean(-1) > 0.02
+        worst = max(worst, float(np.abs(img[seen] / ref[seen] - 1).max()))
+    return worst
+
+
+@pytest.fixture
+def one_thread():
+    n = dr.thread_count()
+    dr.set_thread_count(1)
+    yield
+    dr.set_thread_count(n)
+
+
+def test_fresh_material_recovers_a_lambertian_plane():
+    model = fresh()
+    targets = targets_for(model)
+    before = worst_ratio_error(targets)
+    r = fit_images(model, targets, FitOptions(steps=200, lr=1e-2, spp=4), eval_every=200)
+    after = worst_ratio_error(targets)
+    # Measured: 2.4 % worst pixel after 200 steps (unfitted: > 50 %).
+    assert before > 0.3 and after < 0.05, (before, after)
+    loss = r.history["image_loss"]
+    assert loss[-1][1] < 1e-3, loss
+    # At the texels the views see, rho = a / pi (the centre texels, light and view
+    # of the first image): within 5 % (measured: 2.7 %).
+    (o, t) = VIEWS[0]
+    uv = mi.Point2f(mi.Float([0.4375, 0.5625, 0.4375, 0.5625]),
+                    mi.Float([0.4375, 0.4375, 0.5625, 0.5625]))
+    wi = mi.Vector3f(math.sin(t), 0.0, math.cos(t))
+    wo = dr.normalize(mi.Vector3f(*o))
+    rho, _ = model.reflectance(uv, wi, wo, 0.0)
+    got = np.array([np.array(c) for c in (rho.x, rho.y, rho.z)]).T * math.pi
+    np.testing.assert_allclose(got, np.broadcast_to(ALBEDO, got.shape), rtol=0.05)
+
+
+@pytest.mark.parametrize("fit", ["pyramids", "mlps"])
+def test_fit_switches_leave_the_other_parameters(fit):
+    model = fresh()
+    start = {k: np.array(v.numpy()) for k, v in model.params().items()}
+    fit_images(model, targets_for(model)[:1], FitOptions(steps=2, spp=1, fit=fit),
+               eval_every=2)
+    for key, value in model.params().items():
+        moved = not np.array_equal(np.array(value.numpy()), start[key])
+        assert moved == key.endswith("." + fit[:-1]), key
+
+
+@BIT_EXACT
+def test_resume_after_interrupt_gives_the_same_weights(tmp_path, one_thread):
+    opts = FitOptions(steps=6, spp=1, images_per_step=1)
+
+    def run(out, **kw):
+        model = fresh()
+        return fit_images(model, targets_for(model), opts, output=out, eval_every=3,
+                          checkpoint_every=2, **kw)
+    straight, resumed = tmp_path / "straight.npz", tmp_path / "resumed.npz"
+    run(straight)
+
+    class Killed(Exception):
+        pass
+
+    def kill(step, record):
+        if step == 3:
+            raise Killed
+    with pytest.raises(Killed):
+        run(resumed, callback=kill)
+    assert not resumed.exists() and checkpoint_path(resumed).exists()
+    r = run(resumed)
+    assert r.info["image_fit"]["resumed_from"] == 2
+    a, b = weights.read(straight)[1], weights.read(resumed)[1]
+    for key in a:
+        np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+
+
+def test_gradients_are_finite_at_grazing_views():
+    # camera and light 87 degrees from the normal
+    g = math.radians(87)
+    model = fresh()
+    sc = mi.load_dict(scene_dict({"type": "neubtf", "weights": in_memory(model)},
+                                 (2.5 * math.sin(g), 0.0, 2.5 * math.cos(g)), g))
+    params = mi.traverse(sc)
+    keys = [k for k in params.keys() if k.endswith((".pyramid", ".mlp"))]
+    for k in keys:
+        dr.enable_grad(params[k])
+    params.update()
+    img = mi.render(sc, params, spp=4, seed=1)
+    dr.backward(dr.mean(dr.square(img), axis=None))
+    for k in keys:
+        grad = np.array(dr.grad(params[k]).numpy())
+        assert np.all(np.isfinite(grad)) and np.any(grad != 0), k
+
+
+# --------------------------------------------------------------------------- the command
+
+SCENE_XML = """<scene version="3.0.0">
+  <integrator type="prb"><integer name="max_depth" value="2"/></integrator>
+  <sensor type="perspective">
+    <float name="fov" value="30"/>
+    <transform name="to_world"><lookat origin="0.4, -0.6, 2.2" target="0, 0, 0" up="0, 1, 0"/>
+    </transform>
+    <film type="hdrfilm"><integer name="width" value="{res}"/>
+      <integer name="height" value="{res}"/><rfilter type="box"/>
+      <string name="pixel_format" value="rgb"/></film>
+  </sensor>
+  <shape type="rectangle">{bsdf}</shape>
+  {extra}
+  <emitter type="directional"><vector name="direction" value="-0.56, 0, -0.83"/>
+    <rgb name="irradiance" value="2"/></emitter>
+</scene>
+"""
+
+
+@pytest.fixture
+def files(tmp_path):
+    """A material (with a sampler), a scene of it, and its target image."""
+    model = fresh()
+    model.sampler = ImportanceSampler.create(SamplerConfig(bins=4, bands=1, hidden=8),
+                                             model.cfg.features)
+    material = tmp_path / "m.npz"
+    weights.save(model, material)
+    scene = tmp_path / "scene.xml"
+    neubtf = '<bsdf type="neubtf" weights="m.npz"/>'
+    scene.write_text(SCENE_XML.format(res=RES, bsdf=neubtf, extra=""))
+    lam = tmp_path / "lambert.xml"
+    lam.write_text(SCENE_XML.format(
+        res=RES, extra="", bsdf='<bsdf type="diffuse"><rgb name="reflectance" '
+                                'value="0.5, 0.3, 0.2"/></bsdf>'))
+    image = tmp_path / "target.exr"
+    mi.Bitmap(mi.render(mi.load_file(str(lam)), spp=64)).write(str(image))
+    return tmp_path, material, scene, image
+
+
+def test_cli_fits_and_drops_the_sampler(files, capsys):
+    tmp, material, scene, image = files
+    out = tmp / "fitted.npz"
+    args = ["fit-images", str(scene), str(image), "--material", str(material), "-o", str(out),
+            "--steps", "3", "--spp", "1", "--no-progress"]
+    assert main(args) == 0
+    err = capsys.readouterr().err
+    assert "written without it" in err and "neubtf train-sampler" in err
+    fitted = weights.load(out)
+    assert fitted.sampler is None
+    assert weights.info(out)["info"]["image_fit"]["sampler_dropped"] is True
+    start = weights.read(material)[1]
+    assert not np.array_equal(weights.read(out)[1]["decoder.mlp.0.weight"],
+                              start["decoder.mlp.0.weight"])
+    assert main(args) == 1
+    assert "already exists; pass --overwrite" in capsys.readouterr().err
+
+
+def _error(capsys, args) -> str:
+    assert main(args) == 1
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1, err
+    return err
+
+
+def test_cli_bad_inputs_each_get_their_error(files, capsys):
+    tmp, material, scene, image = files
+    common = ["--material", str(material), "-o", str(tmp / "o.npz"), "--steps", "1",
+              "--no-progress"]
+    fit = lambda *paths, extra=(): _error(capsys, ["fit-images", *map(str, paths), *common,
+                                                   *extra])
+    # an image of another size than the film
+    small = tmp / "small.exr"
+    mi.Bitmap(np.ones((8, 8, 3), np.float32)).write(str(small))
+    assert "8 x 8 pixels, its scene's film 16 x 16" in fit(scene, small)
+    # NaN pixels
+    nan = tmp / "nan.exr"
+    data = np.ones((RES, RES, 3), np.float32)
+    data[3, 4, 1] = np.nan
+    mi.Bitmap(data).write(str(nan))
+    assert "nan.exr: 1 pixels are NaN or infinite" in fit(scene, nan)
+    # a scene without a neubtf BSDF
+    plain = tmp / "plain.xml"
+    plain.write_text(SCENE_XML.format(res=RES, bsdf='<bsdf type="diffuse"/>', extra=""))
+    assert "plain.xml: the scene has no neubtf BSDF" in fit(plain, image)
+    # several, and no --bsdf-id
+    two = tmp / "two.xml"
+    second = ('<shape type="sphere" id="ball"><float name="radius" value="0.1"/>'
+              '<bsdf type="neubtf" weights="m.npz"><float name="lod" value="1"/></bsdf></shape>')
+    # (a second BSDF identical to the first would be the same object: Mitsuba's XML
+    # loader merges equal declarations)
+    two.write_text(SCENE_XML.format(res=RES, bsdf='<bsdf type="neubtf" weights="m.npz"/>',
+                                    extra=second))
+    err = fit(two, image)
+    assert "two.xml: the scene has 2 neubtf BSDFs" in err and "--bsdf-id" in err
+    assert "ball.bsdf" in err
+    assert "names no neubtf BSDF" in fit(two, image, extra=("--bsdf-id", "nothing"))
+    # a PNG without --srgb
+    png = tmp / "target.png"
+    mi.Bitmap(np.full((RES, RES, 3), 128, np.uint8)).write(str(png))
+    assert "target.png: not a linear image" in fit(scene, png)
+    assert "--srgb" in fit(scene, png)
+    # pairs
+    assert "odd" in fit(scene, image, scene)
+
+
+def test_bsdf_id_selects_one_of_several(files, capsys):
+    tmp, material, scene, image = files
+    two = tmp / "two.xml"
+    second = ('<shape type="sphere" id="ball"><float name="radius" value="0.1"/>'
+              '<transform name="to_world"><translate z="3"/></transform>'
+              '<bsdf type="neubtf" weights="m.npz"><float name="lod" value="1"/></bsdf></shape>')
+    # (a second BSDF identical to the first would be the same object: Mitsuba's XML
+    # loader merges equal declarations)
+    two.write_text(SCENE_XML.format(res=RES, bsdf='<bsdf type="neubtf" weights="m.npz"/>',
+                                    extra=second))
+    out = tmp / "o.npz"
+    assert main(["fit-images", str(two), str(image), "--material", str(material), "-o",
+                 str(out), "--steps", "1", "--spp", "1", "--no-progress",
+                 "--bsdf-id", "ball"]) == 0
+    assert out.exists()
+
+
+def test_options_and_targets_are_checked():
+    with pytest.raises(ValueError, match="fit='decoder'"):
+        FitOptions(fit="decoder")
+    with pytest.raises(ValueError, match="spp=0"):
+        FitOptions(spp=0)
+    model = fresh()
+    t = targets_for(model)[0]
+    t.image = t.image[..., :1]
+    with pytest.raises(FitError, match=r"view0: expected an RGB image"):
+        fit_images(model, [t], FitOptions(steps=1))
+    other = fresh()
+    t = targets_for(NeuralBTF.create(poster_config(3, resolution=16, hidden=16,
+                                                   parallax=False)))[0]
+    with pytest.raises(FitError, match="another configuration"):
+        fit_images(other, [t], FitOptions(steps=1))

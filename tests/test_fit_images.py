@@ -17,7 +17,7 @@ from neubtf_mi.cli import main
 from neubtf_mi.model import NeuralBTF, poster_config, weights
 from neubtf_mi.model.importance_sampler import ImportanceSampler, SamplerConfig
 from neubtf_mi.render.bsdf import in_memory
-from neubtf_mi.render.fit_images import FitError, FitOptions, Target, fit_images
+from neubtf_mi.render.fit_images import FitError, FitOptions, ImageFit, Target, fit_images
 from neubtf_mi.train.checkpoint import checkpoint_path
 
 from conftest import BIT_EXACT
@@ -299,3 +299,67 @@ def test_options_and_targets_are_checked():
                                                    parallax=False)))[0]
     with pytest.raises(FitError, match="another configuration"):
         fit_images(other, [t], FitOptions(steps=1))
+
+
+def test_without_the_hinge_a_dead_output_stays_black():
+    # The fresh material's green output starts negative: the render clamps it to 0,
+    # which has no gradient, so only the hinge (FitOptions.hinge_queries) revives it.
+    model = fresh()
+    targets = targets_for(model)
+    fit_images(model, targets, FitOptions(steps=20, lr=1e-2, spp=2, hinge_queries=0),
+               eval_every=20)
+    with dr.suspend_grad():
+        img = np.array(mi.render(targets[0].scene, spp=4, seed=7))
+    assert img[..., 1].max() == 0.0
+    assert img[..., 0].max() > 0.0
+
+
+def test_the_loss_counts_only_masked_pixels():
+    model = fresh()
+    t = targets_for(model)[0]
+    mask = np.zeros(t.image.shape[:2], bool)
+    mask[2:9, 3:12] = True
+    t.mask = mask
+    t.image = t.image.copy()
+    t.image[~mask] = 100.0            # what the mask leaves out cannot matter
+    fit = ImageFit(model, [t], FitOptions(steps=1, loss="mse"))
+    with dr.suspend_grad():
+        img = fit.render(0, 5)
+        got = float(fit.image_loss(0, img)[0])
+    d = np.array(img)[mask] - t.image[mask]
+    assert got == pytest.approx(10.0 * np.mean(d * d), rel=1e-5)
+    assert got < 1.0
+
+
+def test_cli_alpha_mask(files, capsys):
+    tmp, material, scene, image = files
+    rgb = np.array(mi.Bitmap(str(image)))[..., :3]
+    alpha = np.zeros(rgb.shape[:2] + (1,), np.float32)
+    alpha[4:12, 4:12] = 1.0
+    rgba = tmp / "masked.exr"
+    mi.Bitmap(np.concatenate([rgb, alpha], -1), mi.Bitmap.PixelFormat.RGBA).write(str(rgba))
+    out = tmp / "o.npz"
+    base = ["fit-images", str(scene), "--material", str(material), "-o", str(out),
+            "--steps", "1", "--spp", "1", "--no-progress", "--alpha-mask"]
+    assert main(base[:2] + [str(rgba)] + base[2:]) == 0
+    assert out.exists()
+    capsys.readouterr()
+    rgb_only = tmp / "rgb.exr"
+    mi.Bitmap(rgb).write(str(rgb_only))
+    err = _error(capsys, base[:2] + [str(rgb_only)] + base[2:] + ["--overwrite"])
+    assert "rgb.exr: --alpha-mask, but the image has no alpha channel" in err
+
+
+def test_the_integrator_must_be_differentiable():
+    model = fresh()
+    t = targets_for(model)[:1]
+    with pytest.raises(FitError, match="'path' is not differentiable"):
+        ImageFit(model, t, FitOptions(integrator="path"))
+    with pytest.raises(FitError, match="'nonesuch'"):
+        ImageFit(model, t, FitOptions(integrator="nonesuch"))
+    t[0].scene = mi.load_dict({**scene_dict({"type": "neubtf", "weights": in_memory(model)},
+                                            *VIEWS[0]), "integrator": {"type": "path"}})
+    t[0].bsdf = None
+    with pytest.raises(FitError, match="view0: its scene's integrator is not differentiable"):
+        ImageFit(model, t, FitOptions(integrator="scene"))
+    ImageFit(model, targets_for(model)[:1], FitOptions(integrator="scene"))   # prb: accepted

@@ -28,7 +28,7 @@ COMMANDS = (
     ("train-suite", "neubtf_mi.cli.train_suite",
      "train every dataset of a folder (a material library), in-process or on Ray"),
     ("fit-images", "neubtf_mi.cli.fit_images",
-     "fit a material to images of it through differentiable rendering (prb)"),
+     "fit a material to images of it through differentiable rendering"),
     ("render", "neubtf_mi.cli.render", "render a scene that uses neubtf materials"),
     ("validate", "neubtf_mi.cli.validate",
      "a material in a render vs. path-traced micro-geometry (PSNR, side-by-side PNG)"),

@@ -1,12 +1,13 @@
 """``neubtf fit-images SCENE.xml IMAGE.exr [SCENE.xml IMAGE.exr ...] --material IN.npz -o OUT.npz``.
 
 Fits a material to images through Mitsuba's differentiable rendering
-(:mod:`neubtf_mi.render.fit_images`): each scene (its first sensor, its lights,
+(:mod:`neubtf_mi.render.fit_images`; ``prb`` by default, ``--integrator``): each scene (its first sensor, its lights,
 a surface with a ``neubtf`` BSDF; other objects allowed) comes with the image
 its sensor should see. The scenes' ``neubtf`` BSDF renders the ``--material``
 being fitted (whatever its ``weights`` names, that file must load and have
 the same configuration, e.g. ``--material`` itself). Images are linear RGB
-(EXR, HDR, PFM); an sRGB PNG/JPEG needs ``--srgb``. The output has no learned
+(EXR, HDR, PFM); an sRGB PNG/JPEG needs ``--srgb``; with ``--alpha-mask`` the
+pixels of alpha 0 do not count. The output has no learned
 sampler: one trained for the material before the fit no longer matches it
 (``neubtf train-sampler`` trains one for the fitted material).
 """
@@ -38,6 +39,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--srgb", action="store_true",
                         help="the PNG/JPEG images are sRGB-encoded: decode them to linear "
                              "radiance (without it they are refused)")
+    parser.add_argument("--alpha-mask", action="store_true",
+                        help="each image's alpha channel is its mask: pixels of alpha 0 do "
+                             "not count in the loss")
     g = parser.add_argument_group("budget and optimiser")
     g.add_argument("--steps", type=int, default=d.steps, help="Adam steps")
     g.add_argument("--lr", type=float, default=d.lr, help="peak learning rate (cosine decay)")
@@ -54,6 +58,12 @@ def add_arguments(parser) -> None:
                         "or only the MLPs")
     g.add_argument("--loss", choices=IMAGE_LOSSES, default=d.loss,
                    help="poster = MAE + 10 MSE on linear radiance; mse = 10 MSE alone")
+    g.add_argument("--integrator", default=d.integrator,
+                   help="differentiable integrator the fit renders with (a Mitsuba plugin "
+                        "name, e.g. prb, prb_projective, direct_projective), or 'scene': the "
+                        "scene's own")
+    g.add_argument("--max-depth", type=int, default=d.max_depth,
+                   help="its max_depth (2: direct light only; -1: unbounded)")
     g.add_argument("--seed", type=int, default=d.seed, help="seed of the renders and image "
                                                             "draws")
     c = parser.add_argument_group("checkpoints and progress")
@@ -99,13 +109,20 @@ def run(args) -> int:
     pairs = scene_image_pairs(args.pairs)
     options = FitOptions(steps=args.steps, lr=args.lr, lr_final=args.lr_final, spp=args.spp,
                          max_paths=args.max_paths, images_per_step=args.images_per_step,
-                         loss=args.loss, fit=args.fit, seed=args.seed)
+                         loss=args.loss, fit=args.fit, integrator=args.integrator,
+                         max_depth=args.max_depth, seed=args.seed)
     model = weights.load(args.material)
     targets = []
     for scene_path, image_path in pairs:
-        image = load_target_image(image_path, args.srgb)
+        image, alpha = load_target_image(image_path, args.srgb)
+        mask = None
+        if args.alpha_mask:
+            if alpha is None:
+                raise ValueError(f"{image_path}: --alpha-mask, but the image has no alpha "
+                                 "channel")
+            mask = alpha > 0
         scene = load_file(scene_path)
-        targets.append(Target(scene, image, name=str(image_path),
+        targets.append(Target(scene, image, mask, name=str(image_path),
                               bsdf=choose_bsdf(scene, str(scene_path), args.bsdf_id)))
         targets[-1].check()
     print(f"fitting {args.material} ({options.fit}) to {len(targets)} image(s): "

@@ -19,9 +19,10 @@ checkpoints, Ctrl-C and exact resumption (at one thread: the backward's
 scatter-adds are atomic). Step ``k``:
 
 * draws ``images_per_step`` of the targets, a function of ``(seed, k)``;
-* renders each with the scene's integrator (``prb`` in the scenes this
-  package writes; Mitsuba differentiates any of its differentiable ones)
-  through ``mi.render(scene, params, spp=spp, seed=...)``, in passes of at most
+* renders each with ``options.integrator`` (``prb`` by default, with
+  ``options.max_depth``; ``"scene"``: the scene's own, which must be one of
+  Mitsuba's differentiable integrators) through ``mi.render(scene, params,
+  spp=spp, seed=...)``, in passes of at most
   ``max_paths`` camera paths (the image is the spp-weighted mean of the passes;
   the memory of a pass is bounded, the backward runs pass by pass);
 * takes ``options.loss`` (:data:`neubtf_mi.train.loss.LOSSES`: the poster's
@@ -61,7 +62,6 @@ from ..train.batches import batch_rng
 from ..train.loss import LOSSES
 from ..train.sampler_fit import material_digest
 from ..train.trainer import Objective, Run, TrainResult, learning_rate, optimise
-from .bsdf import NeuBTF
 
 #: What ``FitOptions.fit`` may select: the parameter keys' suffixes.
 FIT_CHOICES = {"all": (".pyramid", ".mlp"), "pyramids": (".pyramid",), "mlps": (".mlp",)}
@@ -86,6 +86,8 @@ class FitOptions:
     images_per_step: int = 1       # targets rendered per step (at most all of them)
     loss: str = "poster"
     fit: str = "all"               # all, pyramids or mlps
+    integrator: str = "prb"        # the integrator plugin of the renders; "scene": the scene's
+    max_depth: int = 3             # its max_depth (prb: 2 = direct light only; -1: unbounded)
     hinge_queries: int = 4096      # random queries of the hinge per step (0: off)
     seed: int = 0
 
@@ -96,6 +98,8 @@ class FitOptions:
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or v < 1:
                 bad(name, "must be a positive integer")
+        if not isinstance(self.max_depth, int) or self.max_depth == 0 or self.max_depth < -1:
+            bad("max_depth", "must be -1 (unbounded) or a positive integer")
         if not isinstance(self.hinge_queries, int) or self.hinge_queries < 0:
             bad("hinge_queries", "must be an integer >= 0")
         if not (math.isfinite(self.lr) and self.lr > 0):
@@ -186,6 +190,12 @@ class Target:
         if self.bsdf is None:
             self.bsdf = choose_bsdf(self.scene, self.name)
 
+    def check_integrator(self) -> None:
+        """Raise :class:`FitError` if the scene's own integrator is not differentiable."""
+        if not is_differentiable(self.scene.integrator()):
+            raise FitError(f"{self.name}: its scene's integrator is not differentiable "
+                           "(fit with a differentiable one instead of the scene's)")
+
 
 def hinge_loss(model, seed: int, step: int, queries: int):
     """``mean(|n| + 10 n^2)`` of ``n = min(raw output, 0)`` at ``queries`` random
@@ -200,6 +210,25 @@ def hinge_loss(model, seed: int, step: int, queries: int):
     raw = model.query(uv, light, view, lod) / dr.maximum(light.z, 1e-3)
     neg = dr.minimum(raw, 0.0)
     return dr.mean(dr.sum(-neg + 10.0 * dr.square(neg)) / 3.0)
+
+
+def is_differentiable(integrator) -> bool:
+    """Whether ``integrator`` is one of Mitsuba's differentiable (Python AD) integrators."""
+    from mitsuba.python.ad.integrators.common import ADIntegrator
+    return isinstance(integrator, ADIntegrator)
+
+
+def differentiable_integrator(name: str, max_depth: int):
+    """The integrator plugin ``name`` with ``max_depth``; :class:`FitError` if it does
+    not load or is not differentiable."""
+    try:
+        integrator = mi.load_dict({"type": name, "max_depth": max_depth})
+    except Exception as exc:  # Mitsuba's own message, first line
+        raise FitError(f"--integrator {name!r}: {str(exc).splitlines()[0]}") from None
+    if not is_differentiable(integrator):
+        raise FitError(f"--integrator {name!r} is not differentiable (use prb, "
+                       "prb_projective, direct_projective, ...)")
+    return integrator
 
 
 class ImageFit(Objective):
@@ -226,9 +255,13 @@ class ImageFit(Objective):
         for key in self.keys:
             self.opt[key] = model.params()[key]
         self.scene_params = []
+        self.integrator = (None if options.integrator == "scene" else
+                           differentiable_integrator(options.integrator, options.max_depth))
         digest = hashlib.sha256()
         for t in self.targets:
             t.check()
+            if self.integrator is None:
+                t.check_integrator()
             params = mi.traverse(t.scene)
             for key, value in model.params().items():
                 theirs = params[t.bsdf + key]
@@ -285,7 +318,8 @@ class ImageFit(Objective):
         image, left, k = None, o.spp, 0
         while left > 0:
             spp = min(per_pass, left)
-            img = mi.render(t.scene, params, spp=spp, seed=seed + k * SEED_STRIDE)
+            img = mi.render(t.scene, params, spp=spp, seed=seed + k * SEED_STRIDE,
+                            integrator=self.integrator)
             part = img * (spp / o.spp)
             image = part if image is None else image + part
             dr.eval(image)
@@ -361,10 +395,10 @@ def fit_images(model, targets: list, options: FitOptions | None = None, *, outpu
                     checkpoint_every=checkpoint_every, progress=progress, callback=callback)
 
 
-def load_target_image(path, srgb: bool = False) -> np.ndarray:
-    """An image file as linear RGB float32 ``[h, w, 3]``: EXR/HDR/PFM as stored
-    (linear), PNG/JPEG only with ``srgb`` (decoded from sRGB); alpha is dropped,
-    a grey image is repeated into RGB."""
+def load_target_image(path, srgb: bool = False) -> tuple[np.ndarray, np.ndarray | None]:
+    """An image file as linear RGB float32 ``[h, w, 3]`` and its alpha ``[h, w]``
+    (None without one): EXR/HDR/PFM as stored (linear), PNG/JPEG only with
+    ``srgb`` (decoded from sRGB); a grey image is repeated into RGB."""
     from ..color import srgb_to_linear
     path = Path(path)
     if not path.is_file():
@@ -382,8 +416,9 @@ def load_target_image(path, srgb: bool = False) -> np.ndarray:
             if np.issubdtype(raw.dtype, np.integer) else raw.astype(np.float32))
     if data.ndim == 2:
         data = data[..., None]
+    alpha = None
     if data.shape[2] in (2, 4):
-        data = data[..., :-1]
+        data, alpha = data[..., :-1], data[..., -1]
     if data.shape[2] == 1:
         data = np.repeat(data, 3, axis=2)
     if data.shape[2] != 3:
@@ -391,4 +426,4 @@ def load_target_image(path, srgb: bool = False) -> np.ndarray:
     if not np.isfinite(data).all():
         bad = int((~np.isfinite(data)).any(axis=2).sum())
         raise FitError(f"{path}: {bad} pixels are NaN or infinite")
-    return srgb_to_linear(data) if (srgb and not linear) else data
+    return (srgb_to_linear(data) if (srgb and not linear) else data), alpha

@@ -93,6 +93,7 @@ def test_fresh_material_recovers_a_lambertian_plane():
     assert before > 0.3 and after < 0.05, (before, after)
     loss = r.history["image_loss"]
     assert loss[-1][1] < 1e-3, loss
+    assert not any(dr.grad_enabled(v) for v in model.params().values())
     # At the texels the views see, rho = a / pi (the centre texels, light and view
     # of the first image): within 5 % (measured: 2.7 %).
     (o, t) = VIEWS[0]
@@ -363,3 +364,20 @@ def test_the_integrator_must_be_differentiable():
     with pytest.raises(FitError, match="view0: its scene's integrator is not differentiable"):
         ImageFit(model, t, FitOptions(integrator="scene"))
     ImageFit(model, targets_for(model)[:1], FitOptions(integrator="scene"))   # prb: accepted
+
+
+def test_a_render_of_more_than_max_paths_runs_in_passes():
+    from neubtf_mi.seeds import SEED_STRIDE
+    model = fresh()
+    t = targets_for(model)[:1]
+    fit = ImageFit(model, t, FitOptions(steps=2, spp=2, max_paths=RES * RES))
+    with dr.suspend_grad():
+        got = np.array(fit.render(0, 11))
+        one = [np.array(mi.render(t[0].scene, spp=1, seed=11 + k * SEED_STRIDE,
+                                  integrator=fit.integrator)) for k in (0, 1)]
+    np.testing.assert_allclose(got, 0.5 * (one[0] + one[1]), rtol=1e-6, atol=1e-7)
+    assert not np.array_equal(one[0], one[1])
+    start = np.array(model.params()["decoder.mlp"].numpy())
+    fit_images(model, t, FitOptions(steps=2, spp=2, max_paths=RES * RES), eval_every=2)
+    moved = np.array(model.params()["decoder.mlp"].numpy())
+    assert np.all(np.isfinite(moved)) and not np.array_equal(moved, start)

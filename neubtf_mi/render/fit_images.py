@@ -361,7 +361,9 @@ class ImageFit(Objective):
             mi.set_property(self.arrays[key], self.opt[key])
 
     def finish(self, run: Run) -> dict:
-        self.sync()
+        # the fitted values, detached: renders of the model use its literal weights again
+        for key in self.keys:
+            mi.set_property(self.arrays[key], dr.detach(self.opt[key]))
         dropped = self.model.sampler is not None
         self.model.sampler = None
         loss, ev = run.history["loss"], run.history.get("image_loss")

@@ -381,3 +381,10 @@ def test_a_render_of_more_than_max_paths_runs_in_passes():
     fit_images(model, t, FitOptions(steps=2, spp=2, max_paths=RES * RES), eval_every=2)
     moved = np.array(model.params()["decoder.mlp"].numpy())
     assert np.all(np.isfinite(moved)) and not np.array_equal(moved, start)
+
+
+def test_images_are_read_at_one_thread(files, one_thread):
+    # mi.Bitmap's EXR reader alone never returns at one Dr.Jit thread
+    from neubtf_mi.render.fit_images import load_target_image
+    rgb, alpha = load_target_image(files[3])
+    assert rgb.shape == (RES, RES, 3) and dr.thread_count() == 1

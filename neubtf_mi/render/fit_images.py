@@ -409,11 +409,17 @@ def load_target_image(path, srgb: bool = False) -> tuple[np.ndarray, np.ndarray 
     if not linear and not srgb:
         raise FitError(f"{path}: not a linear image (EXR, HDR, PFM); pass --srgb to "
                        "decode an sRGB-encoded PNG/JPEG to linear radiance")
+    # Mitsuba's EXR reader waits on Dr.Jit's thread pool: at one thread
+    # (``neubtf --threads 1``) it never returns. Read with two.
+    threads = dr.thread_count()
     try:
+        dr.set_thread_count(max(threads, 2))
         bmp = mi.Bitmap(str(path))
+        raw = np.array(bmp, copy=True)
     except Exception as exc:  # Mitsuba raises RuntimeError with its own message
         raise FitError(f"{path}: cannot read image ({exc})") from None
-    raw = np.array(bmp, copy=True)
+    finally:
+        dr.set_thread_count(threads)
     data = (raw.astype(np.float32) / np.iinfo(raw.dtype).max
             if np.issubdtype(raw.dtype, np.integer) else raw.astype(np.float32))
     if data.ndim == 2:

@@ -19,6 +19,7 @@ import sys
 from pathlib import Path
 
 from ..render.fit_images import FIT_CHOICES, IMAGE_LOSSES, FitOptions
+from .train import add_loop_arguments
 
 
 def add_arguments(parser) -> None:
@@ -66,17 +67,7 @@ def add_arguments(parser) -> None:
                    help="its max_depth (2: direct light only; -1: unbounded)")
     g.add_argument("--seed", type=int, default=d.seed, help="seed of the renders and image "
                                                             "draws")
-    c = parser.add_argument_group("checkpoints and progress")
-    r = c.add_mutually_exclusive_group()
-    r.add_argument("--resume", action="store_true",
-                   help="require the output's checkpoint (<stem>.ckpt.npz) and continue it "
-                        "(default: continue it automatically if it exists)")
-    r.add_argument("--restart", action="store_true", help="ignore an existing checkpoint")
-    c.add_argument("--checkpoint-every", type=int, default=50, help="steps between checkpoints")
-    c.add_argument("--eval-every", type=int, default=50,
-                   help="steps between image-loss measurements over every image")
-    c.add_argument("--no-progress", action="store_true", help="no progress bar")
-    c.add_argument("--json", action="store_true", help="print the fit's record as JSON")
+    add_loop_arguments(parser, every=50, evaluation="image-loss measurements over every image")
 
 
 def scene_image_pairs(words: list[str]) -> list[tuple[Path, Path]]:

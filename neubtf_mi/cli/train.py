@@ -84,6 +84,22 @@ def options_from_args(args) -> TrainOptions:
                                blur_anneal=args.blur_anneal, **changes)
 
 
+def add_loop_arguments(parser, every: int, evaluation: str) -> None:
+    """The training loop's options (checkpoints, resumption, progress), for every
+    command that runs it (``train``, ``fit-images``)."""
+    g = parser.add_argument_group("checkpoints and progress")
+    r = g.add_mutually_exclusive_group()
+    r.add_argument("--resume", action="store_true",
+                   help="require the output's checkpoint (<stem>.ckpt.npz) and continue it "
+                        "(default: continue it automatically if it exists)")
+    r.add_argument("--restart", action="store_true", help="ignore an existing checkpoint")
+    g.add_argument("--checkpoint-every", type=int, default=every,
+                   help="steps between checkpoints")
+    g.add_argument("--eval-every", type=int, default=every, help=f"steps between {evaluation}")
+    g.add_argument("--no-progress", action="store_true", help="no progress bar")
+    g.add_argument("--json", action="store_true", help="print the run's record as JSON")
+
+
 def add_arguments(parser) -> None:
     parser.add_argument("data", help="dataset directory (neubtf generate / convert-ubo)")
     parser.add_argument("-o", "--output", required=True, help="weights file to write (.npz)")
@@ -92,17 +108,7 @@ def add_arguments(parser) -> None:
                              "output's own checkpoint needs no --overwrite)")
     add_model_arguments(parser)
     add_budget_arguments(parser)
-    g = parser.add_argument_group("checkpoints and progress")
-    r = g.add_mutually_exclusive_group()
-    r.add_argument("--resume", action="store_true",
-                   help="require the output's checkpoint (<stem>.ckpt.npz) and continue it "
-                        "(default: continue it automatically if it exists)")
-    r.add_argument("--restart", action="store_true", help="ignore an existing checkpoint")
-    g.add_argument("--checkpoint-every", type=int, default=100, help="steps between checkpoints")
-    g.add_argument("--eval-every", type=int, default=100,
-                   help="steps between held-out PSNR measurements")
-    g.add_argument("--no-progress", action="store_true", help="no progress bar")
-    g.add_argument("--json", action="store_true", help="print the result's info as JSON")
+    add_loop_arguments(parser, every=100, evaluation="held-out PSNR measurements")
     parser.add_argument("--sampler", action="store_true",
                         help="then train a learned importance sampler with the BTF frozen (a "
                              "second phase, as `neubtf train-sampler`; the output carries both "

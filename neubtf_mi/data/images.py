@@ -18,34 +18,43 @@ from ..color import srgb_to_linear
 LINEAR_SUFFIXES = (".exr", ".hdr", ".pfm")
 
 
-def _read(path) -> tuple[np.ndarray, bool]:
-    """Pixels as float32 [h, w, c] in the file's own encoding, and whether it is linear."""
+def read_image(path) -> tuple[np.ndarray, np.ndarray | None, bool]:
+    """``(pixels, alpha, linear)``: float32 ``[h, w, c]`` in the file's own encoding
+    (integers scaled to [0, 1]), its alpha ``[h, w]`` or None, and whether the file
+    is linear (EXR, HDR, PFM)."""
+    import drjit as dr
     import mitsuba as mi
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such image file")
+    # Mitsuba 3.9.1's EXR reader waits on Dr.Jit's thread pool: at one thread
+    # (``neubtf --threads 1``) it never returns. Read with two at least.
+    threads = dr.thread_count()
     try:
-        bmp = mi.Bitmap(str(path))
+        dr.set_thread_count(max(threads, 2))
+        raw = np.array(mi.Bitmap(str(path)), copy=True)
     except Exception as exc:  # Mitsuba raises RuntimeError with its own message
         raise ValueError(f"{path}: cannot read image ({exc})") from None
-    raw = np.array(bmp, copy=True)
+    finally:
+        dr.set_thread_count(threads)
     if np.issubdtype(raw.dtype, np.integer):
         data = raw.astype(np.float32) / np.iinfo(raw.dtype).max
     else:
         data = raw.astype(np.float32)
     if data.ndim == 2:
         data = data[..., None]
-    linear = path.suffix.lower() in LINEAR_SUFFIXES
-    if data.shape[2] in (2, 4):                  # drop alpha
-        data = data[..., :-1]
+    alpha = None
+    if data.shape[2] in (2, 4):
+        data, alpha = data[..., :-1], data[..., -1]
     if not np.isfinite(data).all():
-        raise ValueError(f"{path}: contains NaN or infinite pixels")
-    return data, linear
+        bad = int((~np.isfinite(data)).any(axis=2).sum())
+        raise ValueError(f"{path}: {bad} pixels are NaN or infinite")
+    return data, alpha, path.suffix.lower() in LINEAR_SUFFIXES
 
 
 def load_height(path) -> np.ndarray:
     """Height map [h, w] float32 from a grey-level image."""
-    data, _ = _read(path)
+    data, _, _ = read_image(path)
     if data.shape[2] == 3:
         if np.abs(data - data[..., :1]).max() > 1.0 / 255:
             raise ValueError(f"{path}: a height map must be a grey-level image, this one "
@@ -61,7 +70,7 @@ def load_height(path) -> np.ndarray:
 
 def load_albedo(path) -> np.ndarray:
     """Linear albedo [h, w, 3] float32 (sRGB-decoded unless the file is EXR/HDR)."""
-    data, linear = _read(path)
+    data, _, linear = read_image(path)
     if data.shape[2] == 1:
         data = np.repeat(data, 3, axis=2)
     if not linear:

@@ -402,36 +402,20 @@ def load_target_image(path, srgb: bool = False) -> tuple[np.ndarray, np.ndarray 
     (None without one): EXR/HDR/PFM as stored (linear), PNG/JPEG only with
     ``srgb`` (decoded from sRGB); a grey image is repeated into RGB."""
     from ..color import srgb_to_linear
+    from ..data.images import LINEAR_SUFFIXES, read_image
     path = Path(path)
     if not path.is_file():
         raise FitError(f"{path}: no such image file")
-    linear = path.suffix.lower() in (".exr", ".hdr", ".pfm")
+    linear = path.suffix.lower() in LINEAR_SUFFIXES
     if not linear and not srgb:
         raise FitError(f"{path}: not a linear image (EXR, HDR, PFM); pass --srgb to "
                        "decode an sRGB-encoded PNG/JPEG to linear radiance")
-    # Mitsuba's EXR reader waits on Dr.Jit's thread pool: at one thread
-    # (``neubtf --threads 1``) it never returns. Read with two.
-    threads = dr.thread_count()
     try:
-        dr.set_thread_count(max(threads, 2))
-        bmp = mi.Bitmap(str(path))
-        raw = np.array(bmp, copy=True)
-    except Exception as exc:  # Mitsuba raises RuntimeError with its own message
-        raise FitError(f"{path}: cannot read image ({exc})") from None
-    finally:
-        dr.set_thread_count(threads)
-    data = (raw.astype(np.float32) / np.iinfo(raw.dtype).max
-            if np.issubdtype(raw.dtype, np.integer) else raw.astype(np.float32))
-    if data.ndim == 2:
-        data = data[..., None]
-    alpha = None
-    if data.shape[2] in (2, 4):
-        data, alpha = data[..., :-1], data[..., -1]
+        data, alpha, _ = read_image(path)
+    except ValueError as exc:
+        raise FitError(str(exc)) from None
     if data.shape[2] == 1:
         data = np.repeat(data, 3, axis=2)
     if data.shape[2] != 3:
         raise FitError(f"{path}: expected an RGB image, got {data.shape[2]} channels")
-    if not np.isfinite(data).all():
-        bad = int((~np.isfinite(data)).any(axis=2).sum())
-        raise FitError(f"{path}: {bad} pixels are NaN or infinite")
     return (srgb_to_linear(data) if (srgb and not linear) else data), alpha

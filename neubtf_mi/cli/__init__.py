@@ -8,6 +8,7 @@ so the list below reads as the pipeline: data -> model -> training -> rendering.
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 import importlib
 import sys
 
@@ -35,6 +36,24 @@ COMMANDS = (
     ("bench", "neubtf_mi.cli.bench", "render-speed benchmark: neubtf vs. diffuse"),
     ("info", "neubtf_mi.cli.info", "describe a weights file (configuration, MB)"),
 )
+
+
+def weights_output(path, overwrite: bool, continues: bool = False, hint: str = "") -> Path:
+    """``--output`` of a command that writes a weights file: it ends in ``.npz``, and an
+    existing file is replaced only with ``--overwrite`` or when the run ``continues``
+    it (its own checkpoint, or the input written in place). ``hint``: how else."""
+    out = Path(path)
+    if out.suffix != ".npz":
+        raise ValueError(f"--output {out}: weights files end in .npz")
+    if out.exists() and not overwrite and not continues:
+        raise FileExistsError(f"--output {out}: already exists; pass --overwrite to replace "
+                              f"it{hint}")
+    return out
+
+
+def resume_mode(args):
+    """The training loop's ``resume`` from ``--resume`` / ``--restart``: True, False or "auto"."""
+    return True if args.resume else False if args.restart else "auto"
 
 
 def positive_int(text: str) -> int:

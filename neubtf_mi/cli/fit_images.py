@@ -19,6 +19,7 @@ import sys
 from pathlib import Path
 
 from ..render.fit_images import FIT_CHOICES, IMAGE_LOSSES, FitOptions
+from . import resume_mode, weights_output
 from .train import add_loop_arguments
 
 
@@ -90,13 +91,9 @@ def run(args) -> int:
     from ..render.xml import load_file
     from ..train.checkpoint import checkpoint_path
 
-    out = Path(args.output)
-    if out.suffix != ".npz":
-        raise ValueError(f"--output {out}: weights files end in .npz")
-    resume = True if args.resume else False if args.restart else "auto"
-    if (out.exists() and not args.overwrite
-            and not (resume and checkpoint_path(out).is_file())):
-        raise FileExistsError(f"--output {out}: already exists; pass --overwrite to replace it")
+    resume = resume_mode(args)
+    out = weights_output(args.output, args.overwrite,
+                         continues=bool(resume) and checkpoint_path(Path(args.output)).is_file())
     pairs = scene_image_pairs(args.pairs)
     options = FitOptions(steps=args.steps, lr=args.lr, lr_final=args.lr_final, spp=args.spp,
                          max_paths=args.max_paths, images_per_step=args.images_per_step,

@@ -9,6 +9,7 @@ from pathlib import Path
 from ..model.config import ANGULAR_INPUTS
 from ..train.loss import LOSSES
 from ..train.trainer import SCHEDULES, TrainOptions
+from . import resume_mode, weights_output
 
 CUSTOM = (("resolution", int, "neural texture texels per side (default: the dataset's)"),
           ("levels", int, "pyramid levels (default: down to 1x1)"),
@@ -123,13 +124,8 @@ def run(args) -> int:
     from ..model import weights
     from ..train.trainer import dataset_config, train
 
-    if not args.output.endswith(".npz"):
-        raise ValueError(f"--output {args.output}: weights files end in .npz")
-    resume = True if args.resume else False if args.restart else "auto"
-    if (Path(args.output).exists() and not args.overwrite
-            and not (resume and _continues(args))):
-        raise FileExistsError(f"--output {args.output}: already exists; pass --overwrite to "
-                              "replace it")
+    resume = resume_mode(args)
+    weights_output(args.output, args.overwrite, continues=bool(resume) and _continues(args))
     dataset = load_dataset(args.data)
     cfg = dataset_config(dataset, args.config, seed=args.seed, **model_overrides(args))
     opts = options_from_args(args)

@@ -19,6 +19,7 @@ from pathlib import Path
 
 from ..model.importance_sampler import SamplerConfig
 from ..train.sampler_fit import SamplerOptions
+from . import resume_mode, weights_output
 
 
 def add_sampler_arguments(parser, prefix: str = "") -> None:
@@ -103,12 +104,10 @@ def run(args) -> int:
     from ..model import weights
     from ..train.sampler_fit import fit_sampler
 
-    out, src = Path(args.output), Path(args.material)
-    if out.suffix != ".npz":
-        raise ValueError(f"--output {out}: weights files end in .npz")
-    if out.exists() and not args.overwrite and out.resolve() != src.resolve():
-        raise FileExistsError(f"--output {out}: already exists; pass --overwrite to replace "
-                              "it (or name MATERIAL itself to add the sampler in place)")
+    src = Path(args.material)
+    out = weights_output(args.output, args.overwrite,
+                         continues=Path(args.output).resolve() == src.resolve(),
+                         hint=" (or name MATERIAL itself to add the sampler in place)")
     model = weights.load(src)
     in_place = out.resolve() == src.resolve()
     if model.sampler is not None:
@@ -117,7 +116,7 @@ def run(args) -> int:
               f"{src} has a sampler; {out} gets a new one ({src} is left as it is)",
               file=sys.stderr)
     opts, cfg = sampler_settings(args, args.seed)
-    resume = True if args.resume else False if args.restart else "auto"
+    resume = resume_mode(args)
     return report(fit_sampler(model, opts, cfg, output=out, resume=resume,
                               checkpoint_every=args.checkpoint_every,
                               progress=not args.no_progress,

@@ -8,8 +8,9 @@ on byte for byte; `python scripts/shipped_materials.py` makes them too):
         neubtf --threads 1 generate --preset $m --out out/shipped/data/$m; done
     python scripts/validate_shipped.py --threads 1
 
-Writes docs/results/validate_<material>.png and _sphere.png, docs/results/validate.json,
-and prints the Markdown table of docs/results/validate.md.
+Writes docs/results/validate_<material>.png and _sphere.png, updates their entries of
+docs/results/validate.json, and prints the rows of the Markdown table of
+docs/results/validate.md.
 """
 
 from __future__ import annotations
@@ -65,7 +66,10 @@ def main(argv=None) -> int:
                         f"{r['peak']['neural']:.3f} / {r['peak']['reference']:.3f} | "
                         f"{wall:.1f} | [png]({png.name}) |")
             print(rows[-1], flush=True)
-    atomic_write_text(out / "validate.json", json.dumps(results, indent=1))
+    # A run over some presets replaces their entries and keeps the others'.
+    kept = out / "validate.json"
+    everything = json.loads(kept.read_text()) if kept.is_file() else {}
+    atomic_write_text(kept, json.dumps({**everything, **results}, indent=1))
     print("\n| material | surface | base BSDF | neural vs micro-geometry | textured plane "
           "vs micro-geometry | noise floor (2nd seed) | mean neural / reference | "
           "peak neural / reference | s | image |")

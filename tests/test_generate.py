@@ -289,15 +289,16 @@ def test_directions_auto_follows_the_base_bsdf(tmp_path, capsys):
 
 
 def test_per_texel_auto_follows_the_base_bsdf(tmp_path):
-    """Conductors get per-texel data by default, plastics and diffuse bases per image;
-    explicit pairs stay per image, and --per-image overrides the choice."""
+    """Glossy bases (conductors, plastics) get per-texel data by default, diffuse ones
+    per image; explicit pairs stay per image, and --per-image overrides the choice."""
     h = np.zeros((4, 4), np.float32)
     a = np.full((4, 4, 3), 0.5, np.float32)
     kw = dict(height_scale=0.0, lods=1, spp=1, interreflections=0, progress=False,
               directions=8)
     metal = load_dataset(generate(h, a, tmp_path / "m", bsdf="roughconductor", **kw))
     plastic = load_dataset(generate(h, a, tmp_path / "p", bsdf="roughplastic", **kw))
-    assert metal.per_texel and not plastic.per_texel
+    diffuse = load_dataset(generate(h, a, tmp_path / "d", bsdf="diffuse", **kw))
+    assert metal.per_texel and plastic.per_texel and not diffuse.per_texel
     pairs = tuple(np.tile(np.float32([[0, 0, 1]]), (4, 1)) for _ in range(2))
     explicit = load_dataset(generate(h, a, tmp_path / "e", bsdf="roughconductor",
                                      **{**kw, "directions": pairs}))

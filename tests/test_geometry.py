@@ -23,8 +23,9 @@ ensure_variant()
 
 @pytest.fixture(scope="module")
 def data(tmp_path_factory):
+    # Per-image data (a glossy base defaults to per texel): the test re-renders its pairs.
     return generate_preset("bumps", tmp_path_factory.mktemp("geom") / "bumps", resolution=12,
-                           directions=3, lods=2, spp=4, seed=5, progress=False)
+                           directions=3, lods=2, spp=4, seed=5, progress=False, per_texel=False)
 
 
 def _rebuild(path):

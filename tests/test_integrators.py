@@ -50,6 +50,30 @@ def test_same_transport_agrees_with_path_in_the_mean(name, path_image):
     assert np.all(np.abs(ratio - 1) < 0.03), f"{name}: mean / path's = {ratio}"
 
 
+@pytest.fixture(scope="module")
+def fitted(tmp_path_factory):
+    """A material made by ``fit_images`` (a fresh one fitted to renders of a Lambertian
+    plane, test_fit_images.py), written to a file and loaded from it as any other,
+    with its ``path`` render."""
+    from test_fit_images import fresh, targets_for
+    from neubtf_mi.render.fit_images import FitOptions, fit_images
+    model = fresh()
+    out = tmp_path_factory.mktemp("fitted") / "fitted.npz"
+    fit_images(model, targets_for(model), FitOptions(steps=30, lr=1e-2, spp=2),
+               output=out, eval_every=30, checkpoint_every=30)
+    material = neubtf_material(str(out))
+    return material, _render(material, "path", spp=4 * SPP, seed=1)
+
+
+@pytest.mark.parametrize("name", sorted(SAME_TRANSPORT))
+def test_a_fitted_material_agrees_with_path_under_every_integrator(name, fitted):
+    material, path = fitted
+    assert path.mean() > 0.01                      # the fit left a material that reflects
+    image = _render(material, {"type": name, **SAME_TRANSPORT[name]})
+    ratio = image.mean(axis=(0, 1)) / path.mean(axis=(0, 1))
+    assert np.all(np.abs(ratio - 1) < 0.03), f"{name}: mean / path's = {ratio}"
+
+
 def test_aov_moment_and_depth(path_image):
     # Plain mi.render of Mitsuba's aov integrator with symbolic loops and calls
     # off aborts Dr.Jit ("jit_assemble(): dirty variable") even on a stock

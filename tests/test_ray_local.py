@@ -135,9 +135,13 @@ def test_killed_worker_is_retried_and_resumes(ray_local, suite, tmp_path):
     assert same_weights(job.output, ref.output)
 
 
-def test_ablate_through_ray_gives_the_in_process_run(ray_local, suite, in_process, tmp_path):
+def test_ablate_through_ray_gives_the_in_process_run(ray_local, suite, tmp_path):
     from neubtf_mi.cli import main
-    ref_dir, _ = in_process
+    from neubtf_mi.jobs.ablation import ABLATION_OPTIONS
+    # The same run in this process, with the ablation's loss (the poster's).
+    ref = Job.make(suite / "alpha", tmp_path / "ref" / "alpha-1.npz", 1, threads=1,
+                   loss=ABLATION_OPTIONS.loss, **STEPS)
+    assert run_job(ref)["status"] == "trained"
     out = tmp_path / "abl"
     assert main(["ablate", "--suite", str(suite), "--materials", "alpha", "--configs", "1",
                  "--steps", str(STEPS["steps"]), "--batch", str(STEPS["batch_size"]),
@@ -145,4 +149,4 @@ def test_ablate_through_ray_gives_the_in_process_run(ray_local, suite, in_proces
                  "--ray", "--job-threads", "1"]) == 0
     res = json.loads((out / "ablation.json").read_text())
     assert res["machine"]["threads"] == 1 and "Ray" in res["machine"]["backend"]
-    assert same_weights(out / "weights" / "alpha-1.npz", ref_dir / "weights" / "alpha-1.npz")
+    assert same_weights(out / "weights" / "alpha-1.npz", ref.output)

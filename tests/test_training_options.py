@@ -158,6 +158,42 @@ def test_log_loss_is_the_poster_loss_of_the_log_encoded_values():
         np.mean(np.sum(np.abs(dd) + 10 * dd * dd, axis=0) / 3), rel=1e-5)
 
 
+def _fitted_constant(loss_fn, target, steps=600, lr=0.02):
+    """The constant c minimising ``loss_fn(c, target)`` by Adam (Dr.Jit's own), from
+    the target's median: what a network fits to one query's noisy samples."""
+    from drjit.opt import Adam
+    t = mi.Vector3f(*[mi.Float(target)] * 3)
+    opt = Adam(lr=lr)
+    opt["c"] = mi.Float(float(np.median(target)))
+    for _ in range(steps):
+        c = dr.gather(mi.Float, opt["c"], dr.zeros(mi.UInt32, len(target)))
+        loss = loss_fn(mi.Vector3f(c, c, c), t)
+        dr.backward(loss)
+        opt.step()
+    return float(opt["c"][0])
+
+
+def _heavy_tailed_target(n=20000, seed=3):
+    """Glossy Monte Carlo noise: most samples miss the highlight (0.02), one in ten
+    hits it (0.02 + an exponential of mean 1.5); mean ~0.17, median ~0.02."""
+    rng = np.random.default_rng(seed)
+    return (0.02 + (rng.random(n) < 0.1) * rng.exponential(1.5, n)).astype(np.float32)
+
+
+def test_the_default_loss_fits_the_mean_of_a_noisy_target_not_its_median():
+    from neubtf_mi.train.loss import LOSSES
+    from neubtf_mi.train.trainer import TrainOptions
+    target = _heavy_tailed_target()
+    mean, median = float(target.mean()), float(np.median(target))
+    assert mean > 5 * median                            # the case the test is about
+    default = LOSSES[TrainOptions().loss]
+    assert _fitted_constant(default, target) == pytest.approx(mean, rel=0.01)
+    for name in ("mse", "relative"):                    # the unbiased ones
+        assert _fitted_constant(LOSSES[name], target) == pytest.approx(mean, rel=0.01), name
+    # The poster's MAE term drags it to the dark side (why it is not the default).
+    assert _fitted_constant(LOSSES["poster"], target) < 0.9 * mean
+
+
 def test_unknown_loss_is_named():
     from neubtf_mi.train.trainer import TrainOptions
     with pytest.raises(ValueError, match="loss"):

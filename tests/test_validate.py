@@ -179,6 +179,15 @@ def test_cli_validate_writes_the_image_and_reports(material, tmp_path, capsys):
     assert [n for n in report["notes"] if "FLIP" not in n] == []
     assert ("flip" in report["neural"]) == flip_available()
     assert report["noise_floor"]["rel_rmse"] < report["textured"]["rel_rmse"]
+    # The scale-free numbers: the mean ratio of two seeds of one render is ~1, the
+    # per-pixel error (no box filter) is above the filtered one.
+    for key in ("neural", "textured", "noise_floor"):
+        r = report[key]
+        assert r["rel_rmse_pixel"] > r["rel_rmse"] > 0 and r["ratio"] > 0, key
+    assert abs(report["noise_floor"]["ratio"] - 1) < 0.2
+    assert neubtf(args + ["--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "mean ratio" in printed and "per pixel" in printed
     assert neubtf(args + ["--out", str(tmp_path / "s.png"), "--sphere", "--tiles", "1",
                           "--json"]) == 0
     sphere = json.loads(capsys.readouterr().out)

@@ -63,7 +63,8 @@ def run(args) -> int:
     runner = runner_options(args)              # and for a bad --job-threads, before any work
     out = Path(args.out)
     if args.full:
-        opts = TrainOptions.full(seed=args.seed, blur_anneal=args.blur_anneal)
+        opts = TrainOptions.full(seed=args.seed, blur_anneal=args.blur_anneal,
+                                 loss=ABLATION_OPTIONS.loss)
     else:
         opts = dataclasses.replace(ABLATION_OPTIONS, steps=args.steps, batch_size=args.batch,
                                    lr=args.lr, seed=args.seed, blur_anneal=args.blur_anneal)

@@ -86,8 +86,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                           "Latin hypercube per texel): millions of "
                           "distinct pairs for the same samples; held-out images keep fixed "
                           "pairs (the ones the per-image dataset of this seed holds out). "
-                          "Default: per texel for the roughconductor base "
-                          "(docs/fidelity.md), per image otherwise")
+                          "Default: per texel for the glossy bases (roughplastic, "
+                          "roughconductor: docs/fidelity.md), per image for diffuse")
     how.add_argument("--per-image", dest="per_texel", action="store_const", const=False,
                      help="one (wi, wo) pair per image, whatever the base BSDF")
     smp.add_argument("--distribution", choices=DISTRIBUTIONS,

@@ -64,9 +64,12 @@ def add_budget_arguments(parser) -> None:
     g.add_argument("--uv", choices=("centre", "jitter"), default="centre",
                    help="uv of a sample: texel centre (how the data was rendered) or jittered")
     g.add_argument("--loss", choices=tuple(LOSSES), default=None,
-                   help="training loss: poster = MAE + 10 MSE on linear RGB (default); log = the "
-                        "same on sign(x) log(1 + |x|) (HDR-aware); mse = 10 MSE alone (the "
-                        "mean of noisy Monte Carlo targets, not their median)")
+                   help="training loss: mse = 10 MSE on linear RGB (default: it fits the "
+                        "mean of noisy Monte Carlo targets, not their median; docs/fidelity.md); "
+                        "poster = MAE + 10 MSE (the poster's and NeuMIP's, biased dark on "
+                        "glossy data; neubtf ablate's); log = the poster's on sign(x) "
+                        "log(1 + |x|) (HDR-aware); relative = MSE over the local radiance "
+                        "(RawNeRF's; unbiased too)")
     g.add_argument("--blur-anneal", action="store_true",
                    help="blur-anneal the neural textures in the first half of training "
                         "(NeuMIP's trick; docs/training.md)")

@@ -21,9 +21,11 @@ sun (a directional light of irradiance 1) and tiling. It also renders the plain 
 plane (base BSDF + albedo, no geometry) as a baseline, and the reference a second time
 with another seed: the PSNR between the two is the comparison's noise floor.
 
-PSNR (linear and sRGB, peak 1), the relative RMSE (RMSE / mean reference) and, when the
-package flip-evaluator is installed (pip install neubtf_mi[validate]), NVIDIA's HDR-FLIP
-are over the interior after a box downsample (sphere: an equatorial band). Writes a
+PSNR (linear and sRGB, peak 1), the scale-free relative RMSE (RMSE / mean reference) and
+mean ratio (mean / mean reference), and, when the package flip-evaluator is installed
+(pip install neubtf_mi[validate]), NVIDIA's HDR-FLIP are over the interior after a box
+downsample (sphere: an equatorial band); the relative RMSE also per rendered pixel, on
+the same area. PSNR at peak 1 flatters dim materials; the scale-free numbers do not. Writes a
 side-by-side PNG with an error map. Needs a dataset made by `neubtf generate` (it
 records its micro-geometry); measured data (e.g. converted with convert-ubo) has no
 geometry to compare with and is refused saying so.
@@ -98,7 +100,8 @@ def run(args) -> int:
         r = report[key]
         flip = f"  FLIP {r['flip']:.4f}" if "flip" in r else ""
         print(f"  {label:<20} PSNR {r['psnr_linear']:7.2f} dB linear  "
-              f"{r['psnr_srgb']:7.2f} dB sRGB  rel. RMSE {r['rel_rmse']:.4f}{flip}")
+              f"{r['psnr_srgb']:7.2f} dB sRGB  rel. RMSE {r['rel_rmse']:.4f} "
+              f"(per pixel {r['rel_rmse_pixel']:.4f})  mean ratio {r['ratio']:.3f}{flip}")
     for note in report["notes"]:
         print(f"  note: {note}")
     print(f"  {report['seconds']:.1f} s -> {out}")

@@ -36,13 +36,15 @@ SPECULAR_CAP_DEG = 30.0
 DEFAULT_PAIRS, GLOSSY_PAIRS, GLOSSY_ALPHA = 256, 1024, 0.3
 
 
-#: ``per_texel="auto"`` (the generator's default): bases whose data is per texel.
-#: Conductors: on ``grooves`` (roughconductor alpha 0.25, config 4, default budget)
-#: per-texel data gave 33.1 dB at the default view against 29.5 per image (25.9
-#: against 23.2 at the mirror view); 1,024 pairs per image lost 4.3 dB there. The
-#: plastics and diffuse bases stay per image: per texel cost ``weave`` 1.7 dB and
-#: the glossy photographic plastic 2.4 dB at the default view (docs/fidelity.md).
-PER_TEXEL_BASES = ("roughconductor",)
+#: ``per_texel="auto"`` (the generator's default): bases whose data is per texel,
+#: every glossy one. On the fidelity suite (docs/fidelity.md; MSE loss, config 4,
+#: default budget) per-texel data lowers the glossy plastics' worst relative RMSE
+#: from 0.37 to 0.26 and their worst mean bias from -18 % to -10 %, median equal,
+#: held-out PSNR higher on 4 of 4. Conductors: on ``grooves`` per-texel data gave
+#: 33.1 dB at the default view against 29.5 per image. (With the poster's loss,
+#: per texel lost on the plastics: its MAE term hid their highlights.) Diffuse
+#: bases stay per image.
+PER_TEXEL_BASES = ("roughplastic", "roughconductor")
 
 
 def default_per_texel(bsdf: str) -> bool:

@@ -23,7 +23,7 @@ Effects (each a switch; one that is off is not computed at all):
 
 Directions (``per_texel``): every image is one (wi, wo) pair for all its texels
 (:func:`direction_pairs`; the default for plastics and diffuse bases). With
-``per_texel=True`` (the default for roughconductor) every texel of every training
+``per_texel=True`` (the default for the glossy bases) every texel of every training
 image draws its own pair (:func:`texel_direction_pairs`, a Latin hypercube per texel),
 as NeuMIP's synthetic data does, so 256 images x 7 levels x 64^2 texels hold millions
 of distinct pairs instead of 256, for the same samples and spp; the held-out images
@@ -272,7 +272,7 @@ def generate(height: np.ndarray, albedo: np.ndarray, out, *, height_scale: float
     ``distribution``); the held-out images keep the fixed pairs that the per-image
     dataset of the same arguments holds out. ``"auto"`` (default):
     :func:`~neubtf_mi.data.directions.default_per_texel` of the base BSDF (per texel
-    for roughconductor) unless ``directions`` is an explicit tuple. ``lods``: a count, a list of
+    for roughplastic and roughconductor) unless ``directions`` is an explicit tuple. ``lods``: a count, a list of
     levels, or ``None`` (default) for every level down to one texel (so a
     renderer's footprint lod never has to leave the trained range). ``interreflections``: number of
     indirect bounces (True = 1, False = 0). Returns the dataset path.

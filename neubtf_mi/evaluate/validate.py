@@ -37,9 +37,11 @@ the parametrisation squeezes texels in u, which the micro-geometry feels and a
 BTF of square texels cannot know, so the comparison is taken only on the band of
 latitudes within :data:`SPHERE_BAND_DEG` and inside 0.9 of the silhouette.
 
-PSNR (linear and sRGB, peak 1: :func:`neubtf_mi.metrics.psnr_pair`) is
+PSNR (linear and sRGB, peak 1: :func:`neubtf_mi.metrics.psnr_pair`), the
+relative RMSE and the mean ratio (:func:`neubtf_mi.metrics.scale_free`) are
 taken after a ``downsample x downsample`` box filter, over the interior (plane:
-a ``border`` fraction cropped on each side; sphere: the band above).
+a ``border`` fraction cropped on each side; sphere: the band above); the
+relative RMSE also per rendered pixel (:func:`compare`).
 """
 
 from __future__ import annotations
@@ -270,18 +272,24 @@ def flip_available() -> bool:
 
 
 def compare(a: np.ndarray, b: np.ndarray, setup: Setup) -> dict:
-    """``a`` against reference ``b`` over the mask, after the box filter.
+    """``a`` against reference ``b`` over the mask.
 
-    PSNR linear and sRGB (peak 1), the relative RMSE (RMSE / mean of ``b``: PSNR at
-    peak 1 flatters dim materials, this does not), and HDR-FLIP (mean over the
-    mask, on the linear images) when the ``flip-evaluator`` package is installed.
+    After the box filter: PSNR linear and sRGB (peak 1), the scale-free
+    ``rel_rmse`` (RMSE / mean of ``b``: PSNR at peak 1 flatters dim materials,
+    this does not) and ``ratio`` (mean of ``a`` / mean of ``b``), and HDR-FLIP
+    (mean over the mask, on the linear images) when the ``flip-evaluator``
+    package is installed. Per rendered pixel (no filter, the same area):
+    ``rel_rmse_pixel``, the detail a close-up shows.
     """
-    from ..metrics import psnr_pair
+    from ..metrics import psnr_pair, scale_free
     mask = comparison_mask(setup)
-    a, b = box_downsample(a, setup.downsample), box_downsample(b, setup.downsample)
-    out = {k: round(v, 3) for k, v in psnr_pair(a[mask], b[mask]).items()}
-    out["rel_rmse"] = round(float(np.sqrt(np.mean((a[mask] - b[mask]) ** 2))
-                                  / max(float(b[mask].mean()), 1e-12)), 5)
+    k = setup.downsample
+    pixel_mask = np.repeat(np.repeat(mask, k, axis=0), k, axis=1)
+    pixel = scale_free(a[pixel_mask], b[pixel_mask])
+    a, b = box_downsample(a, k), box_downsample(b, k)
+    out = {key: round(v, 3) for key, v in psnr_pair(a[mask], b[mask]).items()}
+    out.update({key: round(v, 5) for key, v in scale_free(a[mask], b[mask]).items()})
+    out["rel_rmse_pixel"] = round(pixel["rel_rmse"], 5)
     if flip_available():
         import flip_evaluator
         err, _, _ = flip_evaluator.evaluate(np.ascontiguousarray(b, np.float32),
@@ -293,8 +301,15 @@ def compare(a: np.ndarray, b: np.ndarray, setup: Setup) -> dict:
 
 # ----------------------------------------------------------------------------- the run
 
-def validate(weights, data, setup: Setup | None = None, progress: bool = True) -> dict:
-    """Render and compare (see module doc). Returns numbers, notes and images."""
+def validate(weights, data, setup: Setup | None = None, progress: bool = True, *,
+             textured: bool = True, references=None) -> dict:
+    """Render and compare (see module doc). Returns numbers, notes and images.
+
+    ``textured=False`` skips the textured-plane baseline. ``references``: a
+    folder where the two reference renders are kept (:func:`reference_images`),
+    so that validating several materials trained on one dataset, with one setup,
+    renders the micro-geometry once.
+    """
     from tqdm import tqdm
 
     from ..model import weights as weights_io
@@ -312,32 +327,37 @@ def validate(weights, data, setup: Setup | None = None, progress: bool = True) -
         notes.append("FLIP not computed: `pip install flip-evaluator` (NVIDIA's FLIP) adds it")
 
     # Stock-plugin scenes render fastest as Dr.Jit's default symbolic megakernel; the
-    # Python `neubtf` BSDF inside one is slow, so that scene runs in wavefront mode
-    # (see neubtf_mi.render.passes).
-    jobs = (("reference", lambda: reference_scene(geometry, setup, bounces), "symbolic"),
-            ("reference_seed2", lambda: reference_scene(geometry, setup, bounces), "symbolic"),
-            ("textured", lambda: textured_scene(geometry.albedo, geometry.record["base_bsdf"],
-                                                setup, bounces), "symbolic"),
-            ("neural", lambda: neural_scene(weights, setup, bounces, geometry.height.shape),
-             "wavefront"))
-    images = {}
-    bar = tqdm(jobs, desc="validate", unit="render", disable=not progress)
-    for i, (name, make, mode) in enumerate(bar):
-        bar.set_postfix_str(name)
-        # A seed of its own per render: shared seeds would correlate the renders' noise
-        # (the flat-plane test shares them on purpose, to cancel it).
-        images[name] = render_image(make(), setup, setup.seed * SEED_STRIDE + 17 * i, mode)
+    # neural plane renders wavefront (neubtf_mi.render.passes: it is faster there).
+    # A seed of its own per render: shared seeds would correlate the renders' noise
+    # (the flat-plane test shares them on purpose, to cancel it).
+    seed = lambda i: setup.seed * SEED_STRIDE + 17 * i
+    jobs = [("reference", "reference"), ("neural", "neural")]
+    if textured:
+        jobs.append(("textured", "textured"))
+    bar = tqdm(total=len(jobs) + 1, desc="validate", unit="render", disable=not progress)
+    bar.set_postfix_str("reference")
+    images = reference_images(geometry, setup, bounces, references, seeds=(seed(0), seed(1)))
+    bar.update(2)
+    if textured:
+        bar.set_postfix_str("textured")
+        images["textured"] = render_image(
+            textured_scene(geometry.albedo, geometry.record["base_bsdf"], setup, bounces),
+            setup, seed(2), "symbolic")
+        bar.update(1)
+    bar.set_postfix_str("neural")
+    images["neural"] = render_image(neural_scene(weights, setup, bounces, geometry.height.shape),
+                                    setup, seed(3), "wavefront")
+    bar.update(1)
     bar.close()
     ref = images["reference"]
     mask = comparison_mask(setup)
-    compared = {k: box_downsample(images[k], setup.downsample)[mask]
-                for k in ("reference", "neural", "textured")}
-    return {
+    shown = [k for k in ("reference", "neural", "textured") if k in images]
+    compared = {k: box_downsample(images[k], setup.downsample)[mask] for k in shown}
+    report = {
         "material": str(weights.name), "data": data.name, "setup": asdict(setup),
         "base_bsdf": dict(geometry.record["base_bsdf"]),
         "bounces": bounces,
         "neural": compare(images["neural"], ref, setup),
-        "textured": compare(images["textured"], ref, setup),
         "noise_floor": compare(images["reference_seed2"], ref, setup),
         # Over the compared pixels, after the box filter.
         "mean": {k: float(v.mean()) for k, v in compared.items()},
@@ -345,6 +365,41 @@ def validate(weights, data, setup: Setup | None = None, progress: bool = True) -
         "notes": notes, "seconds": round(time.perf_counter() - t0, 2),
         "mask": mask, "images": images,
     }
+    if textured:
+        report["textured"] = compare(images["textured"], ref, setup)
+    return report
+
+
+def reference_images(geometry: MicroGeometry, setup: Setup, bounces: int, folder=None,
+                     seeds=(0, 17)) -> dict:
+    """``{"reference", "reference_seed2"}``: the micro-geometry rendered with the two
+    ``seeds`` (the second gives the noise floor).
+
+    With ``folder`` the pair is kept there as ``reference-<key>.npz``, ``key`` a hash
+    of everything that fixes the renders (the height and albedo maps, the geometry
+    record, the setup but its ``lod``, the seeds, the bounces), and read back
+    instead of rendered next time.
+    """
+    import hashlib
+    import json
+
+    from ..atomic import atomic_savez, read_npz
+    path = None
+    if folder is not None:
+        fixed = {k: v for k, v in asdict(setup).items() if k != "lod"}
+        text = json.dumps([geometry.record, fixed, list(seeds), bounces], sort_keys=True,
+                          default=str)
+        digest = hashlib.sha1(text.encode())
+        for array in (geometry.height, geometry.albedo):
+            digest.update(np.ascontiguousarray(array, np.float32).tobytes())
+        path = Path(folder) / f"reference-{digest.hexdigest()[:16]}.npz"
+        if path.is_file():
+            return read_npz(path)
+    images = {name: render_image(reference_scene(geometry, setup, bounces), setup, s, "symbolic")
+              for name, s in zip(("reference", "reference_seed2"), seeds)}
+    if path is not None:
+        atomic_savez(path, images)
+    return images
 
 
 def _notes(info: dict, meta: dict, effects: dict, data: Path) -> list[str]:

@@ -27,22 +27,22 @@ def write_comparison(report: dict, path) -> None:
     mask = report.get("mask")
     err = np.ma.masked_array(err, mask=None if mask is None else ~mask)
 
-    fig, axes = plt.subplots(1, 4, figsize=(13.2, 3.6))
-    panels = (("reference", "micro-geometry (path traced)", report["noise_floor"],
-               "2nd seed"),
-              ("neural", "neural material", report["neural"], ""),
-              ("textured", "textured plane, no geometry", report["textured"], ""))
+    panels = [("reference", "micro-geometry (path traced)", report["noise_floor"], "2nd seed"),
+              ("neural", "neural material", report["neural"], "")]
+    if "textured" in report:        # validate(..., textured=False) leaves it out
+        panels.append(("textured", "textured plane, no geometry", report["textured"], ""))
+    fig, axes = plt.subplots(1, len(panels) + 1, figsize=(3.3 * (len(panels) + 1), 3.6))
     for ax, (key, title, p, extra) in zip(axes, panels):
         ax.imshow(srgb_encode(np.clip(images[key] * exposure, 0, None)),
                   interpolation="nearest")
         ax.set_title(f"{title}\n{p['psnr_linear']:.1f} dB lin / {p['psnr_srgb']:.1f} dB sRGB"
                      + (f" ({extra})" if extra else ""), fontsize=8)
         ax.axis("off")
-    im = axes[3].imshow(err, cmap="magma", interpolation="nearest",
+    im = axes[-1].imshow(err, cmap="magma", interpolation="nearest",
                         vmin=0, vmax=max(float(err.max()), 1e-6))
-    axes[3].set_title(f"|neural - reference|, {k}x{k} box\n(linear radiance)", fontsize=8)
-    axes[3].axis("off")
-    fig.colorbar(im, ax=axes[3], fraction=0.046, pad=0.04)
+    axes[-1].set_title(f"|neural - reference|, {k}x{k} box\n(linear radiance)", fontsize=8)
+    axes[-1].axis("off")
+    fig.colorbar(im, ax=axes[-1], fraction=0.046, pad=0.04)
     v, l = setup["view"], setup["light"]
     shape = "sphere" if setup.get("sphere") else f"{setup['tiles']}x{setup['tiles']} tiles"
     fig.suptitle(f"{report['material']} vs {report['data']} ({report['base_bsdf']['type']}): "

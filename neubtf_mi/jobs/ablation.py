@@ -37,8 +37,9 @@ POSTER_TABLE = {
 #: Presets of the default suite (``neubtf generate --preset``).
 DEFAULT_SUITE = ("bricks", "bumps", "grooves", "leather", "weave")
 
-#: A quick budget for 2 CPU cores (docs/ablation.md, "Budget").
-ABLATION_OPTIONS = TrainOptions(steps=300, batch_size=1 << 14)
+#: A quick budget for 2 CPU cores (docs/ablation.md, "Budget"), with the poster's
+#: loss whatever the product's default: the ablation reproduces the poster.
+ABLATION_OPTIONS = TrainOptions(steps=300, batch_size=1 << 14, loss="poster")
 
 
 def find_suite(root, materials=None) -> dict[str, Path]:
@@ -176,7 +177,7 @@ def markdown_table(results: dict) -> str:
               "steps/s after the first (compiling) step."]
     extra = {k: v for k, v in (results.get("overrides") or {}).items() if k != "seed"}
     extra.update({k: o[k] for k in ("blur_anneal", "loss") if k in o
-                  and o[k] != getattr(TrainOptions(), k)})
+                  and o[k] != getattr(ABLATION_OPTIONS, k)})
     if extra:
         lines.append("Beyond the poster: " + ", ".join(f"{k} = {v}" for k, v in extra.items()) + ".")
     for f in results.get("failed", []):

@@ -1,16 +1,27 @@
-"""Training losses. The poster's (and NeuMIP's): ``MAE + 10 × MSE`` on linear RGB.
+"""Training losses on linear RGB: ``10 × MSE`` (the default) and the poster's (and
+NeuMIP's) ``MAE + 10 × MSE``.
 
-``LOSSES`` names the choices of ``TrainOptions.loss``: ``poster`` (the default)
-and ``log``, the same ``MAE + 10 × MSE`` on ``T(x) = sign(x) log(1 + |x|)``:
+``LOSSES`` names the choices of ``TrainOptions.loss``: ``poster`` (``neubtf
+ablate``'s, to reproduce the poster) and ``log``, the same ``MAE + 10 × MSE`` on
+``T(x) = sign(x) log(1 + |x|)``:
 an HDR-aware variant, linear for dark values (``T(x) ~ x``) and compressing
 bright ones (``T(1.2) = 0.79``), so a few glints weigh less against the rest.
 ``T`` is smooth, monotone and defined for the raw network's negative outputs.
-``mse``: the ``10 × MSE`` term alone. Why it is offered: the targets are Monte Carlo
+``mse`` (the default): the ``10 × MSE`` term alone. Why: the targets are Monte Carlo
 estimates (a few spp per texel), and the minimiser of ``E|pred - target|`` is the
 *median* of the target's noise distribution, that of ``E(pred - target)²`` its mean,
 which is the value a BTF sample stands for. Glossy noise is heavy-tailed (most samples
 miss the highlight, a few hit it hard: median < mean), so the MAE term pulls
-highlights dark; measured in docs/fidelity.md.
+highlights dark. On the fidelity suite (docs/fidelity.md) ``mse`` has the smaller
+worst mean bias in every class and a relative RMSE within ±0.02 of the poster's loss
+(the diffuse worst case 0.19 against 0.26); it is unbiased
+(tests/test_training_options.py).
+``relative``: ``10 d² / (sg(m) + RELATIVE_EPS)²``, ``m`` the mean of the prediction's
+three channels and ``sg`` a stop-gradient (RawNeRF's loss, Mildenhall et al. 2022,
+eq. 6): each residual weighs relative to the local radiance, so glints do not
+dominate the dim texels, and it stays unbiased, since the weight depends on the
+prediction alone: for a fixed query, the expected gradient ``2 w(p) E[p - t]``
+vanishes at ``p = E[t]``, the mean.
 """
 
 
@@ -43,4 +54,17 @@ def mse_loss(pred, target):
     return dr.mean(dr.sum(MSE_WEIGHT * dr.square(d)) / 3.0)
 
 
-LOSSES = {"poster": btf_loss, "log": log_btf_loss, "mse": mse_loss}
+#: Radiance added to the prediction in the ``relative`` loss's weight: below it a
+#: residual weighs as in plain MSE (a white diffuse texel under normal light is 1/pi).
+RELATIVE_EPS = 0.05
+
+
+def relative_mse_loss(pred, target):
+    """Mean over samples of ``10 |d|² / 3 / (sg(mean rgb of pred) + RELATIVE_EPS)²``."""
+    d = pred - target
+    scale = dr.detach(dr.abs(pred.x + pred.y + pred.z)) / 3.0 + RELATIVE_EPS
+    return dr.mean(dr.sum(MSE_WEIGHT * dr.square(d)) / (3.0 * dr.square(scale)))
+
+
+LOSSES = {"poster": btf_loss, "log": log_btf_loss, "mse": mse_loss,
+          "relative": relative_mse_loss}

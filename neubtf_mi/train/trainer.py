@@ -127,7 +127,7 @@ class TrainOptions:
     seed: int = 0
     uv_mode: str = "centre"
     blur_anneal: bool = False     # NeuMIP's texture blur annealing (train/anneal.py)
-    loss: str = "poster"          # a name in train/loss.LOSSES
+    loss: str = "mse"             # a name in train/loss.LOSSES (unbiased: docs/fidelity.md)
 
     def __post_init__(self):
         def bad(name, why):

@@ -1,0 +1,97 @@
+"""The fidelity suite of docs/fidelity.md: recipes judged by renders against micro-geometry.
+
+Eight generated materials (diffuse, rough plastic GGX α 0.1 / 0.2 / 0.3, rough
+conductor α 0.1 / 0.25; preset maps and a photograph), each trained with every
+recipe asked for and validated at four view/light configurations (the default
+one, the mirror configuration, a grazing view, a grazing light) against its own
+micro-geometry (neubtf_mi/jobs/fidelity.py). Reports relative RMSE (box-filtered
+and per pixel), the mean ratio and the reference's noise floor, worst case and
+median per material class, with the training time of each recipe. Writes
+``<out>/fidelity.md`` / ``.json`` / ``.png`` and copies the table and the plot to
+docs/results/fidelity.md / ``.png`` (``--result``). Every stage skips what an earlier run finished, so an interrupted
+suite restarts where it stopped:
+
+    python benchmarks/fidelity_suite.py --recipes poster,mse      # ~1 h on 2 cores
+    python benchmarks/fidelity_suite.py --recipes mse --ray       # training as Ray tasks
+    python benchmarks/fidelity_suite.py --quick --out out/fid-quick --result -   # minutes
+
+Recipes (--recipes, comma-separated): see RECIPES in neubtf_mi/jobs/fidelity.py
+(``--list``).
+"""
+
+from __future__ import annotations
+
+import sys
+
+import _common
+
+
+def main(argv=None) -> int:
+    ap = _common.parser(__doc__, "fidelity.md", threads=2)
+    ap.add_argument("--out", default="out/fidelity", help="data, weights, renders and tables")
+    ap.add_argument("--recipes", default="default", help="comma-separated recipe names")
+    ap.add_argument("--materials", default=None,
+                    help="comma-separated suite material names (default: all eight)")
+    ap.add_argument("--setups", default=None,
+                    help="comma-separated configuration names (default: all four)")
+    ap.add_argument("--steps", type=int, default=None, help="training steps (default 5000)")
+    ap.add_argument("--spp", type=int, default=None, help="validation spp (default 512)")
+    ap.add_argument("--quick", action="store_true",
+                    help="a smoke run: 16² data, 200 steps, 64 spp at 64²")
+    ap.add_argument("--list", action="store_true", help="list materials and recipes, then exit")
+    ap.add_argument("--ray", nargs="?", const="", default=None, metavar="ADDRESS",
+                    help="run the training as Ray tasks (docs/cluster.md), one thread each")
+    args = ap.parse_args(argv)
+
+    import dataclasses
+
+    import drjit as dr
+
+    import neubtf_mi  # noqa: F401  (libLLVM first)
+    from neubtf_mi.jobs import fidelity as fid
+    if args.list:
+        for m in fid.MATERIALS:
+            alpha = "" if m.bsdf == "diffuse" else f" α {m.roughness:g}"
+            print(f"material {m.name}: {m.maps} maps, {m.bsdf}{alpha} ({m.kind})")
+        for r in fid.RECIPES.values():
+            print(f"recipe {r.name}: {r.note}")
+        return 0
+    dr.set_thread_count(args.threads)
+    pick = lambda text, known, what: [known[n] if n in known else _unknown(what, n, known)
+                                      for n in text.split(",")]
+    materials = (fid.MATERIALS if args.materials is None else
+                 pick(args.materials, {m.name: m for m in fid.MATERIALS}, "material"))
+    recipes = pick(args.recipes, fid.RECIPES, "recipe")
+    setups = (None if args.setups is None else
+              {n: fid.SETUPS[n] if n in fid.SETUPS else _unknown("setup", n, fid.SETUPS)
+               for n in args.setups.split(",")})
+    options = fid.SuiteOptions()
+    if args.quick:
+        options = dataclasses.replace(options, resolution=16, render=64, spp=64,
+                                      train=dataclasses.replace(options.train, steps=200))
+    if args.steps is not None:
+        options = dataclasses.replace(options, train=dataclasses.replace(options.train,
+                                                                         steps=args.steps))
+    if args.spp is not None:
+        options = dataclasses.replace(options, spp=args.spp)
+    ray = {} if args.ray is None else {"ray": args.ray, "node_ip": None}
+    results = fid.run_suite(args.out, materials=materials, recipes=recipes, setups=setups,
+                            options=options, threads=1 if args.ray is not None else None,
+                            **ray)
+    text = fid.markdown(results)
+    print(text)
+    out = _common.result_path(args)
+    if out is not None:
+        from neubtf_mi.atomic import atomic_write_text
+        atomic_write_text(out, f"$ {_common.command_line(argv)}\n\n{text}\n"
+                               f"![every case]({out.with_suffix('.png').name})\n")
+        fid.plot(results, out.with_suffix(".png"))
+    return 0
+
+
+def _unknown(what: str, name: str, known) -> None:
+    raise SystemExit(f"--{what}s: unknown {what} {name!r} (known: {', '.join(known)})")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

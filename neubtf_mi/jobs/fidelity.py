@@ -1,0 +1,388 @@
+"""The fidelity suite: training recipes judged by renders against micro-geometry.
+
+A default recipe (data design, loss, budget) must hold on materials and lights
+it was not chosen on. The suite is a fixed set of generated materials
+(:data:`MATERIALS`: diffuse, rough plastic GGX alpha 0.1 / 0.2 / 0.3, rough
+conductor alpha 0.1 / 0.25; synthetic maps and a photograph), each validated
+(:mod:`neubtf_mi.evaluate.validate`) at the view/light configurations of
+:data:`SETUPS` (the default one, the mirror configuration where the half
+vector is the normal, a grazing view, a grazing light). For every recipe of
+:data:`RECIPES` it reports, per case, in scale-free units:
+
+* ``rel_rmse``: RMSE / mean of the reference after the validation's box filter;
+* ``rel_rmse_pixel``: the same per rendered pixel (the detail a close-up shows);
+* ``ratio``: mean neural / mean reference (a bias shows here first);
+* the reference's own noise floor (a second seed) in the same units;
+
+and per material class the worst case and the median, with each recipe's
+training time. Three stages, each skipping what a previous run finished:
+
+1. the datasets, one per (material, data design), generated in this process
+   under ``<out>/data``;
+2. the training runs: :class:`~neubtf_mi.jobs.job.Job` s of
+   :func:`~neubtf_mi.jobs.runner.run_jobs`, in this process or on Ray
+   (``ray=``), writing ``<out>/weights/<material>-<recipe>.npz``;
+3. the validation renders in this process; the micro-geometry's renders are
+   kept in ``<out>/references`` (shared by the recipes), each case's numbers
+   in ``<out>/cases/<material>-<recipe>-<setup>.json``.
+
+``benchmarks/fidelity_suite.py`` is the command; docs/fidelity.md the results.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import statistics
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..atomic import atomic_write_report, atomic_write_text
+from ..train.trainer import TrainOptions
+
+#: Material classes of the report, in order.
+CLASSES = ("diffuse", "glossy", "conductor")
+
+
+@dataclass(frozen=True)
+class Material:
+    """A generated suite material: maps (a preset's or ``"photo"``) on a base BSDF."""
+    name: str
+    maps: str                       # a preset name (neubtf_mi.data.presets) or "photo"
+    bsdf: str                       # diffuse, roughplastic, roughconductor
+    roughness: float = 0.3
+    height_scale: float | None = None   # None: the preset's (photo: PHOTO_HEIGHT_SCALE)
+
+    @property
+    def kind(self) -> str:
+        return {"diffuse": "diffuse", "roughplastic": "glossy",
+                "roughconductor": "conductor"}[self.bsdf]
+
+
+#: The photograph's height scale (as the glossy measurements of docs/fidelity.md).
+PHOTO_HEIGHT_SCALE = 0.06
+
+MATERIALS = (
+    Material("bricks-diffuse", "bricks", "diffuse"),
+    Material("photo-diffuse", "photo", "diffuse"),
+    Material("bumps-plastic-0.1", "bumps", "roughplastic", 0.1),
+    Material("photo-plastic-0.2", "photo", "roughplastic", 0.2),
+    Material("rocks-plastic-0.2", "rocks", "roughplastic", 0.2),
+    Material("weave-plastic-0.3", "weave", "roughplastic", 0.3),
+    Material("grooves-conductor-0.25", "grooves", "roughconductor", 0.25),
+    Material("rocks-conductor-0.1", "rocks", "roughconductor", 0.1),
+)
+
+#: View/light configurations ``name: (view, light)``, (theta, phi) in degrees.
+#: ``mirror``: the view is the light's mirror direction (the highlight).
+SETUPS = {
+    "default": ((30.0, 60.0), (40.0, 210.0)),
+    "mirror": ((40.0, 30.0), (40.0, 210.0)),
+    "grazing-view": ((70.0, 60.0), (40.0, 210.0)),
+    "grazing-light": ((30.0, 60.0), (75.0, 120.0)),
+}
+
+
+@dataclass(frozen=True)
+class Recipe:
+    """How a material is made: generator options (the data design), training
+    options and model overrides. Empty dicts: the product's defaults."""
+    name: str
+    data: dict = field(default_factory=dict)        # neubtf_mi.data.generate.generate kwargs
+    train: dict = field(default_factory=dict)       # TrainOptions fields
+    model: dict = field(default_factory=dict)       # ModelConfig overrides
+    note: str = ""
+
+    @property
+    def data_name(self) -> str:
+        """The dataset this recipe trains on: one per distinct data design."""
+        if not self.data:
+            return "default"
+        return "-".join(f"{k}={self.data[k]}" for k in sorted(self.data))
+
+
+RECIPES = {r.name: r for r in (
+    Recipe("default", note="the product's defaults (neubtf generate, neubtf train)"),
+    Recipe("poster", train={"loss": "poster"}, note="the poster's loss, MAE + 10 MSE"),
+    Recipe("mse", train={"loss": "mse"}, note="10 MSE alone: the mean of noisy targets"),
+    Recipe("relative", train={"loss": "relative"},
+           note="MSE relative to the local radiance (RawNeRF): unbiased, HDR-robust"),
+    Recipe("mse-lods", data={"lods": None}, train={"loss": "mse"},
+           note="mse on every level (the generator's default), validated at level 0"),
+    Recipe("mse-texel", data={"per_texel": True}, train={"loss": "mse"},
+           note="mse on per-texel data (one (wi, wo) per texel) for every base"),
+    # The highlight's hypotheses, each on top of mse-texel: capacity, the targets'
+    # noise, the angular inputs.
+    Recipe("mse-texel-wide", data={"per_texel": True}, train={"loss": "mse"},
+           model={"channels": 8, "hidden": 64},
+           note="mse-texel with twice the latent channels and MLP width"),
+    Recipe("mse-texel-spp32", data={"per_texel": True, "spp": 32}, train={"loss": "mse"},
+           note="mse-texel on 4x the samples per texel"),
+    Recipe("mse-texel-half", data={"per_texel": True}, train={"loss": "mse"},
+           model={"angular": "half"}, note="mse-texel with the half-vector angular input"),
+)}
+
+
+@dataclass(frozen=True)
+class SuiteOptions:
+    """What every case shares: the data's size, the budget and the validation render."""
+    resolution: int = 64            # texels per side
+    lods: int = 1                   # levels generated (validation renders level 0)
+    spp: int = 512                  # validation samples per pixel
+    render: int = 128               # rendered pixels per side
+    downsample: int = 4             # box filter of rel_rmse and ratio
+    tiles: int = 4
+    config: int = 4
+    train: TrainOptions = TrainOptions()
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["train"] = self.train.to_dict()
+        return d
+
+
+# ----------------------------------------------------------------------------- maps
+
+def photo_maps(resolution: int):
+    """``(height, albedo)`` of matplotlib's sample photograph ``grace_hopper.jpg``:
+    its Rec. 709 luma (of the sRGB-encoded values) as the height, its colours
+    (linearised) as the albedo, resampled periodically to ``resolution``."""
+    import matplotlib
+    import numpy as np
+
+    from ..color import srgb_to_linear
+    from ..data.images import read_image, resample_periodic
+    path = Path(matplotlib.get_data_path()) / "sample_data" / "grace_hopper.jpg"
+    pixels, _, _ = read_image(path)
+    height = pixels[..., :3] @ np.array([0.2126, 0.7152, 0.0722], np.float32)
+    albedo = srgb_to_linear(pixels[..., :3])
+    return (resample_periodic(height, resolution),
+            np.clip(resample_periodic(albedo, resolution), 0, 1))
+
+
+def generate_material(material: Material, out, options: SuiteOptions, data: dict,
+                      progress: bool = False) -> Path:
+    """The dataset of ``material`` with the data design ``data`` (generate kwargs)."""
+    from ..data.generate import generate, generate_preset
+    common = {"resolution": options.resolution, "lods": options.lods, "progress": progress,
+              "bsdf": material.bsdf, "roughness": material.roughness, **data}
+    if material.maps == "photo":
+        height, albedo = photo_maps(options.resolution)
+        scale = material.height_scale or PHOTO_HEIGHT_SCALE
+        return generate(height, albedo, out, height_scale=scale,
+                        meta={"material": material.name,
+                              "producer": {"photo": "matplotlib sample_data/grace_hopper.jpg"}},
+                        **common)
+    return generate_preset(material.maps, out, height_scale=material.height_scale,
+                           meta={"material": material.name}, **common)
+
+
+# ----------------------------------------------------------------------------- the run
+
+def run_suite(out_dir, *, materials=MATERIALS, recipes=("default",), setups=None,
+              options: SuiteOptions = SuiteOptions(), ray=None, threads: int | None = None,
+              progress: bool = True, log=print, **ray_options) -> dict:
+    """Generate, train and validate every (material, recipe); returns the results
+    (also written as ``<out>/fidelity.md`` and ``.json``, :func:`write_reports`)."""
+    from ..data.dataset import load_dataset
+    from .job import Job
+    from .runner import run_jobs
+    out = Path(out_dir)
+    setups = dict(SETUPS if setups is None else setups)
+    recipes = [RECIPES[r] if isinstance(r, str) else r for r in recipes]
+    datasets = {}
+    for material in materials:                  # 1. data
+        for recipe in recipes:
+            path = out / "data" / f"{material.name}-{recipe.data_name}"
+            if (path / "meta.json").is_file():
+                load_dataset(path)              # a broken folder fails here, by name
+            else:
+                log(f"generating {path}")
+                generate_material(material, path, options, recipe.data, progress=progress)
+            datasets[(material.name, recipe.name)] = path
+    jobs = [Job.make(datasets[(m.name, r.name)], out / "weights" / f"{m.name}-{r.name}.npz",
+                     options.config, name=f"{m.name} {r.name}", material=m.name,
+                     overrides=r.model, threads=threads,
+                     options=dataclasses.replace(options.train, **r.train))
+            for m in materials for r in recipes]
+    rows = run_jobs(jobs, ray=ray, progress=progress, log=log, **ray_options)   # 2. training
+    trained = {(j.material, j.name.split(" ", 1)[1]): row for j, row in zip(jobs, rows)}
+    cases = []
+    for material in materials:                  # 3. validation
+        for recipe in recipes:
+            row = trained[(material.name, recipe.name)]
+            for setup_name in setups:
+                case = {"material": material.name, "kind": material.kind,
+                        "recipe": recipe.name, "setup": setup_name,
+                        "train_seconds": row.get("seconds"),
+                        "psnr_heldout": row.get("psnr_linear")}
+                if row["status"] == "failed":
+                    cases.append({**case, "error": row["error"]})
+                    continue
+                cases.append({**case, **validate_case(
+                    row["output"], datasets[(material.name, recipe.name)], setups[setup_name],
+                    options, out, f"{material.name}-{recipe.name}-{setup_name}", log)})
+    results = {"options": options.to_dict(), "setups": setups,
+               "materials": [dataclasses.asdict(m) | {"kind": m.kind} for m in materials],
+               "recipes": [dataclasses.asdict(r) for r in recipes],
+               "backend": "in-process" if ray is None else f"ray ({ray or 'local'})",
+               "cases": cases, "summary": summarise(cases)}
+    write_reports(results, out)
+    return results
+
+
+def validate_case(weights, data, view_light, options: SuiteOptions, out: Path, name: str,
+                  log=print) -> dict:
+    """The numbers of one case (kept in ``<out>/cases/<name>.json`` and reused while
+    the weights file is unchanged)."""
+    from ..evaluate.validate import Setup, validate
+    cached = out / "cases" / f"{name}.json"
+    stamp = Path(weights).stat().st_mtime_ns
+    if cached.is_file():
+        kept = json.loads(cached.read_text())
+        if kept.get("weights_mtime_ns") == stamp:
+            return kept["numbers"]
+    view, light = view_light
+    setup = Setup(view=tuple(view), light=tuple(light), tiles=options.tiles,
+                  resolution=options.render, downsample=options.downsample, spp=options.spp)
+    t0 = time.perf_counter()
+    report = validate(weights, data, setup, progress=False, textured=False,
+                      references=out / "references")
+    numbers = {"neural": report["neural"], "noise_floor": report["noise_floor"],
+               "mean_reference": report["mean"]["reference"],
+               "validate_seconds": round(time.perf_counter() - t0, 1)}
+    atomic_write_text(cached, json.dumps({"weights_mtime_ns": stamp, "numbers": numbers},
+                                         indent=1))
+    n = numbers["neural"]
+    log(f"[{name}] rel. RMSE {n['rel_rmse']:.4f} (pixel {n['rel_rmse_pixel']:.4f}), "
+        f"ratio {n['ratio']:.3f}; floor {numbers['noise_floor']['rel_rmse']:.4f}")
+    return numbers
+
+
+# ----------------------------------------------------------------------------- report
+
+def summarise(cases: list[dict]) -> list[dict]:
+    """Per (recipe, class): worst and median of ``rel_rmse`` (box and pixel), worst
+    ``|ratio - 1|`` (signed), the noise floor's worst, and the mean training time."""
+    out = []
+    recipes = list(dict.fromkeys(c["recipe"] for c in cases))
+    for recipe in recipes:
+        for kind in CLASSES:
+            mine = [c for c in cases if c["recipe"] == recipe and c["kind"] == kind
+                    and "neural" in c]
+            if not mine:
+                continue
+            box = [c["neural"]["rel_rmse"] for c in mine]
+            pix = [c["neural"]["rel_rmse_pixel"] for c in mine]
+            ratio = max((c["neural"]["ratio"] for c in mine), key=lambda r: abs(r - 1))
+            worst = max(mine, key=lambda c: c["neural"]["rel_rmse"])
+            seconds = {c["material"]: c["train_seconds"] for c in mine
+                       if c["train_seconds"] is not None}
+            out.append({
+                "recipe": recipe, "kind": kind, "cases": len(mine),
+                "rel_rmse_worst": max(box), "rel_rmse_median": statistics.median(box),
+                "worst_case": f"{worst['material']} @ {worst['setup']}",
+                "rel_rmse_pixel_worst": max(pix), "rel_rmse_pixel_median": statistics.median(pix),
+                "ratio_worst": ratio,
+                "floor_worst": max(c["noise_floor"]["rel_rmse"] for c in mine),
+                "floor_pixel_worst": max(c["noise_floor"]["rel_rmse_pixel"] for c in mine),
+                "train_seconds_mean": (sum(seconds.values()) / len(seconds)) if seconds else None,
+            })
+    return out
+
+
+def markdown(results: dict) -> str:
+    """The summary table, then every case."""
+    o = results["options"]
+    t = o["train"]
+    lines = [f"Suite: {len(results['materials'])} materials × {len(results['setups'])} "
+             f"configurations; data {o['resolution']}², levels 0–{o['lods'] - 1}; configuration "
+             f"{o['config']}, {t['steps']} × {t['batch_size']}; validation {o['render']}², "
+             f"{o['spp']} spp, {o['tiles']} × {o['tiles']} tiles, {o['downsample']}× box; "
+             f"{results['backend']}.", "",
+             "| recipe | class | cases | rel. RMSE worst (case) | median | per pixel worst | "
+             "median | ratio worst | floor worst (box / pixel) | train s |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    num = lambda v, f=".3f": "—" if v is None else format(v, f)
+    for s in results["summary"]:
+        lines.append(f"| {s['recipe']} | {s['kind']} | {s['cases']} | "
+                     f"**{s['rel_rmse_worst']:.3f}** ({s['worst_case']}) | "
+                     f"{s['rel_rmse_median']:.3f} | {s['rel_rmse_pixel_worst']:.3f} | "
+                     f"{s['rel_rmse_pixel_median']:.3f} | {s['ratio_worst']:.3f} | "
+                     f"{s['floor_worst']:.3f} / {s['floor_pixel_worst']:.3f} | "
+                     f"{num(s['train_seconds_mean'], '.0f')} |")
+    lines += ["", "| material | recipe | setup | rel. RMSE | per pixel | ratio | floor | "
+              "floor per pixel | held-out PSNR |", "|---|---|---|---|---|---|---|---|---|"]
+    for c in results["cases"]:
+        if "error" in c:
+            lines.append(f"| {c['material']} | {c['recipe']} | {c['setup']} | failed: "
+                         f"{c['error']} | | | | | |")
+            continue
+        n, f = c["neural"], c["noise_floor"]
+        lines.append(f"| {c['material']} | {c['recipe']} | {c['setup']} | {n['rel_rmse']:.4f} | "
+                     f"{n['rel_rmse_pixel']:.4f} | {n['ratio']:.3f} | {f['rel_rmse']:.4f} | "
+                     f"{f['rel_rmse_pixel']:.4f} | {num(c['psnr_heldout'], '.2f')} |")
+    views = "; ".join(f"{k}: view {v[0][0]:g},{v[0][1]:g} light {v[1][0]:g},{v[1][1]:g}"
+                      for k, v in results["setups"].items())
+    lines += ["", f"Configurations (θ, φ in degrees): {views}.",
+              "Relative RMSE = RMSE / mean of the reference; ratio = neural mean / reference "
+              "mean; floor = the reference against itself with another seed."]
+    return "\n".join(lines) + "\n"
+
+
+#: The issue's goals per class: (box rel. RMSE, |ratio - 1|, per-pixel rel. RMSE).
+GOALS = {"diffuse": (0.025, 0.015, 0.10), "glossy": (0.06, 0.03, 0.20)}
+
+
+def plot(results: dict, path) -> Path:
+    """PNG (atomic): per material, each recipe's relative RMSE (box and per pixel) and
+    mean ratio at every configuration, the goals of its class dashed."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ..atomic import atomic_savefig
+    cases = [c for c in results["cases"] if "neural" in c]
+    materials = list(dict.fromkeys(c["material"] for c in cases))
+    recipes = list(dict.fromkeys(c["recipe"] for c in cases))
+    kinds = {c["material"]: c["kind"] for c in cases}
+    fig, axes = plt.subplots(3, 1, figsize=(max(8, 1.3 * len(materials)), 8.5), sharex=True)
+    width = 0.8 / len(recipes)
+    markers = "osD^v<>"
+    for r, recipe in enumerate(recipes):
+        for x, material in enumerate(materials):
+            mine = [c for c in cases if c["recipe"] == recipe and c["material"] == material]
+            pos = [x - 0.4 + width * (r + 0.5)] * len(mine)
+            for ax, key in zip(axes, ("rel_rmse", "rel_rmse_pixel", "ratio")):
+                ax.scatter(pos, [c["neural"][key] for c in mine], s=18, color=f"C{r}",
+                           marker=markers[r % len(markers)],
+                           label=recipe if x == 0 and key == "ratio" else None)
+    for x, material in enumerate(materials):
+        goal = GOALS.get(kinds[material])
+        if goal is None:
+            continue
+        for ax, y in ((axes[0], [goal[0]]), (axes[1], [goal[2]]),
+                      (axes[2], [1 - goal[1], 1 + goal[1]])):
+            for value in y:
+                ax.hlines(value, x - 0.45, x + 0.45, colors="grey", linestyles="dashed", lw=1)
+    axes[0].set_ylabel("rel. RMSE, box")
+    axes[1].set_ylabel("rel. RMSE, per pixel")
+    for ax in axes[:2]:     # errors span 0.02 to > 1 across classes
+        ax.set_yscale("log")
+    axes[2].set_ylabel("mean ratio")
+    axes[2].axhline(1, color="black", lw=0.5)
+    axes[2].legend(fontsize=8, ncol=len(recipes))
+    axes[2].set_xticks(range(len(materials)), materials, rotation=25, ha="right", fontsize=8)
+    for ax in axes:
+        ax.grid(axis="y", alpha=0.3)
+    fig.suptitle("fidelity suite: every configuration of every material (goals dashed)",
+                 fontsize=10)
+    atomic_savefig(fig, path, dpi=90)
+    plt.close(fig)
+    return Path(path)
+
+
+def write_reports(results: dict, out_dir) -> tuple[Path, Path]:
+    plot(results, Path(out_dir) / "fidelity.png")
+    return atomic_write_report(out_dir, "fidelity", markdown(results), results)

@@ -87,3 +87,10 @@ def test_tiny_suite_reports_every_case_and_a_rerun_reuses_them(tmp_path):
                           options=TINY, progress=False, log=lines.append)
     assert again["cases"] == cases
     assert lines and all("reusing" in line for line in lines)   # nothing trained or rendered
+    # Another validation setup is another case: rendered again, the weights reused.
+    lines.clear()
+    other = fid.run_suite(tmp_path, materials=materials, recipes=RECIPES[:1], setups=setups,
+                          options=dataclasses.replace(TINY, spp=3), progress=False,
+                          log=lines.append)
+    assert sum("rel. RMSE" in line for line in lines) == 2
+    assert other["options"]["spp"] == 3 and not any("trained" in line for line in lines)

@@ -201,13 +201,14 @@ def run_suite(out_dir, *, materials=MATERIALS, recipes=("default",), setups=None
                 log(f"generating {path}")
                 generate_material(material, path, options, recipe.data, progress=progress)
             datasets[(material.name, recipe.name)] = path
-    jobs = [Job.make(datasets[(m.name, r.name)], out / "weights" / f"{m.name}-{r.name}.npz",
-                     options.config, name=f"{m.name} {r.name}", material=m.name,
-                     overrides=r.model, threads=threads,
-                     options=dataclasses.replace(options.train, **r.train))
-            for m in materials for r in recipes]
+    runs = [(m.name, r.name) for m in materials for r in recipes]
+    by_name = {r.name: r for r in recipes}
+    jobs = [Job.make(datasets[(m, r)], out / "weights" / f"{m}-{r}.npz", options.config,
+                     name=f"{m} {r}", material=m, overrides=by_name[r].model, threads=threads,
+                     options=dataclasses.replace(options.train, **by_name[r].train))
+            for m, r in runs]
     rows = run_jobs(jobs, ray=ray, progress=progress, log=log, **ray_options)   # 2. training
-    trained = {(j.material, j.name.split(" ", 1)[1]): row for j, row in zip(jobs, rows)}
+    trained = dict(zip(runs, rows))
     cases = []
     for material in materials:                  # 3. validation
         for recipe in recipes:
@@ -237,23 +238,24 @@ def validate_case(weights, data, view_light, options: SuiteOptions, out: Path, n
     """The numbers of one case (kept in ``<out>/cases/<name>.json`` and reused while
     the weights file is unchanged)."""
     from ..evaluate.validate import Setup, validate
-    cached = out / "cases" / f"{name}.json"
-    stamp = Path(weights).stat().st_mtime_ns
-    if cached.is_file():
-        kept = json.loads(cached.read_text())
-        if kept.get("weights_mtime_ns") == stamp:
-            return kept["numbers"]
     view, light = view_light
     setup = Setup(view=tuple(view), light=tuple(light), tiles=options.tiles,
                   resolution=options.render, downsample=options.downsample, spp=options.spp)
+    cached = out / "cases" / f"{name}.json"
+    # Reused only for the same weights file (its mtime) and the same render setup.
+    stamp = {"weights_mtime_ns": Path(weights).stat().st_mtime_ns,
+             "setup": json.loads(json.dumps(dataclasses.asdict(setup)))}
+    if cached.is_file():
+        kept = json.loads(cached.read_text())
+        if {k: kept.get(k) for k in stamp} == stamp:
+            return kept["numbers"]
     t0 = time.perf_counter()
     report = validate(weights, data, setup, progress=False, textured=False,
                       references=out / "references")
     numbers = {"neural": report["neural"], "noise_floor": report["noise_floor"],
                "mean_reference": report["mean"]["reference"],
                "validate_seconds": round(time.perf_counter() - t0, 1)}
-    atomic_write_text(cached, json.dumps({"weights_mtime_ns": stamp, "numbers": numbers},
-                                         indent=1))
+    atomic_write_text(cached, json.dumps({**stamp, "numbers": numbers}, indent=1))
     n = numbers["neural"]
     log(f"[{name}] rel. RMSE {n['rel_rmse']:.4f} (pixel {n['rel_rmse_pixel']:.4f}), "
         f"ratio {n['ratio']:.3f}; floor {numbers['noise_floor']['rel_rmse']:.4f}")

@@ -331,10 +331,7 @@ def validate(weights, data, setup: Setup | None = None, progress: bool = True, *
     # A seed of its own per render: shared seeds would correlate the renders' noise
     # (the flat-plane test shares them on purpose, to cancel it).
     seed = lambda i: setup.seed * SEED_STRIDE + 17 * i
-    jobs = [("reference", "reference"), ("neural", "neural")]
-    if textured:
-        jobs.append(("textured", "textured"))
-    bar = tqdm(total=len(jobs) + 1, desc="validate", unit="render", disable=not progress)
+    bar = tqdm(total=3 + textured, desc="validate", unit="render", disable=not progress)
     bar.set_postfix_str("reference")
     images = reference_images(geometry, setup, bounces, references, seeds=(seed(0), seed(1)))
     bar.update(2)

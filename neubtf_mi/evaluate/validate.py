@@ -313,6 +313,10 @@ def validate(weights, data, setup: Setup | None = None, progress: bool = True, *
     from tqdm import tqdm
 
     from ..model import weights as weights_io
+    from ..variant import ensure_variant
+    # A caller that only reuses finished training runs (the fidelity suite's rerun)
+    # has rendered nothing yet: it may have no variant set.
+    ensure_variant()
     t0 = time.perf_counter()
     setup = setup or Setup()
     setup.check()

@@ -191,39 +191,34 @@ def run_suite(out_dir, *, materials=MATERIALS, recipes=("default",), setups=None
     out = Path(out_dir)
     setups = dict(SETUPS if setups is None else setups)
     recipes = [RECIPES[r] if isinstance(r, str) else r for r in recipes]
-    datasets = {}
-    for material in materials:                  # 1. data
-        for recipe in recipes:
-            path = out / "data" / f"{material.name}-{recipe.data_name}"
-            if (path / "meta.json").is_file():
-                load_dataset(path)              # a broken folder fails here, by name
-            else:
-                log(f"generating {path}")
-                generate_material(material, path, options, recipe.data, progress=progress)
-            datasets[(material.name, recipe.name)] = path
+    material_of = {m.name: m for m in materials}
+    recipe_of = {r.name: r for r in recipes}
     runs = [(m.name, r.name) for m in materials for r in recipes]
-    by_name = {r.name: r for r in recipes}
+    # 1. data: one dataset per (material, data design), shared by the recipes using it
+    datasets = {(m, r): out / "data" / f"{m}-{recipe_of[r].data_name}" for m, r in runs}
+    for path, (m, r) in {path: run for run, path in datasets.items()}.items():
+        if (path / "meta.json").is_file():
+            load_dataset(path)                  # a broken folder fails here, by name
+        else:
+            log(f"generating {path}")
+            generate_material(material_of[m], path, options, recipe_of[r].data,
+                              progress=progress)
     jobs = [Job.make(datasets[(m, r)], out / "weights" / f"{m}-{r}.npz", options.config,
-                     name=f"{m} {r}", material=m, overrides=by_name[r].model, threads=threads,
-                     options=dataclasses.replace(options.train, **by_name[r].train))
+                     name=f"{m} {r}", material=m, overrides=recipe_of[r].model, threads=threads,
+                     options=dataclasses.replace(options.train, **recipe_of[r].train))
             for m, r in runs]
     rows = run_jobs(jobs, ray=ray, progress=progress, log=log, **ray_options)   # 2. training
-    trained = dict(zip(runs, rows))
     cases = []
-    for material in materials:                  # 3. validation
-        for recipe in recipes:
-            row = trained[(material.name, recipe.name)]
-            for setup_name in setups:
-                case = {"material": material.name, "kind": material.kind,
-                        "recipe": recipe.name, "setup": setup_name,
-                        "train_seconds": row.get("seconds"),
-                        "psnr_heldout": row.get("psnr_linear")}
-                if row["status"] == "failed":
-                    cases.append({**case, "error": row["error"]})
-                    continue
-                cases.append({**case, **validate_case(
-                    row["output"], datasets[(material.name, recipe.name)], setups[setup_name],
-                    options, out, f"{material.name}-{recipe.name}-{setup_name}", log)})
+    for (m, r), row in zip(runs, rows):         # 3. validation
+        for setup_name, view_light in setups.items():
+            case = {"material": m, "kind": material_of[m].kind, "recipe": r,
+                    "setup": setup_name, "train_seconds": row.get("seconds"),
+                    "psnr_heldout": row.get("psnr_linear")}
+            if row["status"] == "failed":
+                cases.append({**case, "error": row["error"]})
+                continue
+            cases.append({**case, **validate_case(row["output"], datasets[(m, r)], view_light,
+                                                  options, out, f"{m}-{r}-{setup_name}", log)})
     results = {"options": options.to_dict(), "setups": setups,
                "materials": [dataclasses.asdict(m) | {"kind": m.kind} for m in materials],
                "recipes": [dataclasses.asdict(r) for r in recipes],
@@ -236,7 +231,7 @@ def run_suite(out_dir, *, materials=MATERIALS, recipes=("default",), setups=None
 def validate_case(weights, data, view_light, options: SuiteOptions, out: Path, name: str,
                   log=print) -> dict:
     """The numbers of one case (kept in ``<out>/cases/<name>.json`` and reused while
-    the weights file is unchanged)."""
+    the weights file and the render setup are unchanged)."""
     from ..evaluate.validate import Setup, validate
     view, light = view_light
     setup = Setup(view=tuple(view), light=tuple(light), tiles=options.tiles,

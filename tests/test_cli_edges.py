@@ -269,6 +269,20 @@ def test_python_api_example_runs_scaled_down(tmp_path):
     assert weights.info(out / "weave.npz")["info"]["training"]["steps"] == 3
 
 
+def test_fit_to_images_example_runs_scaled_down(tmp_path):
+    out = tmp_path / "fit"
+    run = subprocess.run([sys.executable, str(ROOT / "examples" / "fit_to_images.py"),
+                          "--threads", "1", "--materials", "bricks-diffuse", "--resolution", "8",
+                          "--pairs", "4", "--train-steps", "3", "--res", "8", "--ref-spp", "2",
+                          "--fit-steps", "2", "--fit-spp", "2", "--out", str(out)],
+                         capture_output=True, text=True, timeout=600, cwd=ROOT)
+    assert run.returncode == 0, run.stderr[-2000:]
+    table = (out / "fit_to_images.md").read_text()
+    assert "| bricks-diffuse |" in table and " dB** |" in table
+    assert weights.info(next((out / "bricks-diffuse").glob("fitted-*.npz")))["info"][
+        "image_fit"]["options"]["steps"] == 2
+
+
 def test_train_sampler_phase_continues_without_overwrite(data, tmp_path, capsys, monkeypatch,
                                                          tiny_gate):
     """``train --sampler`` interrupted in its sampler phase has written the BTF: the same

@@ -83,27 +83,40 @@ def one_thread():
     dr.set_thread_count(n)
 
 
+def seen_errors(model, targets) -> float:
+    """max |rho pi / a - 1| at every pixel centre's hit of every image, under that
+    image's light and from its camera: the model at each texel the images see, in
+    the directions they see it from."""
+    worst = 0.0
+    for (_, theta), t in zip(VIEWS, targets):
+        idx = dr.arange(mi.UInt32, RES * RES)
+        pos = mi.Vector2f(mi.Float(idx % RES) + 0.5, mi.Float(idx // RES) + 0.5) / RES
+        with dr.suspend_grad():
+            ray, _ = t.scene.sensors()[0].sample_ray(0.0, 0.5, pos, mi.Point2f(0.5))
+            si = t.scene.ray_intersect(ray)
+            rho, _ = model.reflectance(si.uv, mi.Vector3f(math.sin(theta), 0.0, math.cos(theta)),
+                                       si.wi, 0.0)
+        got = np.stack([np.array(c) for c in (rho.x, rho.y, rho.z)], -1) * math.pi
+        seen = np.array(si.is_valid())
+        assert seen.sum() > 100
+        worst = max(worst, float(np.abs(got[seen] / np.array(ALBEDO) - 1).max()))
+    return worst
+
+
 def test_fresh_material_recovers_a_lambertian_plane():
     model = fresh()
     targets = targets_for(model)
     before = worst_ratio_error(targets)
-    r = fit_images(model, targets, FitOptions(steps=200, lr=1e-2, spp=4), eval_every=200)
+    r = fit_images(model, targets, FitOptions(steps=500, lr=1e-2, spp=4), eval_every=500)
     after = worst_ratio_error(targets)
-    # Measured: 2.4 % worst pixel after 200 steps (unfitted: > 50 %).
-    assert before > 0.3 and after < 0.05, (before, after)
+    # Measured: 1.1 % worst pixel after 400 steps, 0.7 % after 600 (unfitted: 100 %).
+    assert before > 0.3 and after < 0.02, (before, after)
     loss = r.history["image_loss"]
     assert loss[-1][1] < 1e-3, loss
     assert not any(dr.grad_enabled(v) for v in model.params().values())
-    # At the texels the views see, rho = a / pi (the centre texels, light and view
-    # of the first image): within 5 % (measured: 2.7 %).
-    (o, t) = VIEWS[0]
-    uv = mi.Point2f(mi.Float([0.4375, 0.5625, 0.4375, 0.5625]),
-                    mi.Float([0.4375, 0.4375, 0.5625, 0.5625]))
-    wi = mi.Vector3f(math.sin(t), 0.0, math.cos(t))
-    wo = dr.normalize(mi.Vector3f(*o))
-    rho, _ = model.reflectance(uv, wi, wo, 0.0)
-    got = np.array([np.array(c) for c in (rho.x, rho.y, rho.z)]).T * math.pi
-    np.testing.assert_allclose(got, np.broadcast_to(ALBEDO, got.shape), rtol=0.05)
+    # rho = a / pi wherever the images see the plane, as they see it: within 2 %
+    # (measured: 1.1 % after 400 steps, 0.7 % after 600; 2.5 % after 200).
+    assert seen_errors(model, targets) < 0.02
 
 
 @pytest.mark.parametrize("fit", ["pyramids", "mlps"])
@@ -366,21 +379,74 @@ def test_the_integrator_must_be_differentiable():
     ImageFit(model, targets_for(model)[:1], FitOptions(integrator="scene"))   # prb: accepted
 
 
-def test_a_render_of_more_than_max_paths_runs_in_passes():
+@pytest.mark.parametrize("integrator", ["prb", "neubtf_path"])
+def test_a_render_of_more_than_max_paths_runs_in_passes(integrator):
     from neubtf_mi.seeds import SEED_STRIDE
     model = fresh()
     t = targets_for(model)[:1]
-    fit = ImageFit(model, t, FitOptions(steps=2, spp=2, max_paths=RES * RES))
+    # neubtf_path: 2 spp a half, over max_paths, so not crossed: mi.render's two renders
+    opts = FitOptions(steps=2, spp=4, max_paths=RES * RES, integrator=integrator)
+    fit = ImageFit(model, t, opts)
+    assert not fit.crossed(0)
     with dr.suspend_grad():
         got = np.array(fit.render(0, 11))
         one = [np.array(mi.render(t[0].scene, spp=1, seed=11 + k * SEED_STRIDE,
-                                  integrator=fit.integrator)) for k in (0, 1)]
-    np.testing.assert_allclose(got, 0.5 * (one[0] + one[1]), rtol=1e-6, atol=1e-7)
+                                  integrator=fit.integrator)) for k in range(4)]
+    np.testing.assert_allclose(got, np.mean(one, axis=0), rtol=1e-6, atol=1e-7)
     assert not np.array_equal(one[0], one[1])
     start = np.array(model.params()["decoder.mlp"].numpy())
-    fit_images(model, t, FitOptions(steps=2, spp=2, max_paths=RES * RES), eval_every=2)
+    fit_images(model, t, opts, eval_every=2)
     moved = np.array(model.params()["decoder.mlp"].numpy())
     assert np.all(np.isfinite(moved)) and not np.array_equal(moved, start)
+
+
+def test_a_crossed_step_pairs_each_half_with_the_other():
+    """Under neubtf_path a step traces its samples once: the gradient is
+    ``(g(I_a) . dI_b + g(I_b) . dI_a) / 2`` (g the loss's derivative), each half's
+    image against the other's derivative. Checked along the gradient itself with
+    central differences of the two halves' renders; pairing each half with its
+    own derivative (a biased estimate of the squared error's gradient) is off."""
+    model = fresh()
+    # under a sky (BSDF samples reach it): noisy halves; under the sun alone the
+    # plane's image is nearly noise-free and the two pairings agree
+    (origin, theta), = VIEWS[:1]
+    sky = {"sky": {"type": "constant", "radiance": {"type": "rgb", "value": 0.5}}}
+    sc = mi.load_dict({**scene_dict({"type": "neubtf", "weights": in_memory(model)},
+                                    origin, theta), **sky})
+    # the target: the material's own image (more samples, other seeds), so that
+    # the residuals are the halves' noise, where the pairing matters
+    with dr.suspend_grad():
+        own_image = np.array(mi.render(sc, spp=64, seed=99))
+    t = [Target(sc, own_image, name="sky")]
+    fit = ImageFit(model, t, FitOptions(spp=4, loss="mse", hinge_queries=0))
+    assert fit.crossed(0)
+    key = "decoder.mlp"
+    value, surrogate = fit.crossed_halves(0, 5)
+    dr.backward(surrogate)
+    g = np.array(dr.grad(fit.opt[key]).numpy(), np.float64)
+    w0 = np.array(fit.opt[key].numpy())
+    sensor = t[0].scene.sensors()[0]
+
+    def halves(w):
+        mi.set_property(model.params()[key], mi.Float(w))
+        with dr.suspend_grad():
+            return [np.array(fit.integrator.trace(t[0].scene, sensor, 5, k, 2, 4), np.float64)
+                    for k in (0, 1)]
+    direction = g / np.linalg.norm(g)
+    h = 1e-3 * np.linalg.norm(w0)
+    plus, minus, at = halves(w0 + h * direction), halves(w0 - h * direction), halves(w0)
+    deriv = [(p - m) / (2 * h) for p, m in zip(plus, minus)]
+    grads = [np.array(fit.loss_gradient(0, mi.TensorXf(img.astype(np.float32))), np.float64)
+             for img in at]
+    crossed = 0.5 * (np.sum(grads[0] * deriv[1]) + np.sum(grads[1] * deriv[0]))
+    own = 0.5 * (np.sum(grads[0] * deriv[0]) + np.sum(grads[1] * deriv[1]))
+    along = float(np.dot(g, direction))
+    print(along, crossed, own)
+    assert abs(crossed - along) <= 0.01 * abs(along)
+    assert abs(own - along) > 0.05 * abs(along)
+    assert float(value[0]) == pytest.approx(
+        float(fit.image_loss(0, mi.TensorXf(((at[0] + at[1]) / 2).astype(np.float32)))[0]),
+        rel=1e-5)
 
 
 def test_images_are_read_at_one_thread(files, one_thread):

@@ -139,6 +139,33 @@ def test_neubtf_takes_its_own_eval_pdf_sample(monkeypatch, small_model):
     np.testing.assert_allclose(ours, stock, rtol=1e-4, atol=1e-5)
 
 
+def test_the_last_bounce_under_delta_lights_is_not_sampled(monkeypatch, small_model):
+    # No ray can reach a directional or point light: at the last bounce the BSDF
+    # sample serves nothing, so only eval_pdf runs there. The image is that of the
+    # same scene with an environment of zero radiance (which any ray can reach, so
+    # there every bounce samples), sample for sample.
+    from neubtf_mi.render import integrator
+    calls = []
+    original = integrator._own_eval_pdf_sample
+
+    def recording(*args):
+        calls.append(1)
+        return original(*args)
+    monkeypatch.setattr(integrator, "_own_eval_pdf_sample", recording)
+    from neubtf_mi.render.bsdf import in_memory
+    bsdf = {"type": "neubtf", "weights": in_memory(small_model)}
+    sun = {"sun": {"type": "directional", "direction": [0.3, 0.2, -1.0],
+                   "irradiance": {"type": "rgb", "value": 3.0}}}
+    dark = {"dark": {"type": "constant", "radiance": {"type": "rgb", "value": 0.0}}}
+    integ = {"type": "neubtf_path", "max_depth": 2}
+    alone = _img_scene(plane_under(sun, integ, bsdf=bsdf), 8, seed=4)
+    assert not calls
+    with_dark = _img_scene(plane_under({**sun, **dark}, integ, bsdf=bsdf), 8, seed=4)
+    assert calls
+    assert alone.mean() > 0.05
+    np.testing.assert_allclose(alone, with_dark, rtol=1e-6, atol=1e-7)
+
+
 def test_no_dispatch_when_no_lane_is_active(monkeypatch):
     # Evaluated-mode dr.dispatch with every pointer null still calls its
     # function once, on every lane, on some registered instance (to learn the

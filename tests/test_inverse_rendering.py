@@ -1,8 +1,11 @@
-"""Differentiable rendering into the material: Mitsuba's ``prb`` with a ``neubtf``.
+"""Differentiable rendering into the material: Mitsuba's ``prb`` and ``neubtf_path``.
 
 ``prb`` differentiates the BSDF inside its symbolic loop, where the training
-step's GEMM backward cannot run; Dr.Jit's own backward serves there. This
-checks its gradients against central finite differences of the same renders.
+step's GEMM backward cannot run; Dr.Jit's own backward serves there.
+``neubtf_path`` re-traces its wavefront passes with AD recording, the GEMM
+backward included. This checks both against central finite differences of the
+same renders; ``neubtf_path`` also split into passes under a filter wider than
+a pixel, where each pass's gradient must be normalised by every pass's weights.
 """
 
 from __future__ import annotations
@@ -16,26 +19,39 @@ import pytest
 
 from neubtf_mi.model import NeuralBTF, mlp, poster_config
 from neubtf_mi.render.bsdf import in_memory
+from neubtf_mi.render.passes import passes
 
 THETA = math.radians(35.0)
 
 
-def scene(model):
+#: (integrator, reconstruction filter): prb; neubtf_path in one pass; in passes of
+#: 64 paths (the 8 x 8 film: 1 spp a pass, 4 passes; the gaussian reaches past a
+#: pixel). neubtf_path under a light that BSDF samples reach too (the environment).
+SETUPS = {"prb": ({"type": "prb", "max_depth": 2}, "box"),
+          "neubtf_path": ({"type": "neubtf_path", "max_depth": 3}, "box"),
+          "neubtf_path-passes": ({"type": "neubtf_path", "max_depth": 3, "max_paths": 64},
+                                 "gaussian")}
+
+
+def scene(model, setup="prb"):
+    integrator, rfilter = SETUPS[setup]
     return mi.load_dict({
         "type": "scene",
-        "integrator": {"type": "prb", "max_depth": 2},
+        "integrator": integrator,
         "sensor": {
             "type": "perspective", "fov": 40,
             "to_world": mi.ScalarTransform4f().look_at(origin=[0.4, -0.6, 2.2],
                                                        target=[0, 0, 0], up=[0, 1, 0]),
             "film": {"type": "hdrfilm", "width": 8, "height": 8,
-                     "rfilter": {"type": "box"}, "pixel_format": "rgb"},
+                     "rfilter": {"type": rfilter}, "pixel_format": "rgb"},
             "sampler": {"type": "independent", "sample_count": 4},
         },
         "plane": {"type": "rectangle",
                   "bsdf": {"type": "neubtf", "weights": in_memory(model)}},
         "sun": {"type": "directional", "irradiance": {"type": "rgb", "value": 2.0},
                 "direction": [-math.sin(THETA), 0.0, -math.cos(THETA)]},
+        **({} if setup == "prb" else
+           {"sky": {"type": "constant", "radiance": {"type": "rgb", "value": 0.3}}}),
     })
 
 
@@ -48,9 +64,12 @@ SEED = 3
 GRAD_SEED = int(mi.sample_tea_32(SEED, 1)[0])
 
 
-@pytest.mark.parametrize("buffer", ["decoder.mlp", "decoder.pyramid", "offset.mlp",
-                                    "offset.pyramid"])
-def test_prb_gradient_matches_central_differences(buffer, monkeypatch):
+@pytest.mark.parametrize("setup,buffer", [
+    *((("prb", b) for b in ("decoder.mlp", "decoder.pyramid", "offset.mlp",
+                             "offset.pyramid"))),
+    ("neubtf_path", "decoder.mlp"), ("neubtf_path", "offset.pyramid"),
+    ("neubtf_path-passes", "decoder.mlp"), ("neubtf_path-passes", "decoder.pyramid")])
+def test_gradient_matches_central_differences(setup, buffer, monkeypatch):
     # Every differentiable buffer the BSDF exposes. The offset (parallax)
     # network reaches the image only through the uv it shifts the decoder's
     # lookup to; offset_scale 0.5 (10x the default) makes that shift large
@@ -61,7 +80,9 @@ def test_prb_gradient_matches_central_differences(buffer, monkeypatch):
     # weights (model/mlp.py) each would compile its own kernel. Same values either
     # way (tests/test_symbolic.py); the buffer is the quick path for a sweep.
     monkeypatch.setattr(mlp, "LITERALS_IN_CALLS", False)
-    sc = scene(model)
+    sc = scene(model, setup)
+    if setup == "neubtf_path-passes":
+        assert len(passes(4, sc.sensors()[0], 64, "wavefront")) == 4
     params = mi.traverse(sc)
     key = next(k for k in params.keys() if k.endswith(buffer))
     w0 = np.array(params[key].numpy())

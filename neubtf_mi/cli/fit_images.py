@@ -1,7 +1,9 @@
 """``neubtf fit-images SCENE.xml IMAGE.exr [SCENE.xml IMAGE.exr ...] --material IN.npz -o OUT.npz``.
 
-Fits a material to images through Mitsuba's differentiable rendering
-(:mod:`neubtf_mi.render.fit_images`; ``prb`` by default, ``--integrator``): each scene (its first sensor, its lights,
+Fits a material to images through differentiable rendering
+(:mod:`neubtf_mi.render.fit_images`; ``neubtf_path`` by default, with its
+footprint level of detail; ``--integrator`` takes Mitsuba's own, e.g.
+``prb``): each scene (its first sensor, its lights,
 a surface with a ``neubtf`` BSDF; other objects allowed) comes with the image
 its sensor should see. The scenes' ``neubtf`` BSDF renders the ``--material``
 being fitted (whatever its ``weights`` names, that file must load and have
@@ -61,9 +63,10 @@ def add_arguments(parser) -> None:
     g.add_argument("--loss", choices=IMAGE_LOSSES, default=d.loss,
                    help="poster = MAE + 10 MSE on linear radiance; mse = 10 MSE alone")
     g.add_argument("--integrator", default=d.integrator,
-                   help="differentiable integrator the fit renders with (a Mitsuba plugin "
-                        "name, e.g. prb, prb_projective, direct_projective), or 'scene': the "
-                        "scene's own")
+                   help="differentiable integrator the fit renders with: neubtf_path "
+                        "(default: wavefront, footprint level of detail, 3-6x faster), a "
+                        "Mitsuba AD integrator (prb, prb_projective, direct_projective, ...), "
+                        "or 'scene': the scene's own")
     g.add_argument("--max-depth", type=int, default=d.max_depth,
                    help="its max_depth (2: direct light only; -1: unbounded)")
     g.add_argument("--seed", type=int, default=d.seed, help="seed of the renders and image "

@@ -153,16 +153,19 @@ def camera_dict(setup: Setup) -> dict:
             "sampler": {"type": "independent", "sample_count": setup.spp}}
 
 
-def _scene(setup: Setup, shape, bounces: int):
+def _scene(setup: Setup, shape, bounces: int, sensor=None, lights=None):
+    """The scene of ``shape``: ``setup``'s orthographic camera and sun, or ``sensor``
+    (a sensor dict) and ``lights`` (``{name: emitter dict}``) instead."""
     wi = direction(*setup.light)
+    # Mitsuba's `direction` is the way the light travels: from wi towards the
+    # surface. `irradiance` is per unit area perpendicular to it: the BTF's unit.
+    sun = {"sun": {"type": "directional", "direction": (-wi).tolist(), "irradiance": 1.0}}
     return mi.load_dict({
         "type": "scene",
         # max_depth 2 = direct light only; each further vertex one interreflection.
         "integrator": {"type": "path", "max_depth": 2 + int(bounces), "hide_emitters": True},
-        "sensor": camera_dict(setup),
-        # Mitsuba's `direction` is the way the light travels: from wi towards the
-        # surface. `irradiance` is per unit area perpendicular to it: the BTF's unit.
-        "sun": {"type": "directional", "direction": (-wi).tolist(), "irradiance": 1.0},
+        "sensor": camera_dict(setup) if sensor is None else sensor,
+        **(sun if lights is None else lights),
         "surface": shape,
     })
 
@@ -211,9 +214,12 @@ def _surface(setup: Setup, bsdf: dict, z: np.ndarray, displaced: bool):
     return mesh
 
 
-def reference_scene(geometry: MicroGeometry, setup: Setup, bounces: int):
-    """The dataset's micro-geometry: ``tiles x tiles`` copies of its mesh (or the sphere)."""
-    return _scene(setup, _surface(setup, geometry.bsdf_dict(), geometry.z(), True), bounces)
+def reference_scene(geometry: MicroGeometry, setup: Setup, bounces: int, sensor=None,
+                    lights=None):
+    """The dataset's micro-geometry: ``tiles x tiles`` copies of its mesh (or the
+    sphere); ``sensor``, ``lights``: as :func:`_scene`'s, instead of the setup's."""
+    return _scene(setup, _surface(setup, geometry.bsdf_dict(), geometry.z(), True), bounces,
+                  sensor, lights)
 
 
 def textured_scene(albedo: np.ndarray, base_bsdf: dict, setup: Setup, bounces: int):
@@ -222,10 +228,13 @@ def textured_scene(albedo: np.ndarray, base_bsdf: dict, setup: Setup, bounces: i
                                   np.zeros(albedo.shape[:2]), False), bounces)
 
 
-def neural_scene(weights, setup: Setup, bounces: int, texels: tuple[int, int]):
-    """The ``neubtf`` material on the smooth surface (``texels``: the data's H, W)."""
+def neural_scene(weights, setup: Setup, bounces: int, texels: tuple[int, int], sensor=None,
+                 lights=None):
+    """The ``neubtf`` material on the smooth surface (``texels``: the data's H, W);
+    ``sensor``, ``lights``: as :func:`reference_scene`'s."""
     bsdf = {"type": "neubtf", "weights": str(weights), "lod": float(setup.lod)}
-    return _scene(setup, _surface(setup, bsdf, np.zeros(texels), False), bounces)
+    return _scene(setup, _surface(setup, bsdf, np.zeros(texels), False), bounces, sensor,
+                  lights)
 
 
 # ----------------------------------------------------------------------------- metrics

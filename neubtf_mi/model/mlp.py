@@ -255,7 +255,10 @@ def evaluate(packed: nn.Sequential, inputs: list) -> list:
     if half_precision():
         out = packed(nn.CoopVec(*(mi.Float16(x) for x in inputs)))
         return [mi.Float(y) for y in out]
-    if gemm_backward.applies():
+    if gemm_backward.applies() and (dr.grad_enabled(packed["weights"])
+                                    or any(dr.grad_enabled(x) for x in inputs)):
+        # (without a gradient to compute, the matvec below: the GEMM backward's
+        # forward would write out activations nobody reads)
         return gemm_backward.evaluate(packed, inputs)
     literal = _literal_layers(packed)
     if literal is not None:

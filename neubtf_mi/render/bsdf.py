@@ -295,7 +295,9 @@ class NeuBTF(mi.BSDF):
         """
         if self.sampling != "learned" or features is None:
             return None
-        return self.model.sampler(features, si.wi)
+        # Detached: sampling carries no gradient (render/integrator.py), so a
+        # differentiated render records nothing for the sampler's network.
+        return self.model.sampler(dr.detach(features), si.wi)
 
     def _query(self, ctx, si, active):
         """``(features, params)``: the view's decoder features and the sampler's
@@ -379,7 +381,10 @@ class NeuBTF(mi.BSDF):
 
     def _sample_learned(self, ctx, si, features, params, sample1, sample2, active):
         sampler = self.model.sampler
-        wo, pdf = sampler.sample(params, si.wi, sample1, sample2)
+        # Detached: the sampler reads the decoder's features, but a sampled
+        # direction and its density carry no gradient (the derivative of the
+        # estimate is that of rho alone, as under prb; render/integrator.py).
+        wo, pdf = dr.detach(sampler.sample(params, si.wi, sample1, sample2))
         pdf = dr.select(self._enabled(ctx, active) & (mi.Frame3f.cos_theta(si.wi) > 0), pdf, 0.0)
         bs = _bsdf_sample(wo, pdf)
         rho = self._rho(ctx, si, wo, active & (pdf > 0), features)

@@ -62,6 +62,8 @@ from ..train.batches import batch_rng
 from ..train.loss import LOSSES
 from ..train.sampler_fit import material_digest
 from ..train.trainer import Objective, Run, TrainResult, learning_rate, optimise
+from .integrator import PLUGIN_NAME, NeuBTFPath
+from .passes import film_pixels
 
 #: What ``FitOptions.fit`` may select: the parameter keys' suffixes.
 FIT_CHOICES = {"all": (".pyramid", ".mlp"), "pyramids": (".pyramid",), "mlps": (".mlp",)}
@@ -86,7 +88,7 @@ class FitOptions:
     images_per_step: int = 1       # targets rendered per step (at most all of them)
     loss: str = "poster"
     fit: str = "all"               # all, pyramids or mlps
-    integrator: str = "prb"        # the integrator plugin of the renders; "scene": the scene's
+    integrator: str = "neubtf_path"  # the integrator plugin of the renders; "scene": the scene's
     max_depth: int = 3             # its max_depth (prb: 2 = direct light only; -1: unbounded)
     hinge_queries: int = 4096      # random queries of the hinge per step (0: off)
     seed: int = 0
@@ -218,11 +220,14 @@ def is_differentiable(integrator) -> bool:
     return isinstance(integrator, ADIntegrator)
 
 
-def differentiable_integrator(name: str, max_depth: int):
-    """The integrator plugin ``name`` with ``max_depth``; :class:`FitError` if it does
-    not load or is not differentiable."""
+def differentiable_integrator(name: str, max_depth: int, max_paths: int = 1 << 20):
+    """The integrator plugin ``name`` with ``max_depth`` (``neubtf_path``: and
+    ``max_paths``); :class:`FitError` if it does not load or is not differentiable."""
+    props = {"type": name, "max_depth": max_depth}
+    if name == PLUGIN_NAME:
+        props["max_paths"] = max_paths
     try:
-        integrator = mi.load_dict({"type": name, "max_depth": max_depth})
+        integrator = mi.load_dict(props)
     except Exception as exc:  # Mitsuba's own message, first line
         raise FitError(f"--integrator {name!r}: {str(exc).splitlines()[0]}") from None
     if not is_differentiable(integrator):
@@ -256,7 +261,8 @@ class ImageFit(Objective):
             self.opt[key] = model.params()[key]
         self.scene_params = []
         self.integrator = (None if options.integrator == "scene" else
-                           differentiable_integrator(options.integrator, options.max_depth))
+                           differentiable_integrator(options.integrator, options.max_depth,
+                                                     options.max_paths))
         digest = hashlib.sha256()
         for t in self.targets:
             t.check()
@@ -308,6 +314,11 @@ class ImageFit(Objective):
             t, params = self.targets[i], self.scene_params[i]
             for key in self.keys:
                 params[t.bsdf + key] = self.opt[key]
+                # Dirty even where sync() wrote the values already (a scene holding
+                # the model itself: the assignment is then a no-op): update() must
+                # reach parameters_changed, which refreshes the BSDF's literal
+                # weights (model/mlp.py), or a symbolic render would use old ones.
+                params.set_dirty(t.bsdf + key)
             params.update()
 
     def render(self, i: int, seed: int):
@@ -331,21 +342,58 @@ class ImageFit(Objective):
         pred = dr.gather(mi.Color3f, dr.unravel(mi.Color3f, image.array), t._pixels)
         return self.loss_fn(pred, t._target)
 
+    def integrator_of(self, i: int):
+        return self.integrator or self.targets[i].scene.integrator()
+
+    def crossed(self, i: int) -> bool:
+        """Whether target ``i``'s step traces its samples once, in two halves that
+        estimate each other's loss gradient (module doc): under ``neubtf_path``,
+        with at least 2 spp and each half within ``max_paths``."""
+        o, sensor = self.options, self.targets[i].scene.sensors()[0]
+        return (isinstance(self.integrator_of(i), NeuBTFPath) and o.spp >= 2
+                and film_pixels(sensor) * ((o.spp + 1) // 2) <= o.max_paths)
+
+    def loss_gradient(self, i: int, image):
+        """``d loss / d image`` at ``image`` (detached): the loss's own derivative."""
+        x = dr.detach(image)
+        dr.enable_grad(x)
+        dr.backward(self.image_loss(i, x))
+        return dr.grad(x)
+
+    def crossed_halves(self, i: int, seed: int):
+        """``(loss of the step's image, surrogate)`` of target ``i`` (:meth:`crossed`):
+        the gradient of ``surrogate`` is ``(g(I_a) . dI_b + g(I_b) . dI_a) / 2``,
+        ``g`` the loss's derivative, ``I_a``, ``I_b`` the two halves' images."""
+        t, n = self.targets[i], self.options.spp
+        integrator, sensor = self.integrator_of(i), t.scene.sensors()[0]
+        counts = (n // 2, n - n // 2)
+        halves = [integrator.trace(t.scene, sensor, seed, k, m, n)
+                  for k, m in enumerate(counts)]
+        g = [self.loss_gradient(i, img) for img in halves]
+        surrogate = 0.5 * (dr.sum(g[0].array * halves[1].array)
+                           + dr.sum(g[1].array * halves[0].array))
+        image = sum(dr.detach(img) * (m / n) for img, m in zip(halves, counts))
+        return self.image_loss(i, image), surrogate
+
     def step(self, step: int):
         picks = self.chosen(step)
         self.write_scenes(picks)
         seed = (self.options.seed * 1_000_003 + step) % (1 << 31)
-        loss = 0.0
+        loss, total = 0.0, 0.0
         for i in picks:
-            img = self.render(i, (seed * len(self.targets) + i) % (1 << 31))
-            loss = loss + self.image_loss(i, img) / len(picks)
-        total = loss
+            s = (seed * len(self.targets) + i) % (1 << 31)
+            if self.crossed(i):
+                value, surrogate = self.crossed_halves(i, s)
+            else:
+                value = surrogate = self.image_loss(i, self.render(i, s))
+            loss = loss + value / len(picks)
+            total = total + surrogate / len(picks)
         if self.options.hinge_queries:
-            total = loss + hinge_loss(self.model, self.options.seed, step,
-                                      self.options.hinge_queries)
+            total = total + hinge_loss(self.model, self.options.seed, step,
+                                       self.options.hinge_queries)
         dr.backward(total)
         self.opt.step()
-        return loss
+        return dr.detach(loss)
 
     def evaluate(self) -> dict:
         self.write_scenes()
@@ -361,9 +409,15 @@ class ImageFit(Objective):
             mi.set_property(self.arrays[key], self.opt[key])
 
     def finish(self, run: Run) -> dict:
-        # the fitted values, detached: renders of the model use its literal weights again
+        # the fitted values, detached: renders of the model use its literal weights
+        # again, refreshed in every scene's BSDF (as in write_scenes)
         for key in self.keys:
             mi.set_property(self.arrays[key], dr.detach(self.opt[key]))
+        for t, params in zip(self.targets, self.scene_params):
+            for key in self.keys:
+                params[t.bsdf + key] = self.arrays[key]
+                params.set_dirty(t.bsdf + key)
+            params.update()
         dropped = self.model.sampler is not None
         self.model.sampler = None
         loss, ev = run.history["loss"], run.history.get("image_loss")

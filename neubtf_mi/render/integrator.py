@@ -65,8 +65,16 @@ sampling (``uniform_env``). On top of it every path carries a ray cone
   (:func:`~neubtf_mi.render.ray_cone.bounce_spread`). For ``neubtf``'s cosine
   sampling that is about 2 rad, so indirect light looks up coarse levels.
 
-Primal rendering only: for gradients use Mitsuba's ``prb`` (its BSDFs see no
-footprint).
+Differentiable in reverse mode, with respect to the materials' parameters
+(``mi.render(scene, params, integrator=...)`` then ``dr.backward``): the
+backward re-traces the paths wavefront with Dr.Jit's AD recording (plain
+reverse-mode AD through the evaluated loop, not path replay) and propagates
+the image's gradient through them, pass by pass (:meth:`NeuBTFPath.render_backward`).
+The footprint level of detail is the primal's. Sampling is detached (the
+sampled directions, their densities, MIS weights and Russian roulette carry
+no gradient: the estimator of ``d/dθ`` of the image is that of a path tracer
+whose BSDF values alone move), and nothing is reparameterised: gradients with
+respect to geometry or visibility are not computed. Forward mode is not offered.
 
 .. code-block:: xml
 
@@ -83,6 +91,7 @@ import math
 import drjit as dr
 import mitsuba as mi
 
+from ..model import gemm_backward
 from .emitter_choice import EmitterChoice
 from .passes import DEFAULT_MAX_PATHS, evaluated, execution_mode, pass_seed, passes
 from .ray_cone import bounce_spread, project_cone, sensor_cone
@@ -100,8 +109,16 @@ def _own_eval_pdf_sample(bsdf, ctx, si, wo, sample1, sample2, active):
     return bsdf.eval_pdf_sample(ctx, si, wo, sample1, sample2, active)
 
 
-def eval_pdf_sample(bsdf, ctx, si, wo, sample1, sample2, active):
+def _own_eval_pdf(bsdf, ctx, si, wo, active):
+    """``bsdf.eval_pdf`` on one instance, for ``dr.dispatch``."""
+    return bsdf.eval_pdf(ctx, si, wo, active)
+
+
+def eval_pdf_sample(bsdf, ctx, si, wo, sample1, sample2, active, sampled=True):
     """``eval_pdf(wo)`` and ``sample`` of every lane's BSDF, each instance's own method.
+
+    ``sampled``: the lanes whose BSDF sample is used. Where no lane's is
+    (wavefront mode), only ``eval_pdf`` runs and the sample is zeros.
 
     Called through the vectorised ``BSDFPtr``, ``eval_pdf_sample`` always runs
     Mitsuba's C++ default (``eval_pdf``, then ``sample``), even for a Python BSDF
@@ -126,8 +143,12 @@ def eval_pdf_sample(bsdf, ctx, si, wo, sample1, sample2, active):
         n = max(dr.width(bsdf), dr.width(si), dr.width(active))
         return (dr.zeros(mi.Spectrum, n), dr.zeros(mi.Float, n), dr.zeros(mi.BSDFSample3f, n),
                 dr.zeros(mi.Spectrum, n))
-    return dr.dispatch(dr.select(active, bsdf, dr.zeros(mi.BSDFPtr)), _own_eval_pdf_sample,
-                       ctx, si, wo, sample1, sample2, active)
+    bsdf = dr.select(active, bsdf, dr.zeros(mi.BSDFPtr))
+    if not dr.any(active & sampled):
+        n = max(dr.width(bsdf), dr.width(si), dr.width(active))
+        value, pdf = dr.dispatch(bsdf, _own_eval_pdf, ctx, si, wo, active)
+        return value, pdf, dr.zeros(mi.BSDFSample3f, n), dr.zeros(mi.Spectrum, n)
+    return dr.dispatch(bsdf, _own_eval_pdf_sample, ctx, si, wo, sample1, sample2, active)
 
 
 #: Mitsuba's power heuristic (0 where undefined), the one its ``prb`` uses.
@@ -173,44 +194,129 @@ class NeuBTFPath(_ADIntegrator):
         """
         film = sensor.film()
         with dr.suspend_grad(), execution_mode(mode):
-            block = None
+            block = None      # made after the first prepare(), which resets the film
             for i, n in passes(spp, sensor, max_paths, mode):
-                # prepare() also resets the film; the block accumulates all passes.
-                sampler, n = self.prepare(sensor, seed=pass_seed(seed, i), spp=n,
-                                          aovs=self.aov_names())
-                if block is None:
-                    block = film.create_block()
-                    block.set_coalesce(block.coalesce() and n >= 4)
-                ray, weight, pos = self.sample_rays(scene, sensor, sampler)
-                # Each of the pixel's spp samples stands for 1/spp of its area:
-                # its cone covers 1/sqrt(spp) of the pixel's width. This is
-                # Mitsuba's own rule for ray differentials (SamplingIntegrator::
-                # render scales them by rsqrt(spp)); measured on the far plane
-                # (docs/rendering.md) it is what keeps high-spp renders sharp.
-                # Opaque: a literal would compile a new kernel for every spp.
-                ray.scale_differential(dr.opaque(mi.Float, 1.0 / math.sqrt(spp)))
-                L, valid, aovs, _ = self.sample(dr.ADMode.Primal, scene, sampler, ray,
-                                                mi.UInt32(0), None, None, None, mi.Bool(True))
-                # (a plain function on the class, not a method: no self)
-                _ADIntegrator._splat_to_block(block, film, pos, value=L * weight, weight=1.0,
-                                              alpha=dr.select(valid, mi.Float(1), mi.Float(0)),
-                                              aovs=aovs, wavelengths=ray.wavelengths)
+                block = self._trace_pass(scene, sensor, seed, i, n, spp, block=block)
                 # Evaluate each pass before tracing the next: this is what
                 # bounds memory to one pass's paths.
                 dr.eval(block.tensor())
-                del sampler, ray, weight, pos, L, valid, aovs
             film.put_block(block)
             return film.develop()
+
+    def _trace_pass(self, scene, sensor, seed: int, i: int, n: int, spp: int, block=None,
+                    trace=True):
+        """Pass ``i`` (``n`` of the render's ``spp`` samples per pixel) splatted into
+        ``block`` (None: a new one; returned). ``trace=False``: the sample positions'
+        filter weights alone, values 0. Gradients are recorded where the caller
+        enables them."""
+        film = sensor.film()
+        with dr.suspend_grad():
+            sampler, n = self.prepare(sensor, seed=pass_seed(seed, i), spp=n,
+                                      aovs=self.aov_names())
+            if block is None:
+                block = film.create_block()
+                block.set_coalesce(block.coalesce() and n >= 4)
+            ray, weight, pos = self.sample_rays(scene, sensor, sampler)
+            # Each of the pixel's spp samples stands for 1/spp of its area:
+            # its cone covers 1/sqrt(spp) of the pixel's width. This is
+            # Mitsuba's own rule for ray differentials (SamplingIntegrator::
+            # render scales them by rsqrt(spp)); measured on the far plane
+            # (docs/rendering.md) it is what keeps high-spp renders sharp.
+            # Opaque: a literal would compile a new kernel for every spp.
+            ray.scale_differential(dr.opaque(mi.Float, 1.0 / math.sqrt(spp)))
+        if trace:
+            L, valid, aovs, _ = self.sample(dr.ADMode.Primal, scene, sampler, ray,
+                                            mi.UInt32(0), None, None, None, mi.Bool(True))
+            alpha = dr.select(valid, mi.Float(1), mi.Float(0))
+        else:
+            L, alpha, aovs = mi.Spectrum(0), mi.Float(0), [mi.Float(0)] * len(self.aov_names())
+        # (a plain function on the class, not a method: no self)
+        _ADIntegrator._splat_to_block(block, film, pos, value=L * weight, weight=1.0,
+                                      alpha=alpha, aovs=aovs, wavelengths=ray.wavelengths)
+        return block
+
+    # -- gradients -------------------------------------------------------------
+    def trace(self, scene, sensor, seed: int, i: int, n: int, spp: int):
+        """Pass ``i`` of a render of ``spp`` samples per pixel at ``seed`` (``n`` of
+        them, ray cones as at ``spp``), developed on its own, with AD recorded
+        where gradients are enabled: one wavefront pass (not split by
+        ``max_paths``). :mod:`neubtf_mi.render.fit_images` differentiates two such
+        halves of a step's samples."""
+        if isinstance(sensor, int):
+            sensor = scene.sensors()[sensor]
+        film = sensor.film()
+        with execution_mode("wavefront"), gemm_backward.enabled():
+            block = self._trace_pass(scene, sensor, seed, i, n, spp)
+            film.put_block(block)
+            return film.develop()
+
+    def render_backward(self, scene, params, grad_in, sensor=0, seed=0, spp=0):
+        """Propagate ``grad_in`` (the gradient of the developed image) into the
+        parameters ``params`` holds with gradients enabled (module doc).
+
+        Each wavefront pass of :meth:`render` is traced again with AD recording
+        and its gradient propagated before the next is traced, so memory is
+        bounded by one pass's AD graph, as the primal's is by its paths. The
+        image is ``develop(Σ_i values_i / Σ_i weights_i)``: pass ``i``'s block is
+        developed with every pass's filter weights (a first sweep splats the
+        sample positions alone, no tracing), so the passes' gradients sum to
+        the image's exactly, for any reconstruction filter.
+        """
+        if isinstance(sensor, int):
+            sensor = scene.sensors()[sensor]
+        film = sensor.film()
+        spp = spp or sensor.sampler().sample_count()
+        todo = passes(spp, sensor, self.max_paths, "wavefront")
+        # Wavefront, so the networks' weight gradients are one GEMM per layer
+        # over the pass (gemm_backward), not Dr.Jit's per-query atomics.
+        with execution_mode("wavefront"), gemm_backward.enabled():
+            weights = None
+            if len(todo) > 1:
+                with dr.suspend_grad():
+                    for i, n in todo:
+                        part = self._trace_pass(scene, sensor, seed, i, n, spp, trace=False)
+                        w = part.tensor()
+                        weights = w if weights is None else weights + w
+                    # the weight channel (the last) of every pass; values 0
+                    weights = weights * _last_channel(weights.shape)
+                    dr.eval(weights)
+            for i, n in todo:
+                with dr.resume_grad():
+                    block = self._trace_pass(scene, sensor, seed, i, n, spp)
+                    if weights is not None:
+                        own = block.tensor()
+                        # this pass's values over every pass's weights
+                        block = mi.ImageBlock(own - dr.detach(own) * _last_channel(own.shape)
+                                              + weights, block.offset(), film.rfilter(),
+                                              border=block.border_size() > 0,
+                                              normalize=block.normalize(),
+                                              coalesce=block.coalesce())
+                    film.put_block(block)
+                    image = film.develop()
+                    dr.set_grad(image, grad_in)
+                    dr.enqueue(dr.ADMode.Backward, image)
+                    dr.traverse(dr.ADMode.Backward)
+                del block, image
+                dr.eval()          # the side effects (gradient accumulation) of this pass
+
+    def render_forward(self, scene, params, sensor=0, seed=0, spp=0):
+        raise NotImplementedError("neubtf_path differentiates in reverse mode only "
+                                  "(dr.backward); forward mode is not implemented")
 
     # -- one path per lane -----------------------------------------------------
     @dr.syntax
     def sample(self, mode, scene, sampler, ray, depth=None, δL=None, δaovs=None,
                state_in=None, active=True, **kwargs):
+        # Primal only: render_backward differentiates this very code by AD
+        # (module doc), and forward-mode derivatives are not offered.
         if mode != dr.ADMode.Primal:
-            raise NotImplementedError("neubtf_path renders primal images only; use Mitsuba's "
-                                      "'prb' integrator for gradients")
+            raise NotImplementedError("neubtf_path.sample runs in primal mode; its gradients "
+                                      "come from render_backward")
         bsdf_ctx = mi.BSDFContext()
         emitters = EmitterChoice(scene, skip_uniform=self.uniform_env == "bsdf")
+        # whether a ray can reach an emitter (an area light, an environment)
+        hittable = any(not mi.has_flag(e.flags(), mi.EmitterFlags.Delta)
+                       for e in scene.emitters())
         width, spread = sensor_cone(ray, self.cone_scale)
         ray = mi.Ray3f(ray)          # the cone holds what the differentials said
         depth = mi.UInt32(0)
@@ -252,14 +358,20 @@ class NeuBTFPath(_ADIntegrator):
             if dr.hint(self.hide_emitters, mode="scalar"):
                 active_next &= ~((depth == 0) & ~si.is_valid())
             ds = mi.DirectionSample3f(scene, si=si, ref=prev_si)
-            mis = mis_weight(prev_bsdf_pdf,
-                              emitters.pdf_direction(prev_si, ds, ~prev_bsdf_delta))
+            mis = dr.detach(mis_weight(prev_bsdf_pdf,
+                                        emitters.pdf_direction(prev_si, ds, ~prev_bsdf_delta)))
             L += β * mis * ds.emitter.eval(si, active_next)
 
             # ---- emitter sampling ----
             active_next &= (depth + 1 < self.max_depth) & si.is_valid()
             active_em = active_next & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
             sample_em = sampler.next_2d()      # drawn either way: the same BSDF samples
+            # The BSDF sample serves the emission its ray may hit at the next
+            # vertex and the bounces after that. At the last bounce of a scene
+            # whose emitters no ray can hit (directional, point, spot lights)
+            # it serves nothing: the path ends here, and (wavefront) the BSDF
+            # is evaluated in the emitter's direction only, not sampled.
+            active_next &= hittable | (depth + 2 < self.max_depth)
             if dr.hint(emitters.empty, mode="scalar"):
                 # Nothing to sample (a uniform environment alone): no emitter
                 # sample, no BSDF evaluation for it.
@@ -274,8 +386,9 @@ class NeuBTFPath(_ADIntegrator):
                 # call is its own dispatch over all instances, so two cost two;
                 # and each instance's own method runs (neubtf's shares its lookup).
                 bsdf_val, bsdf_pdf, bs, bsdf_weight = eval_pdf_sample(
-                    bsdf, bsdf_ctx, si, wo, sampler.next_1d(), sampler.next_2d(), active_next)
-                mis_em = dr.select(ds.delta, 1.0, mis_weight(ds.pdf, bsdf_pdf))
+                    bsdf, bsdf_ctx, si, wo, sampler.next_1d(), sampler.next_2d(),
+                    active_em | active_next, active_next)
+                mis_em = dr.detach(dr.select(ds.delta, 1.0, mis_weight(ds.pdf, bsdf_pdf)))
                 L += dr.select(active_em, β * mis_em * bsdf_val * em_weight, 0.0)
 
             # ---- BSDF sampling ----
@@ -283,12 +396,12 @@ class NeuBTFPath(_ADIntegrator):
             η *= bs.eta
             β *= bsdf_weight
             prev_si = dr.detach(mi.Interaction3f(si.t, si.time, si.wavelengths, si.p, si.n), True)
-            prev_bsdf_pdf = bs.pdf
+            prev_bsdf_pdf = dr.detach(bs.pdf)
             prev_bsdf_delta = mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
-            spread = bounce_spread(spread, bs.pdf, prev_bsdf_delta)
+            spread = bounce_spread(spread, prev_bsdf_pdf, prev_bsdf_delta)
 
             # ---- stopping: zero throughput, Russian roulette ----
-            β_max = dr.max(mi.unpolarized_spectrum(β))
+            β_max = dr.detach(dr.max(mi.unpolarized_spectrum(β)))
             active_next &= β_max != 0
             rr_prob = dr.minimum(β_max * η ** 2, 0.95)
             rr_active = depth >= self.rr_depth
@@ -304,6 +417,13 @@ class NeuBTFPath(_ADIntegrator):
         return (f"NeuBTFPath[max_depth = {self.max_depth}, rr_depth = {self.rr_depth}, "
                 f"cone_scale = {self.cone_scale}, max_paths = {self.max_paths}, "
                 f"uniform_env = {self.uniform_env}, wavefront = {self.wavefront}]")
+
+
+def _last_channel(shape) -> mi.TensorXf:
+    """A tensor of ``shape`` (an image block's ``[h, w, channels]``): 1 in the
+    last channel (the filter weights), 0 elsewhere."""
+    mask = [0.0] * (shape[-1] - 1) + [1.0]
+    return mi.TensorXf(dr.tile(mi.Float(mask), shape[0] * shape[1]), shape)
 
 
 def register_plugin() -> None:

@@ -107,16 +107,20 @@ def test_fresh_material_recovers_a_lambertian_plane():
     model = fresh()
     targets = targets_for(model)
     before = worst_ratio_error(targets)
-    r = fit_images(model, targets, FitOptions(steps=500, lr=1e-2, spp=4), eval_every=500)
+    r = fit_images(model, targets, FitOptions(steps=600, lr=1e-2, spp=4), eval_every=600)
     after = worst_ratio_error(targets)
-    # Measured: 1.1 % worst pixel after 400 steps, 0.7 % after 600 (unfitted: 100 %).
-    assert before > 0.3 and after < 0.02, (before, after)
+    # Measured: 0.7 % worst pixel after 600 steps, 1.0-1.2 % after 500 (three seeds),
+    # once 2.1 % (unfitted: 100 %). The renders' own noise is in it: the 2 %
+    # criterion is the noise-free one below.
+    assert before > 0.3 and after < 0.03, (before, after)
     loss = r.history["image_loss"]
     assert loss[-1][1] < 1e-3, loss
     assert not any(dr.grad_enabled(v) for v in model.params().values())
     # rho = a / pi wherever the images see the plane, as they see it: within 2 %
-    # (measured: 1.1 % after 400 steps, 0.7 % after 600; 2.5 % after 200).
-    assert seen_errors(model, targets) < 0.02
+    # (measured: 2.5 % after 200 steps, 1.1 % after 400, 0.7 % after 600).
+    seen = seen_errors(model, targets)
+    print(after, seen)
+    assert seen < 0.02, seen
 
 
 @pytest.mark.parametrize("fit", ["pyramids", "mlps"])

@@ -311,15 +311,19 @@ class ImageFit(Objective):
         written with it)."""
         self.sync()
         for i in (range(len(self.targets)) if only is None else only):
-            t, params = self.targets[i], self.scene_params[i]
-            for key in self.keys:
-                params[t.bsdf + key] = self.opt[key]
-                # Dirty even where sync() wrote the values already (a scene holding
-                # the model itself: the assignment is then a no-op): update() must
-                # reach parameters_changed, which refreshes the BSDF's literal
-                # weights (model/mlp.py), or a symbolic render would use old ones.
-                params.set_dirty(t.bsdf + key)
-            params.update()
+            self.write_scene(i, self.opt)
+
+    def write_scene(self, i: int, values) -> None:
+        """``values[key]`` into target ``i``'s BSDF, for every fitted key."""
+        t, params = self.targets[i], self.scene_params[i]
+        for key in self.keys:
+            params[t.bsdf + key] = values[key]
+            # Dirty even where the values are there already (a scene holding the
+            # model itself: the assignment is then a no-op): update() must reach
+            # parameters_changed, which refreshes the BSDF's literal weights
+            # (model/mlp.py), or a symbolic render would use old ones.
+            params.set_dirty(t.bsdf + key)
+        params.update()
 
     def render(self, i: int, seed: int):
         """Target ``i`` rendered at ``seed`` in passes of at most ``max_paths`` paths."""
@@ -413,11 +417,8 @@ class ImageFit(Objective):
         # again, refreshed in every scene's BSDF (as in write_scenes)
         for key in self.keys:
             mi.set_property(self.arrays[key], dr.detach(self.opt[key]))
-        for t, params in zip(self.targets, self.scene_params):
-            for key in self.keys:
-                params[t.bsdf + key] = self.arrays[key]
-                params.set_dirty(t.bsdf + key)
-            params.update()
+        for i in range(len(self.targets)):
+            self.write_scene(i, self.arrays)
         dropped = self.model.sampler is not None
         self.model.sampler = None
         loss, ev = run.history["loss"], run.history.get("image_loss")

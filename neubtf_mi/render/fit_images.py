@@ -19,10 +19,15 @@ checkpoints, Ctrl-C and exact resumption (at one thread: the backward's
 scatter-adds are atomic). Step ``k``:
 
 * draws ``images_per_step`` of the targets, a function of ``(seed, k)``;
-* renders each with ``options.integrator`` (``prb`` by default, with
-  ``options.max_depth``; ``"scene"``: the scene's own, which must be one of
-  Mitsuba's differentiable integrators) through ``mi.render(scene, params,
-  spp=spp, seed=...)``, in passes of at most
+* renders each with ``options.integrator`` (``neubtf_path`` by default, with
+  ``options.max_depth``; any of Mitsuba's differentiable integrators, e.g.
+  ``prb``; ``"scene"``: the scene's own, which must be one of them). Under
+  ``neubtf_path`` with at least 2 spp and each half within ``max_paths``
+  (:meth:`ImageFit.crossed`), the samples are traced once, in two halves with
+  AD, each half's loss derivative paired with the other half's image
+  derivative (:meth:`ImageFit.crossed_halves`: unbiased for the squared error,
+  as ``mi.render``'s separate image and gradient renders are). Otherwise
+  through ``mi.render(scene, params, spp=spp, seed=...)``, in passes of at most
   ``max_paths`` camera paths (the image is the spp-weighted mean of the passes;
   the memory of a pass is bounded, the backward runs pass by pass);
 * takes ``options.loss`` (:data:`neubtf_mi.train.loss.LOSSES`: the poster's
@@ -36,9 +41,11 @@ scatter-adds are atomic). Step ``k``:
 * one Adam step on the parameters ``options.fit`` selects: ``all``, the
   ``pyramids`` (``<module>.pyramid``) or the ``mlps`` (``<module>.mlp``).
 
-The weights stay in buffers with gradients enabled, so the BSDF keeps the
-matvec inside Mitsuba's symbolic calls (:mod:`neubtf_mi.model.mlp`, "literal
-weights"): one kernel serves every step. The evaluation (``image_loss``) is
+The weights stay in buffers with gradients enabled, so under ``prb`` the BSDF
+keeps the matvec inside Mitsuba's symbolic calls (:mod:`neubtf_mi.model.mlp`,
+"literal weights"): one kernel serves every step. Every write marks the BSDF's
+parameters dirty, so its literal copies follow (symbolic renders after the fit
+show the fitted weights). The evaluation (``image_loss``) is
 the image loss of every target at a fixed seed; the output is the material's
 weights file, without a learned sampler (it was trained for the BTF before
 the fit: ``neubtf train-sampler`` trains one for the fitted BTF).

@@ -13,15 +13,20 @@ integrator and thread count this prints the CPU seconds of a warm render in
 both modes (``time.process_time``: all threads' CPU time, less sensitive to a
 loaded machine than the wall clock) and their ratio, medians of ``--repeats``
 interleaved renders after one compiling render of each. Scenes: the preview
-(``scenes/preview.xml``), a plane of ``bumps`` under a constant environment,
+(``scenes/preview.xml``), the far plane (``scenes/far_plane.xml``: a grazing
+view that reads many levels), a plane of ``bumps`` under a constant environment,
 the same plane of stock ``diffuse`` and ``roughplastic`` (controls), and a
 plane of five shipped materials in strips against the same strips all of one
-material (the cost of more materials under the default mode).
+material (the cost of more materials under the default mode). A last table
+sets ``neubtf_path`` (footprint lod) against stock ``path``, both wavefront.
 
 ``--minimal`` times a 40-32-32-3 ReLU ``drjit.nn`` MLP on 65,536 queries
 straight, inside a symbolic ``dr.while_loop``, inside a symbolic ``dr.switch``
 and an evaluated one, with the weights in a buffer and as literals
-(``neubtf_mi.model.mlp``, "literal weights").
+(``neubtf_mi.model.mlp``, "literal weights"); then the literal MLP in a
+symbolic call with one target and a share of its 16-lane packets active: as it
+is, under a symbolic ``dr.if_stmt``, and as a loop of at most one iteration
+(``neubtf_mi.render.active_packets``).
 """
 
 from __future__ import annotations
@@ -73,6 +78,8 @@ def scenes(res: int, spp: int) -> dict:
     return {
         "preview": lambda: neubtf_mi.load_file(str(ROOT / "scenes/preview.xml"),
                                                res=str(res), spp=str(spp)),
+        "far plane": lambda: neubtf_mi.load_file(str(ROOT / "scenes/far_plane.xml"),
+                                                 spp=str(spp)),
         "plane, bumps": lambda: mi.load_dict(plane_scene([neubtf("bumps")], res, spp)),
         "plane, diffuse": lambda: mi.load_dict(plane_scene(
             [{"type": "diffuse", "reflectance": {"type": "rgb", "value": 0.5}}], res, spp)),
@@ -105,7 +112,7 @@ def run_scenes(args) -> None:
           f"render (median of {args.repeats}), symbolic / wavefront\n")
     print("| scene | integrator | threads | wavefront s | symbolic s | symbolic / wavefront |")
     print("|---|---|---|---|---|---|")
-    ratios = {}
+    ratios, wavefront = {}, {}
     for threads in args.threads:
         dr.set_thread_count(threads)
         for scene_name, load in scenes(args.res, args.spp).items():
@@ -128,16 +135,27 @@ def run_scenes(args) -> None:
                         times[mode] += cpu_seconds(lambda: one(mode), 1)
                 w, s = (statistics.median(times[m]) for m in ("wavefront", "symbolic"))
                 ratios[(scene_name, name, threads)] = s / w
+                wavefront[(scene_name, name, threads)] = w
                 print(f"| {scene_name} | {name} | {threads} | {w:.3f} | {s:.3f} | {s / w:.2f} |",
                       flush=True)
     for threads in args.threads:
         worst = max(r for (sc, _, t), r in ratios.items() if t == threads and sc not in STOCK)
         print(f"\n{threads} thread(s): the worst symbolic / wavefront over the neural scenes: "
               f"{worst:.2f}")
+    pairs = sorted({(sc, t) for sc, n, t in wavefront if n == "neubtf_path"
+                    and (sc, "path", t) in wavefront}, key=lambda k: (k[1], k[0]))
+    if pairs:
+        print("\n`neubtf_path` (footprint lod) against stock `path`, both wavefront\n")
+        print("| scene | threads | path s | neubtf_path s | neubtf_path / path |")
+        print("|---|---|---|---|---|")
+        for sc, t in pairs:
+            p_, n_ = wavefront[(sc, "path", t)], wavefront[(sc, "neubtf_path", t)]
+            print(f"| {sc} | {t} | {p_:.3f} | {n_:.3f} | {n_ / p_:.2f} |")
 
 
 def run_minimal(args) -> None:
-    """The cause, without neubtf: a drjit.nn MLP inside a symbolic call."""
+    """The causes, without neubtf: a drjit.nn MLP inside a symbolic call, and a
+    call's work in packets with no active lane."""
     import drjit as dr
     import drjit.nn as nn
     import mitsuba as mi
@@ -194,6 +212,45 @@ def run_minimal(args) -> None:
             timed()
             row.append(statistics.median(cpu_seconds(timed, args.repeats)))
         print(f"| {where} | {row[0]:.4f} | {row[1]:.4f} |", flush=True)
+
+    # Packets with no active lane: the same literal MLP in a symbolic call with
+    # one target, whole 16-lane packets switched off (render/active_packets.py).
+    from neubtf_mi.render import active_packets
+
+    def masked(share, how):
+        on = (dr.arange(mi.UInt32, n) // 16) % 4 < round(4 * share)
+        # an evaluated index, as a BSDF pointer is (a literal one is folded)
+        index = mi.UInt32(np.zeros(n, dtype=np.uint32))
+        dr.eval(on)
+
+        def target(xs, active=True):
+            zero = dr.zeros(mi.Float, dr.width(xs))    # inside the call: its own width
+            if how == "dr.if_stmt":
+                return dr.if_stmt((), active, lambda: (literal(xs),), lambda: (zero,))[0]
+            if how == "one-iteration loop":
+                return active_packets.where_active(lambda: literal(xs), active, zero)
+            return literal(xs)
+
+        def run():
+            return dr.switch(index, [target], x, active=on)
+        return run
+
+    hows = ("plain", "dr.if_stmt", "one-iteration loop")
+    print(f"\nthe same MLP (literal weights) in a symbolic call with one target, a share of "
+          f"the 16-lane packets active, CPU seconds\n")
+    print("| active packets | " + " | ".join(hows) + " |")
+    print("|---|" + "---|" * len(hows))
+    for share in (0.25, 1.0):
+        row = []
+        for how in hows:
+            fn = masked(share, how)
+
+            def timed(fn=fn):
+                dr.eval(fn())
+                dr.sync_thread()
+            timed()
+            row.append(statistics.median(cpu_seconds(timed, args.repeats)))
+        print(f"| {share:.0%} | " + " | ".join(f"{t:.4f}" for t in row) + " |", flush=True)
 
 
 def main(argv=None):

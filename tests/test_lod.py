@@ -148,13 +148,40 @@ def _eval(bsdf, si):
     return np.array(bsdf.eval(mi.BSDFContext(), si, mi.Vector3f(-0.2, 0.4, 0.89)))
 
 
+def _computed_zeros(si):
+    """``si`` with partials that are 0 but computed (an integrator's own arrays), not
+    the literal zeros a SurfaceInteraction starts with."""
+    n = dr.width(si.uv)
+    zero = dr.opaque(mi.Float, 0.0, n)
+    si.duv_dx, si.duv_dy = mi.Vector2f(zero, zero), mi.Vector2f(zero, zero)
+    return si
+
+
 def test_zero_partials_give_the_fixed_lod(model):
-    si = _si_with((0, 0), (0, 0))
-    for lod in (0.0, 1.3):
-        foot = mi.load_dict({"type": "neubtf", "weights": in_memory(model), "lod": lod})
-        fixed = mi.load_dict({"type": "neubtf", "weights": in_memory(model), "lod": lod,
-                              "lod_mode": "fixed"})
-        np.testing.assert_allclose(_eval(foot, si), _eval(fixed, si), rtol=1e-5, atol=1e-7)
+    for si in (_si_with((0, 0), (0, 0)), _computed_zeros(_si_with((0, 0), (0, 0)))):
+        for lod in (0.0, 1.3):
+            foot = mi.load_dict({"type": "neubtf", "weights": in_memory(model), "lod": lod})
+            fixed = mi.load_dict({"type": "neubtf", "weights": in_memory(model), "lod": lod,
+                                  "lod_mode": "fixed"})
+            np.testing.assert_allclose(_eval(foot, si), _eval(fixed, si), rtol=1e-5, atol=1e-7)
+
+
+def test_literal_zero_partials_resolve_the_level_while_tracing():
+    """Stock path and prb hand over literal zeros: the level is then a Python float,
+    which the pyramid resolves while tracing (no per-query level code); computed
+    zeros give the same level per query."""
+    literal = _si_with((0, 0), (0, 0))
+    computed = _computed_zeros(_si_with((0, 0), (0, 0)))
+    args = (None, RES, "mean", 1.3, (0.0, 3.0))
+    known = footprint_lod(literal, *args)
+    per_query = footprint_lod(computed, *args)
+    assert isinstance(known, float) and known == pytest.approx(1.3)
+    assert isinstance(per_query, mi.Float) and dr.width(per_query) == dr.width(computed.uv)
+    np.testing.assert_allclose(np.asarray(per_query), known, rtol=1e-7)
+    assert footprint_lod(literal, None, RES, "mean", 7.0, (0.0, 3.0)) == 3.0   # clamped
+    # a literal that is not 0 is a footprint like any other
+    one = _si_with((1 / RES, 0), (0, 1 / RES))
+    assert not isinstance(footprint_lod(one, *args), float)
 
 
 def test_footprint_changes_the_lookup_and_bias_adds(model):

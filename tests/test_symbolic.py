@@ -27,6 +27,7 @@ import drjit as dr  # noqa: E402
 
 import neubtf_mi  # noqa: E402
 from neubtf_mi.model import mlp  # noqa: E402
+from neubtf_mi.render import active_packets  # noqa: E402
 from neubtf_mi.render.driver import render  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -74,6 +75,32 @@ def test_symbolic_takes_literal_weights_and_renders_the_buffer_image(integrator,
     literal, buffer = np.asarray(literal), np.asarray(buffer)
     assert buffer.mean() > 0.05
     assert np.abs(literal - buffer).max() <= 1e-5 * buffer.mean()
+
+
+@pytest.mark.parametrize("integrator", ["path", "prb"])
+def test_symbolic_runs_the_bsdf_in_active_packets_only_and_renders_the_same(integrator,
+                                                                            monkeypatch):
+    """In a symbolic call on LLVM the BSDF's work is the body of a loop of at most one
+    iteration (render/active_packets.py), which skips packets without an active lane.
+    The image is the one without the loop, to the bit; wavefront never takes it."""
+    wrapped = []
+    real = active_packets.where_active
+
+    def counted(*args):
+        wrapped.append(1)
+        return real(*args)
+    monkeypatch.setattr(active_packets, "where_active", counted)
+    scene = plane()
+    integ = mi.load_dict({"type": integrator, "max_depth": 3})
+    render(scene, mode="wavefront", seed=5, integrator=integ)
+    assert not wrapped
+    skipping, _ = render(scene, mode="symbolic", seed=5, integrator=integ)
+    assert bool(wrapped) == LLVM
+    monkeypatch.setattr(active_packets, "applies", lambda *inputs: False)
+    plain, _ = render(scene, mode="symbolic", seed=5, integrator=integ)
+    skipping, plain = np.asarray(skipping), np.asarray(plain)
+    assert plain.mean() > 0.05
+    assert np.array_equal(skipping, plain)
 
 
 def test_wavefront_never_takes_literal_weights(count_literal):

@@ -122,6 +122,7 @@ import mitsuba as mi
 
 from ..model import mlp
 from ..model.importance_sampler import cos_over_pdf
+from . import active_packets
 from .last_query import LastQuery
 from .lod import DEFAULT_AXIS, LOD_AXES, footprint_lod
 from .uv_transform import UVTransform
@@ -172,6 +173,26 @@ def _bsdf_sample(wo, pdf) -> "mi.BSDFSample3f":
     bs.sampled_type = mi.UInt32(+mi.BSDFFlags.DiffuseReflection)
     bs.sampled_component = mi.UInt32(0)
     return bs
+
+def _zeros_eval(n):
+    return dr.zeros(mi.Color3f, n)
+
+
+def _zeros_pdf(n):
+    return dr.zeros(mi.Float, n)
+
+
+def _zeros_eval_pdf(n):
+    return _zeros_eval(n), _zeros_pdf(n)
+
+
+def _zeros_sample(n):
+    return dr.zeros(mi.BSDFSample3f, n), _zeros_eval(n)
+
+
+def _zeros_eval_pdf_sample(n):
+    return _zeros_eval_pdf(n) + _zeros_sample(n)
+
 
 class NeuBTF(mi.BSDF):
     """Mitsuba BSDF backed by a :class:`neubtf_mi.model.NeuralBTF` (see module doc)."""
@@ -314,6 +335,13 @@ class NeuBTF(mi.BSDF):
                self.model.sampler.pdf(params, si.wi, wo))
         return dr.select(ok & (pdf > 0), pdf, 0.0)
 
+    def _in_active_packets(self, work, si, wo, active, zeros):
+        """``work()``; inside Mitsuba's symbolic calls on LLVM, only in the packets
+        with an active lane (:mod:`neubtf_mi.render.active_packets`)."""
+        if not active_packets.applies(si, wo, self._weights()):
+            return work()
+        return active_packets.where_active(work, active, zeros(dr.width(si)))
+
     # -- BSDF interface ------------------------------------------------------
     def eval(self, ctx, si, wo, active=True):
         # f(si.wi, wo) |cos theta_wo| for ctx.mode: rho(light, view) cos theta_wo
@@ -322,8 +350,10 @@ class NeuBTF(mi.BSDF):
         # 0 wherever either direction is below the horizon.
         # The features as eval_pdf and sample look them up, so that all three
         # give the same bits.
-        features = self._view_features(ctx, si, active)
-        return self._rho(ctx, si, wo, active, features) * mi.Frame3f.cos_theta(wo)
+        def work():
+            features = self._view_features(ctx, si, active)
+            return self._rho(ctx, si, wo, active, features) * mi.Frame3f.cos_theta(wo)
+        return self._in_active_packets(work, si, wo, active, _zeros_eval)
 
     # -- sampling: the direction being sampled is Mitsuba's wo ---------------
     # wo is the light in Radiance mode and the view in Importance mode; the
@@ -334,21 +364,28 @@ class NeuBTF(mi.BSDF):
     # it needs its own lobe or this cosine one.
     def pdf(self, ctx, si, wo, active=True):
         # the cosine's density needs no lookup
-        params = self._query(ctx, si, active)[1] if self.sampling == "learned" else None
-        return self._pdf(ctx, si, wo, active, params)
+        if self.sampling != "learned":
+            return self._pdf(ctx, si, wo, active, None)
+        return self._in_active_packets(
+            lambda: self._pdf(ctx, si, wo, active, self._query(ctx, si, active)[1]),
+            si, wo, active, _zeros_pdf)
 
     def eval_pdf(self, ctx, si, wo, active=True):
-        features, params = self._query(ctx, si, active)
-        self._last.store(ctx, si, active, self._weights(), (features, params))
-        rho = self._rho(ctx, si, wo, active, features)
-        return rho * mi.Frame3f.cos_theta(wo), self._pdf(ctx, si, wo, active, params)
+        def work():
+            features, params = self._query(ctx, si, active)
+            self._last.store(ctx, si, active, self._weights(), (features, params))
+            rho = self._rho(ctx, si, wo, active, features)
+            return rho * mi.Frame3f.cos_theta(wo), self._pdf(ctx, si, wo, active, params)
+        return self._in_active_packets(work, si, wo, active, _zeros_eval_pdf)
 
     def sample(self, ctx, si, sample1, sample2, active=True):
         # after eval_pdf of the same query, the weights unchanged
-        shared = self._last.take(ctx, si, active, self._weights())
-        if shared is None:
-            shared = self._query(ctx, si, active)
-        return self._sample(ctx, si, *shared, sample1, sample2, active)
+        def work():
+            shared = self._last.take(ctx, si, active, self._weights())
+            if shared is None:
+                shared = self._query(ctx, si, active)
+            return self._sample(ctx, si, *shared, sample1, sample2, active)
+        return self._in_active_packets(work, si, None, active, _zeros_sample)
 
     def eval_pdf_sample(self, ctx, si, wo, sample1, sample2, active=True):
         """``eval_pdf(wo)`` and ``sample`` in one call: one decoder lookup, one sampler MLP.
@@ -360,11 +397,13 @@ class NeuBTF(mi.BSDF):
         calls' (tests/test_sampler.py). In Radiance mode the view's features serve
         the cosine's two evaluations too.
         """
-        features, params = self._query(ctx, si, active)
-        value = self._rho(ctx, si, wo, active, features) * mi.Frame3f.cos_theta(wo)
-        pdf = self._pdf(ctx, si, wo, active, params)
-        bs, weight = self._sample(ctx, si, features, params, sample1, sample2, active)
-        return value, pdf, bs, weight
+        def work():
+            features, params = self._query(ctx, si, active)
+            value = self._rho(ctx, si, wo, active, features) * mi.Frame3f.cos_theta(wo)
+            pdf = self._pdf(ctx, si, wo, active, params)
+            bs, weight = self._sample(ctx, si, features, params, sample1, sample2, active)
+            return value, pdf, bs, weight
+        return self._in_active_packets(work, si, wo, active, _zeros_eval_pdf_sample)
 
     def _sample(self, ctx, si, features, params, sample1, sample2, active):
         """``sample``, given the query's decoder ``features`` (or None) and the sampler's

@@ -51,13 +51,33 @@ def footprint_texels(duv_a, duv_b, to_uv, resolution: int, axis: str):
     return dr.select(s1 > 0, det / dr.select(s1 > 0, s1, 1.0), 0.0)
 
 
+def _known_zero(x) -> bool:
+    """Whether every lane of ``x`` is 0, known without running anything: a Dr.Jit
+    literal (one value for all lanes, not a computed array) equal to 0, or a
+    Python 0 (scalar variants)."""
+    if isinstance(x, (int, float)):
+        return x == 0
+    return x.state == dr.VarState.Literal and x[0] == 0
+
+
 def footprint_lod(si, to_uv, resolution: int, axis: str, bias: float, lod_range):
-    """Per-query level of detail (``Float``) at ``si``; see the module doc.
+    """Level of detail at ``si``: a ``Float`` per query; see the module doc.
+
+    A Python float where the partials are literal zeros (no footprint, known
+    while tracing), so the lookup resolves its levels at trace time.
 
     Always finite: ``log2(0) = -inf`` and overflowing footprints clamp to the
     range's ends, NaN falls back to ``bias``.
     """
     lo, hi = lod_range
+    if all(_known_zero(c) for c in (si.duv_dx.x, si.duv_dx.y, si.duv_dy.x, si.duv_dy.y)):
+        # No footprint, known while tracing: Mitsuba's path and prb leave the
+        # partials as the literal zeros SurfaceInteraction starts with, in both
+        # of Dr.Jit's modes (seen). The level is then a Python float, which the
+        # pyramid resolves at trace time (no per-query level code): the same
+        # value as the select below gives every lane. Inside a symbolic call the
+        # per-query lookup cost 1.5x what it costs evaluated (docs/rendering.md).
+        return min(max(float(bias), lo), hi)
     has = dr.any((si.duv_dx != 0) | (si.duv_dy != 0))
     texels = footprint_texels(si.duv_dx, si.duv_dy, to_uv, resolution, axis)
     lod = dr.select(has, dr.log2(texels) + bias, bias)

@@ -133,10 +133,12 @@ def test_normalmap_and_bumpmap_reach_the_material(bare):
     assert change > 0.05, f"bumpmap changed the image by only {change:.3f}"
 
 
-def test_path_reuses_eval_pdfs_lookup_in_sample(monkeypatch, small_model):
-    """Under Mitsuba's ``path`` (wavefront), ``sample`` takes the features ``eval_pdf``
-    computed for the same query (render/last_query.py): every ``sample`` after an
-    emitter sample hits, and the image is the one without the reuse, to the bit."""
+@pytest.mark.parametrize("mode", ["wavefront", "symbolic"])
+def test_path_reuses_eval_pdfs_lookup_in_sample(monkeypatch, small_model, mode):
+    """Under Mitsuba's ``path``, in either of Dr.Jit's modes, ``sample`` takes the
+    features ``eval_pdf`` computed for the same query (render/last_query.py): every
+    ``sample`` after an emitter sample hits, and the image is the one without the
+    reuse, to the bit."""
     from neubtf_mi.render import last_query
     from neubtf_mi.render.bsdf import in_memory
     from neubtf_mi.render.driver import render
@@ -160,10 +162,10 @@ def test_path_reuses_eval_pdfs_lookup_in_sample(monkeypatch, small_model):
         hits.append(value is not None)
         return value
     monkeypatch.setattr(last_query.LastQuery, "take", counting)
-    shared = np.asarray(render(scene, spp=4, seed=2)[0])
+    shared = np.asarray(render(scene, spp=4, seed=2, mode=mode)[0])
     assert hits and all(hits), hits
     monkeypatch.setattr(last_query.LastQuery, "take", lambda self, *a: self.clear())
-    alone = np.asarray(render(scene, spp=4, seed=2)[0])
+    alone = np.asarray(render(scene, spp=4, seed=2, mode=mode)[0])
     assert shared.mean() > 0.05
     np.testing.assert_array_equal(shared, alone)
 
@@ -192,4 +194,10 @@ def test_last_query_hits_only_the_same_variables():
         assert last.take(ctx, si, True, weights) is None              # read once
     with execution_mode("symbolic"):
         last.store(ctx, si, True, weights, "features")
-        assert last.take(ctx, si, True, weights) is None       # evaluated mode only
+        assert last.take(ctx, si, True, weights) == "features"   # back to back: one scope
+
+        def body(i):                    # stored inside a symbolic loop, taken after it
+            last.store(ctx, si, True, weights, "inside")
+            return (i + 1,)
+        dr.while_loop((mi.UInt32(0, 0, 0),), lambda i: i < 1, body)
+        assert last.take(ctx, si, True, weights) is None

@@ -323,6 +323,13 @@ class ImportanceSampler:
         n = self.cfg.bins
         return Marginals(softmax(o[:n]), [softmax(o[k:k + n]) for k in range(n, len(o), n)])
 
+    def zero_marginals(self, width: int) -> Marginals:
+        """All-zero :class:`Marginals` of this sampler's shape (a loop's initial state)."""
+        def hist():
+            return Histogram([dr.zeros(mi.Float, width) for _ in range(self.cfg.bins)],
+                             dr.zeros(mi.Float, width))
+        return Marginals(hist(), [hist() for _ in range(self.cfg.bands)])
+
     def log_probs(self, features: list, view) -> list:
         """``log P_b`` of every bin ``b = iy N + ix``, differentiable (training)."""
         o = self.logits(features, view)

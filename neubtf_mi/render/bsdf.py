@@ -342,6 +342,15 @@ class NeuBTF(mi.BSDF):
             return work()
         return active_packets.where_active(work, active, zeros(dr.width(si)))
 
+    def _zeros_query(self, ctx, n):
+        """Zeros shaped as :meth:`_query`'s ``(features, params)`` for this context."""
+        if ctx.mode != mi.TransportMode.Radiance:
+            return None, None
+        features = [dr.zeros(mi.Float, n) for _ in range(self.model.decoder.pyramid.features)]
+        if self.sampling != "learned":
+            return features, None
+        return features, self.model.sampler.zero_marginals(n)
+
     # -- BSDF interface ------------------------------------------------------
     def eval(self, ctx, si, wo, active=True):
         # f(si.wi, wo) |cos theta_wo| for ctx.mode: rho(light, view) cos theta_wo
@@ -373,18 +382,22 @@ class NeuBTF(mi.BSDF):
     def eval_pdf(self, ctx, si, wo, active=True):
         def work():
             features, params = self._query(ctx, si, active)
-            self._last.store(ctx, si, active, self._weights(), (features, params))
             rho = self._rho(ctx, si, wo, active, features)
-            return rho * mi.Frame3f.cos_theta(wo), self._pdf(ctx, si, wo, active, params)
-        return self._in_active_packets(work, si, wo, active, _zeros_eval_pdf)
+            value = rho * mi.Frame3f.cos_theta(wo), self._pdf(ctx, si, wo, active, params)
+            return value, (features, params)
+        value, shared = self._in_active_packets(
+            work, si, wo, active, lambda n: (_zeros_eval_pdf(n), self._zeros_query(ctx, n)))
+        # for the sample call right after (Mitsuba's default eval_pdf_sample)
+        self._last.store(ctx, si, active, self._weights(), shared)
+        return value
 
     def sample(self, ctx, si, sample1, sample2, active=True):
         # after eval_pdf of the same query, the weights unchanged
+        shared = self._last.take(ctx, si, active, self._weights())
+
         def work():
-            shared = self._last.take(ctx, si, active, self._weights())
-            if shared is None:
-                shared = self._query(ctx, si, active)
-            return self._sample(ctx, si, *shared, sample1, sample2, active)
+            features, params = self._query(ctx, si, active) if shared is None else shared
+            return self._sample(ctx, si, features, params, sample1, sample2, active)
         return self._in_active_packets(work, si, None, active, _zeros_sample)
 
     def eval_pdf_sample(self, ctx, si, wo, sample1, sample2, active=True):

@@ -18,10 +18,18 @@ The entry holds references of its own to those variables (:func:`_hold`): so no
 index can be freed and handed to another array meanwhile, and an in-place update
 (``x[i] = v``, which Dr.Jit writes into the same variable when nothing else
 refers to it -- seen in the test) must copy, which gives the updated array a new
-index. Evaluated mode only: a symbolic variable must not be used
-outside the recording it belongs to, and which recording Mitsuba's symbolic calls
-give the two methods was not relied on. One entry per BSDF instance, dropped by
-the ``sample`` that reads it.
+index.
+
+In a symbolic recording (Dr.Jit's default mode) the value is a set of symbolic
+variables, which must not be used outside the scope they belong to. So there the key
+also holds Dr.Jit's scope identifier (``dr.detail.scope``), read where ``eval_pdf``
+stores, after its work, and where ``sample`` takes, before its work: a hit means no
+symbolic construct began or ended in between (Mitsuba's default ``eval_pdf_sample``
+calls the two back to back inside one callable, seen to hit under ``path``), while an
+``eval_pdf`` inside a symbolic branch or loop and a ``sample`` outside it miss. The
+``neubtf`` BSDF stores the loop outputs of its active-packets loop
+(:mod:`neubtf_mi.render.active_packets`), which belong to the callable's scope. One
+entry per BSDF instance, dropped by the ``sample`` that reads it.
 """
 
 from __future__ import annotations
@@ -42,7 +50,9 @@ def _hold(x):
 
 
 def _key(ctx, si, active, state) -> tuple:
-    return (ctx.mode, int(ctx.type_mask), int(ctx.component),
+    symbolic = not evaluated()
+    scope = dr.detail.scope(dr.backend_v(si.wi)) if symbolic else None
+    return (symbolic, scope, ctx.mode, int(ctx.type_mask), int(ctx.component),
             tuple(dr.detail.collect_indices((si, active, state))))
 
 
@@ -56,11 +66,7 @@ class LastQuery:
         self._key, self._held, self._value = None, None, None
 
     def store(self, ctx, si, active, state, value) -> None:
-        """Remember ``value`` for these inputs and weights ``state`` (evaluated mode;
-        else forget)."""
-        if not evaluated():
-            self.clear()
-            return
+        """Remember ``value`` for these inputs and weights ``state``."""
         self._key = _key(ctx, si, active, state)
         self._held, self._value = _hold((si, active, state)), value
 
@@ -69,6 +75,6 @@ class LastQuery:
         else None; the entry is dropped either way."""
         key, value = self._key, self._value
         self.clear()
-        if key is None or not evaluated() or _key(ctx, si, active, state) != key:
+        if key is None or _key(ctx, si, active, state) != key:
             return None
         return value

@@ -114,3 +114,16 @@ def edit_meta(path, change):
     meta = json.loads((path / "meta.json").read_text())
     change(meta)
     (path / "meta.json").write_text(json.dumps(meta))
+
+
+def count_calls(monkeypatch, owner, name: str) -> list:
+    """Replace ``owner.name`` (a module's function or a class's method) for this test by
+    the same function that also appends 1 to the list returned, once per call."""
+    calls = []
+    real = getattr(owner, name)
+
+    def counted(*args, **kwargs):
+        calls.append(1)
+        return real(*args, **kwargs)
+    monkeypatch.setattr(owner, name, counted)
+    return calls

@@ -6,6 +6,7 @@ from pathlib import Path
 import mitsuba as mi
 import numpy as np
 import pytest
+from conftest import count_calls
 
 from neubtf_mi.render.driver import render
 from neubtf_mi.render.integrator import NeuBTFPath
@@ -145,13 +146,7 @@ def test_the_last_bounce_under_delta_lights_is_not_sampled(monkeypatch, small_mo
     # same scene with an environment of zero radiance (which any ray can reach, so
     # there every bounce samples), sample for sample.
     from neubtf_mi.render import integrator
-    calls = []
-    original = integrator._own_eval_pdf_sample
-
-    def recording(*args):
-        calls.append(1)
-        return original(*args)
-    monkeypatch.setattr(integrator, "_own_eval_pdf_sample", recording)
+    calls = count_calls(monkeypatch, integrator, "_own_eval_pdf_sample")
     from neubtf_mi.render.bsdf import in_memory
     bsdf = {"type": "neubtf", "weights": in_memory(small_model)}
     sun = {"sun": {"type": "directional", "direction": [0.3, 0.2, -1.0],

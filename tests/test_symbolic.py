@@ -24,6 +24,7 @@ ensure_variant()
 LLVM = is_llvm()
 
 import drjit as dr  # noqa: E402
+from conftest import count_calls  # noqa: E402
 
 import neubtf_mi  # noqa: E402
 from neubtf_mi.model import mlp  # noqa: E402
@@ -53,14 +54,7 @@ def plane(**bsdf):
 @pytest.fixture
 def count_literal(monkeypatch):
     """How often the networks were traced with literal weights."""
-    calls = []
-    real = mlp._literal_forward
-
-    def counted(*args):
-        calls.append(1)
-        return real(*args)
-    monkeypatch.setattr(mlp, "_literal_forward", counted)
-    return calls
+    return count_calls(monkeypatch, mlp, "_literal_forward")
 
 
 @pytest.mark.parametrize("integrator", ["path", "prb"])
@@ -83,13 +77,7 @@ def test_symbolic_runs_the_bsdf_in_active_packets_only_and_renders_the_same(inte
     """In a symbolic call on LLVM the BSDF's work is the body of a loop of at most one
     iteration (render/active_packets.py), which skips packets without an active lane.
     The image is the one without the loop, to the bit; wavefront never takes it."""
-    wrapped = []
-    real = active_packets.where_active
-
-    def counted(*args):
-        wrapped.append(1)
-        return real(*args)
-    monkeypatch.setattr(active_packets, "where_active", counted)
+    wrapped = count_calls(monkeypatch, active_packets, "where_active")
     scene = plane()
     integ = mi.load_dict({"type": integrator, "max_depth": 3})
     render(scene, mode="wavefront", seed=5, integrator=integ)

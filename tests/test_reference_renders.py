@@ -33,7 +33,7 @@ CASES = {
     # Stock path in Mitsuba's default symbolic mode (the learned sampler under path).
     "preview_path_symbolic": ("preview.xml", {"res": "32"}, {"type": "path", "max_depth": 4},
                               "symbolic", 4),
-    # A shipped material without a sampler (cosine sampling).
+    # A second shipped material (rough plastic α 0.5, per-texel data).
     "preview_leather": ("preview.xml", {"res": "32", "material": "materials/leather.npz"},
                         None, "wavefront", 4),
     # Four shipped materials side by side.

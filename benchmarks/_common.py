@@ -38,6 +38,20 @@ def parser(doc: str, result: str, threads: int | None = None) -> argparse.Argume
     return p
 
 
+def add_render_timing(p: argparse.ArgumentParser) -> None:
+    """The options of a benchmark that times renders of small scenes at several thread
+    counts: ``--threads`` (a list, default 1 2), ``--res``, ``--spp``, ``--max-depth``
+    and ``--repeats``."""
+    p.add_argument("--threads", type=int, nargs="+", default=[1, 2],
+                   help="Dr.Jit thread counts to measure (default 1 2)")
+    p.add_argument("--res", type=int, default=128, help="image side in pixels (default 128)")
+    p.add_argument("--spp", type=int, default=16, help="samples per pixel (default 16)")
+    p.add_argument("--max-depth", type=int, default=3,
+                   help="integrators' max_depth (default 3)")
+    p.add_argument("--repeats", type=int, default=3,
+                   help="timed rounds, interleaved; the median is reported (default 3)")
+
+
 def result_path(args) -> Path | None:
     """The ``--result`` path, or None for ``--result -``."""
     return None if args.result == "-" else Path(args.result)

@@ -58,12 +58,7 @@ def scene_dict(lights: str, res: int, integrator: dict) -> dict:
 
 def main(argv=None) -> int:
     p = _common.parser(__doc__, "bench_fit_images.md")
-    p.add_argument("--threads", type=int, nargs="+", default=[1, 2],
-                   help="Dr.Jit thread counts (default 1 2)")
-    p.add_argument("--res", type=int, default=128, help="image side in pixels (default 128)")
-    p.add_argument("--spp", type=int, default=16, help="samples per pixel (default 16)")
-    p.add_argument("--max-depth", type=int, default=3, help="path depth (default 3)")
-    p.add_argument("--repeats", type=int, default=3, help="timed rounds (default 3)")
+    _common.add_render_timing(p)
     p.add_argument("--prb-repeats", type=int, default=1,
                    help="timed prb steps per scene and thread count (0: none; default 1)")
     args = p.parse_args(argv)

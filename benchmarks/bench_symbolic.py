@@ -255,12 +255,7 @@ def run_minimal(args) -> None:
 
 def main(argv=None):
     p = _common.parser(__doc__, "bench_symbolic.md")
-    p.add_argument("--threads", type=int, nargs="+", default=[1, 2],
-                   help="Dr.Jit thread counts to measure (default 1 2)")
-    p.add_argument("--res", type=int, default=128, help="image size (default 128)")
-    p.add_argument("--spp", type=int, default=16, help="samples per pixel (default 16)")
-    p.add_argument("--max-depth", type=int, default=3, help="integrators' max_depth (default 3)")
-    p.add_argument("--repeats", type=int, default=3, help="timed renders per case (median)")
+    _common.add_render_timing(p)
     p.add_argument("--integrators", nargs="+", default=["path", "prb", "volpath", "neubtf_path"],
                    help="integrators to compare (default path prb volpath neubtf_path)")
     p.add_argument("--scenes", nargs="+", default=None, metavar="NAME",

@@ -17,8 +17,10 @@ interleaved renders after one compiling render of each. Scenes: the preview
 view that reads many levels), a plane of ``bumps`` under a constant environment,
 the same plane of stock ``diffuse`` and ``roughplastic`` (controls), and a
 plane of five shipped materials in strips against the same strips all of one
-material (the cost of more materials under the default mode). A last table
-sets ``neubtf_path`` (footprint lod) against stock ``path``, both wavefront.
+material (the cost of more materials under the default mode; ``--each-material``
+adds the strips all of each of the other four, so that the five can also be set
+against the mean of the five alone). A last table sets ``neubtf_path`` (footprint
+lod) against stock ``path``, both wavefront.
 
 ``--minimal`` times a 40-32-32-3 ReLU ``drjit.nn`` MLP on 65,536 queries
 straight, inside a symbolic ``dr.while_loop``, inside a symbolic ``dr.switch``
@@ -92,6 +94,18 @@ def scenes(res: int, spp: int) -> dict:
     }
 
 
+def material_scenes(res: int, spp: int, each_material: bool) -> dict:
+    """The strips of one material (``bumps``) and of five, and with ``each_material``
+    the strips all of each of the other four (Mitsuba loads five identical BSDFs as one)."""
+    import mitsuba as mi
+    all_of = FIVE[1:] if each_material else ()
+    return {"one material": lambda: mi.load_dict(plane_scene([neubtf(FIVE[0])] * 5, res, spp)),
+            "five materials": lambda: mi.load_dict(plane_scene([neubtf(m) for m in FIVE],
+                                                               res, spp))
+            } | {f"all {m}": (lambda m=m: mi.load_dict(plane_scene([neubtf(m)] * 5, res, spp)))
+                 for m in all_of}
+
+
 def cpu_seconds(fn, repeats: int) -> list[float]:
     out = []
     for _ in range(repeats):
@@ -99,6 +113,19 @@ def cpu_seconds(fn, repeats: int) -> list[float]:
         fn()
         out.append(time.process_time() - t)
     return out
+
+
+def medians_in_turn(runs: dict, repeats: int) -> dict:
+    """key -> median CPU s of ``runs[key]()``: one warm-up each (compiling, and Dr.Jit's
+    kernel cache), then ``repeats`` rounds in which every run takes its turn, so that a
+    ratio of two of them compares renders made side by side on a shared machine."""
+    for fn in runs.values():
+        fn()
+    times = {k: [] for k in runs}
+    for _ in range(repeats):
+        for k, fn in runs.items():
+            times[k] += cpu_seconds(fn, 1)
+    return {k: statistics.median(v) for k, v in times.items()}
 
 
 def run_scenes(args) -> None:
@@ -112,7 +139,14 @@ def run_scenes(args) -> None:
           f"render (median of {args.repeats}), symbolic / wavefront\n")
     print("| scene | integrator | threads | wavefront s | symbolic s | symbolic / wavefront |")
     print("|---|---|---|---|---|---|")
-    ratios, wavefront = {}, {}
+    def renderer(scene, integrator):
+        def one(mode):
+            img, _ = render(scene, spp=args.spp, mode=mode, seed=1, integrator=integrator)
+            dr.eval(img)
+            dr.sync_thread()
+        return one
+
+    ratios = {}
     for threads in args.threads:
         dr.set_thread_count(threads)
         for scene_name, load in scenes(args.res, args.spp).items():
@@ -122,35 +156,70 @@ def run_scenes(args) -> None:
             for name, integrator in integrators.items():
                 if name == "neubtf_path" and scene_name in STOCK:
                     continue          # a stock BSDF: neubtf_path is stock path there
-
-                def one(mode, integrator=integrator, scene=scene):
-                    img, _ = render(scene, spp=args.spp, mode=mode, seed=1, integrator=integrator)
-                    dr.eval(img)
-                    dr.sync_thread()
-                for mode in ("wavefront", "symbolic"):
-                    one(mode)                       # compile (and Dr.Jit's kernel cache)
-                times = {"wavefront": [], "symbolic": []}
-                for _ in range(args.repeats):       # interleaved
-                    for mode in times:
-                        times[mode] += cpu_seconds(lambda: one(mode), 1)
-                w, s = (statistics.median(times[m]) for m in ("wavefront", "symbolic"))
+                one = renderer(scene, integrator)
+                t = medians_in_turn({m: (lambda m=m: one(m)) for m in MODES}, args.repeats)
+                w, s = t["wavefront"], t["symbolic"]
                 ratios[(scene_name, name, threads)] = s / w
-                wavefront[(scene_name, name, threads)] = w
                 print(f"| {scene_name} | {name} | {threads} | {w:.3f} | {s:.3f} | {s / w:.2f} |",
                       flush=True)
     for threads in args.threads:
         worst = max(r for (sc, _, t), r in ratios.items() if t == threads and sc not in STOCK)
         print(f"\n{threads} thread(s): the worst symbolic / wavefront over the neural scenes: "
               f"{worst:.2f}")
-    pairs = sorted({(sc, t) for sc, n, t in wavefront if n == "neubtf_path"
-                    and (sc, "path", t) in wavefront}, key=lambda k: (k[1], k[0]))
-    if pairs:
-        print("\n`neubtf_path` (footprint lod) against stock `path`, both wavefront\n")
-        print("| scene | threads | path s | neubtf_path s | neubtf_path / path |")
-        print("|---|---|---|---|---|")
-        for sc, t in pairs:
-            p_, n_ = wavefront[(sc, "path", t)], wavefront[(sc, "neubtf_path", t)]
-            print(f"| {sc} | {t} | {p_:.3f} | {n_:.3f} | {n_ / p_:.2f} |")
+    if not args.scenes or any(sc.startswith("strips") for sc in args.scenes):
+        five_against_one(args, integrators, renderer)
+    neubtf_path_against_path(args, integrators, renderer)
+
+
+MODES = ("wavefront", "symbolic")
+
+
+def five_against_one(args, integrators: dict, renderer) -> None:
+    """The strips of five materials against the strips of one (``bumps``) and, with
+    ``--each-material``, against the mean of the strips all of each of the five alone:
+    per integrator, every scene and mode rendered in turn."""
+    import drjit as dr
+    print("\nFive materials against one on the same strips, CPU s ratios wavefront / symbolic "
+          "(every scene and mode of a row rendered in turn)\n")
+    print("| integrator | threads | five / one (`bumps`) | five / mean of each alone |")
+    print("|---|---|---|---|")
+    for threads in args.threads:
+        dr.set_thread_count(threads)
+        loaded = {k: f() for k, f in material_scenes(args.res, args.spp,
+                                                     args.each_material).items()}
+        for name, integrator in integrators.items():
+            ones = {k: renderer(sc, integrator) for k, sc in loaded.items()}
+            t = medians_in_turn({(k, m): (lambda k=k, m=m: ones[k](m))
+                                 for k in loaded for m in MODES}, args.repeats)
+            row = [" / ".join(f"{t[('five materials', m)] / t[('one material', m)]:.2f}"
+                              for m in MODES), "–"]
+            alone = [k for k in loaded if k != "five materials"]
+            if len(alone) == len(FIVE):
+                row[1] = " / ".join(f"{t[('five materials', m)] / statistics.fmean(t[(k, m)] for k in alone):.2f}"
+                                    for m in MODES)
+            print(f"| {name} | {threads} | {row[0]} | {row[1]} |", flush=True)
+
+
+def neubtf_path_against_path(args, integrators: dict, renderer) -> None:
+    """``neubtf_path`` (footprint lod) against stock ``path``, both wavefront, in turn."""
+    import drjit as dr
+    if not {"path", "neubtf_path"} <= set(integrators):
+        return
+    print("\n`neubtf_path` (footprint lod) against stock `path`, both wavefront, rendered in "
+          "turn\n")
+    print("| scene | threads | path s | neubtf_path s | neubtf_path / path |")
+    print("|---|---|---|---|---|")
+    for threads in args.threads:
+        dr.set_thread_count(threads)
+        for scene_name, load in scenes(args.res, args.spp).items():
+            if scene_name in STOCK or scene_name.startswith("strips") or (
+                    args.scenes and scene_name not in args.scenes):
+                continue
+            scene = load()
+            t = medians_in_turn({n: (lambda n=n: renderer(scene, integrators[n])("wavefront"))
+                                 for n in ("path", "neubtf_path")}, args.repeats)
+            print(f"| {scene_name} | {threads} | {t['path']:.3f} | {t['neubtf_path']:.3f} | "
+                  f"{t['neubtf_path'] / t['path']:.2f} |", flush=True)
 
 
 def run_minimal(args) -> None:
@@ -168,6 +237,7 @@ def run_minimal(args) -> None:
     layers = mlp.init_layers(40, 32, 2, 3, "relu", 30.0, np.random.default_rng(0))
     net = mlp.pack_layers(structure, layers)
     acts = [layer for layer in net.layers if not isinstance(layer, nn.Linear)]
+    literals = mlp.literal_layers(layers)
     x = [dr.arange(mi.Float, n) * (1e-6 * (i + 1)) for i in range(40)]
     dr.eval(x)
 
@@ -176,7 +246,7 @@ def run_minimal(args) -> None:
         return y[0] + y[1] + y[2]
 
     def literal(xs):
-        y = mlp._literal_forward(layers, acts, xs)
+        y = mlp._literal_forward(literals, acts, xs)
         return y[0] + y[1] + y[2]
 
     def straight(f):
@@ -260,6 +330,9 @@ def main(argv=None):
                    help="integrators to compare (default path prb volpath neubtf_path)")
     p.add_argument("--scenes", nargs="+", default=None, metavar="NAME",
                    help="only these scenes (names as in the table)")
+    p.add_argument("--each-material", action="store_true",
+                   help="also the strips all of each of the other four shipped materials "
+                        "(five against the mean of each alone)")
     p.add_argument("--minimal", action="store_true",
                    help="time the Dr.Jit cause without neubtf instead of the scenes")
     args = p.parse_args(argv)

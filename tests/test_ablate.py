@@ -55,6 +55,13 @@ def test_ablate_cli(suite, tmp_path, capsys):
     assert rc == 0
     data = json.loads((out / "ablation.json").read_text())
     assert data["rows"][0]["config"] == 3 and (out / "ablation.md").is_file()
+    assert data["options"]["loss"] == "poster"          # the poster's, unless --loss says
+    mse = tmp_path / "abl-mse"
+    assert main(["ablate", "--suite", str(suite), "--materials", "alpha", "--configs", "3",
+                 "--steps", "2", "--batch", "256", "--speed-queries", "1024", "--out", str(mse),
+                 "--no-progress", "--loss", "mse"]) == 0
+    assert json.loads((mse / "ablation.json").read_text())["options"]["loss"] == "mse"
+    assert "loss = mse" in (mse / "ablation.md").read_text()
     assert main(["ablate", "--suite", str(suite), "--materials", "alpha", "--configs", "9",
                  "--out", str(out)]) == 1
     assert "unknown configuration '9'" in capsys.readouterr().err

@@ -12,7 +12,7 @@ import mitsuba as mi
 import numpy as np
 import pytest
 
-from neubtf_mi.model.mlp import Sine
+from neubtf_mi.model.mlp import Sine, sin_two_pi
 
 from bsdf_utils import interaction, make_bsdf
 from conftest import pt2, random_dirs, to_np, vec3
@@ -135,6 +135,17 @@ def test_sine_activation_with_extreme_inputs():
     assert np.all(np.isfinite(y)) and np.all(np.abs(y) <= 1.0)
     np.testing.assert_allclose(y[:3], np.sin(30 * np.array([0.0, 0.01, -1.0])), atol=1e-5)
     assert np.all(y[-3:] == 0)
+
+
+def test_sine_of_a_phase_is_within_float_resolution_of_the_exact_value():
+    """The sine network's polynomial (mlp.sin_two_pi) over its whole domain [0, 1)."""
+    t = np.concatenate([np.linspace(0, 1, 400_001, endpoint=False),
+                        [np.nextafter(np.float32(1), np.float32(0)), 0.25, 0.5, 0.75]])
+    t = t.astype(np.float32)
+    y = to_np(sin_two_pi(mi.Float(t)))
+    exact = np.sin(2 * np.pi * t.astype(np.float64))
+    assert np.abs(y - exact).max() <= 2e-7
+    assert np.abs(y).max() <= 1.0
 
 
 def test_extreme_network_weights_stay_finite(small_model):

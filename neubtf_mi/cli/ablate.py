@@ -8,6 +8,7 @@ import sys
 from ..model.config import ANGULAR_INPUTS
 from ..jobs.ablation import ABLATION_OPTIONS, DEFAULT_SUITE
 from ..jobs.runner import add_runner_arguments, runner_options
+from ..train.loss import LOSSES
 
 
 def add_arguments(parser) -> None:
@@ -30,6 +31,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--angular", choices=tuple(ANGULAR_INPUTS), default="xy",
                         help="directions the MLPs see (neubtf train --help; default: the "
                              "poster's xy)")
+    parser.add_argument("--loss", choices=tuple(LOSSES), default=ABLATION_OPTIONS.loss,
+                        help="training loss (neubtf train --help); default: the poster's, so "
+                             "the ablation reproduces the poster (the product trains with mse)")
     parser.add_argument("--blur-anneal", action="store_true",
                         help="NeuMIP's blur annealing of the neural textures (neubtf train)")
     parser.add_argument("--full", action="store_true",
@@ -64,10 +68,11 @@ def run(args) -> int:
     out = Path(args.out)
     if args.full:
         opts = TrainOptions.full(seed=args.seed, blur_anneal=args.blur_anneal,
-                                 loss=ABLATION_OPTIONS.loss)
+                                 loss=args.loss)
     else:
         opts = dataclasses.replace(ABLATION_OPTIONS, steps=args.steps, batch_size=args.batch,
-                                   lr=args.lr, seed=args.seed, blur_anneal=args.blur_anneal)
+                                   lr=args.lr, seed=args.seed, blur_anneal=args.blur_anneal,
+                                   loss=args.loss)
     have = args.suite and all((Path(args.suite) / m / "meta.json").is_file() for m in materials)
     if have:
         suite = find_suite(args.suite, materials)

@@ -112,6 +112,8 @@ RECIPES = {r.name: r for r in (
            note="mse on every level (the generator's default), validated at level 0"),
     Recipe("mse-texel", data={"per_texel": True}, train={"loss": "mse"},
            note="mse on per-texel data (one (wi, wo) per texel) for every base"),
+    Recipe("relative-texel", data={"per_texel": True}, train={"loss": "relative"},
+           note="relative on per-texel data: the robust unbiased loss against mse-texel"),
     # The highlight's hypotheses, each on top of mse-texel: capacity, the targets'
     # noise, the angular inputs.
     Recipe("mse-texel-wide", data={"per_texel": True}, train={"loss": "mse"},

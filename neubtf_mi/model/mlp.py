@@ -41,6 +41,34 @@ def half_precision() -> bool:
     return FORCE_HALF or dr.backend_v(mi.Float) == dr.JitBackend.CUDA
 
 
+#: Taylor coefficients of sin(x) / x in x^2, up to x^12: on |x| <= pi/2 the truncation
+#: error is below (pi/2)^15 / 15! = 7e-10, far under float32's resolution.
+_SIN_TAYLOR = tuple((-1) ** k / math.factorial(2 * k + 1) for k in range(7))
+
+
+def sin_two_pi(t):
+    r""":math:`\sin(2\pi t)` for a Float ``t`` in [0, 1) (a phase from :meth:`Sine._phase`).
+
+    Why not ``dr.sin``: it reduces its argument again (Cody-Waite, both octant
+    polynomials), 53 Dr.Jit variables per call against 25 here; a sine network
+    traced inside a symbolic render spent a third of its trace on them.
+    How: ``u = t - round(t)`` is in [-1/2, 1/2] and, folded by
+    :math:`\sin(2\pi(\pm\frac12 - u)) = \sin(2\pi u)` into [-1/4, 1/4],
+    :math:`x = 2\pi u` lies in [-pi/2, pi/2], where the Taylor polynomial of
+    :data:`_SIN_TAYLOR` is within 1.1e-7 of the exact value on all of [0, 1)
+    (``dr.sin`` of the float32 product ``2 pi t``: 4.2e-7), and never above 1 in
+    magnitude (tests/test_stability.py).
+    """
+    u = t - dr.round(t)
+    u = dr.select(dr.abs(u) > 0.25, dr.copysign(0.5, u) - u, u)
+    x = TWO_PI * u
+    x2 = x * x
+    tail = _SIN_TAYLOR[-1]                 # (sin(x) / x - 1) / x^2, Horner in x^2
+    for c in reversed(_SIN_TAYLOR[1:-1]):
+        tail = dr.fma(tail, x2, c)
+    return dr.fma(x * x2, tail, x)          # x + x^3 tail: the leading x is exact
+
+
 class Sine(nn.Module):
     r"""SIREN activation :math:`\sin(\omega_0 x)`, applied per CoopVec entry.
 
@@ -68,7 +96,7 @@ class Sine(nn.Module):
         out = []
         for x in arg:
             t, ok = self._phase(x)
-            out.append(type(x)(dr.select(ok, dr.sin(TWO_PI * t), 0.0)))
+            out.append(type(x)(dr.select(ok, sin_two_pi(t), 0.0)))
         return nn.CoopVec(*out)
 
     def slope(self, x):
@@ -204,7 +232,20 @@ def prepare_literals(packed: nn.Sequential) -> None:
     acts = [layer for layer in packed.layers if not isinstance(layer, nn.Linear)]
     key = id(packed)
     alive = weakref.ref(packed, lambda _: _LITERALS.pop(key, None))
-    _LITERALS[key] = (alive, buffer, unpack_layers(packed), acts)
+    _LITERALS[key] = (alive, buffer, literal_layers(unpack_layers(packed)), acts)
+
+
+def literal_layers(layers: list) -> list:
+    """``[(W, b), ...]`` (numpy) as Dr.Jit literal variables, ``W`` as rows.
+
+    Made once, outside symbolic scopes, and reused by every trace: a symbolic
+    render traces each network again (Mitsuba's ``path`` even records its loop
+    twice, drjit-core ``jit_var_loop`` "re-recording loop" for the size-1
+    ``ray.time``), and creating a literal per weight per trace was half of the
+    trace's time (2,600 multiply-adds: 3.6 ms per trace, 2.0 ms with these).
+    """
+    return [([[mi.Float(float(v)) for v in row] for row in w], [mi.Float(float(v)) for v in b])
+            for w, b in layers]
 
 
 def _literal_layers(packed: nn.Sequential):
@@ -228,14 +269,14 @@ def _literal_layers(packed: nn.Sequential):
 
 
 def _literal_forward(layers, acts, inputs: list) -> list:
-    """The network on ``inputs`` with its weights as literals (the matvec's order of FMAs)."""
+    """The network on ``inputs`` with its weights as literals (the matvec's order of FMAs);
+    ``layers`` from :func:`literal_layers`."""
     x = list(inputs)
     for k, (w, b) in enumerate(layers):
         y = []
-        for o in range(w.shape[0]):
-            acc = mi.Float(float(b[o]))
-            for i in range(w.shape[1]):
-                acc = dr.fma(float(w[o, i]), x[i], acc)
+        for row, acc in zip(w, b):
+            for w_i, x_i in zip(row, x):
+                acc = dr.fma(w_i, x_i, acc)
             y.append(acc)
         x = list(acts[k](nn.CoopVec(*y))) if k < len(acts) else y
     return x

@@ -28,7 +28,9 @@ and an evaluated one, with the weights in a buffer and as literals
 (``neubtf_mi.model.mlp``, "literal weights"); then the literal MLP in a
 symbolic call with one target and a share of its 16-lane packets active: as it
 is, under a symbolic ``dr.if_stmt``, and as a loop of at most one iteration
-(``neubtf_mi.render.active_packets``).
+(``neubtf_mi.render.active_packets``); and how often stock ``path`` has a Python
+BSDF's methods traced per symbolic render (twice: Dr.Jit records the path loop
+again to drop its loop-invariant state).
 """
 
 from __future__ import annotations
@@ -72,7 +74,7 @@ def neubtf(name: str, tiles: float = 4) -> dict:
             "to_uv": mi.ScalarTransform4f().scale([tiles, tiles, 1])}
 
 
-def scenes(res: int, spp: int) -> dict:
+def scenes(res: int, spp: int, each_material: bool = False) -> dict:
     """name -> a function that loads the scene (loaded inside each thread setting)."""
     import mitsuba as mi
 
@@ -91,19 +93,8 @@ def scenes(res: int, spp: int) -> dict:
             [neubtf("bumps") for _ in FIVE], res, spp)),
         "strips, five materials": lambda: mi.load_dict(plane_scene(
             [neubtf(m) for m in FIVE], res, spp)),
-    }
-
-
-def material_scenes(res: int, spp: int, each_material: bool) -> dict:
-    """The strips of one material (``bumps``) and of five, and with ``each_material``
-    the strips all of each of the other four (Mitsuba loads five identical BSDFs as one)."""
-    import mitsuba as mi
-    all_of = FIVE[1:] if each_material else ()
-    return {"one material": lambda: mi.load_dict(plane_scene([neubtf(FIVE[0])] * 5, res, spp)),
-            "five materials": lambda: mi.load_dict(plane_scene([neubtf(m) for m in FIVE],
-                                                               res, spp))
-            } | {f"all {m}": (lambda m=m: mi.load_dict(plane_scene([neubtf(m)] * 5, res, spp)))
-                 for m in all_of}
+    } | ({f"strips, all {m}": (lambda m=m: mi.load_dict(plane_scene(
+        [neubtf(m) for _ in FIVE], res, spp))) for m in FIVE[1:]} if each_material else {})
 
 
 def cpu_seconds(fn, repeats: int) -> list[float]:
@@ -146,13 +137,13 @@ def run_scenes(args) -> None:
             dr.sync_thread()
         return one
 
-    ratios = {}
+    ratios, wavefront = {}, {}
     for threads in args.threads:
         dr.set_thread_count(threads)
-        for scene_name, load in scenes(args.res, args.spp).items():
+        for scene_name, load in scenes(args.res, args.spp, args.each_material).items():
             if args.scenes and scene_name not in args.scenes:
                 continue
-            scene = load()
+            scene = load()      # the last one goes as `one` is rebound: one alive per render
             for name, integrator in integrators.items():
                 if name == "neubtf_path" and scene_name in STOCK:
                     continue          # a stock BSDF: neubtf_path is stock path there
@@ -160,44 +151,49 @@ def run_scenes(args) -> None:
                 t = medians_in_turn({m: (lambda m=m: one(m)) for m in MODES}, args.repeats)
                 w, s = t["wavefront"], t["symbolic"]
                 ratios[(scene_name, name, threads)] = s / w
+                wavefront[(scene_name, name, threads)] = w
                 print(f"| {scene_name} | {name} | {threads} | {w:.3f} | {s:.3f} | {s / w:.2f} |",
                       flush=True)
     for threads in args.threads:
         worst = max(r for (sc, _, t), r in ratios.items() if t == threads and sc not in STOCK)
         print(f"\n{threads} thread(s): the worst symbolic / wavefront over the neural scenes: "
               f"{worst:.2f}")
-    if not args.scenes or any(sc.startswith("strips") for sc in args.scenes):
-        five_against_one(args, integrators, renderer)
+    five_against_one(ratios, wavefront)
     neubtf_path_against_path(args, integrators, renderer)
 
 
 MODES = ("wavefront", "symbolic")
 
 
-def five_against_one(args, integrators: dict, renderer) -> None:
+def five_against_one(ratios: dict, wavefront: dict) -> None:
     """The strips of five materials against the strips of one (``bumps``) and, with
-    ``--each-material``, against the mean of the strips all of each of the five alone:
-    per integrator, every scene and mode rendered in turn."""
-    import drjit as dr
+    ``--each-material``, against the mean of the strips all of each of the five alone,
+    from the main table's rows.
+
+    Not rendered in turn: a symbolic render traces every ``neubtf`` instance alive in
+    the process (docs/rendering.md), so the scenes are loaded one at a time; and
+    loading the five materials a second time compiled their kernel again (24 s at one
+    thread; the one material's kernel came from the cache), so rounds of reloads
+    would time compilation."""
+    five, one = "strips, five materials", "strips, one material"
+    keys = sorted({(n, t) for sc, n, t in wavefront if sc == five and (one, n, t) in wavefront},
+                  key=lambda k: (k[1], k[0]))
+    if not keys:
+        return
+    cost = {k: (w, w * ratios[k]) for k, w in wavefront.items()}     # (wavefront, symbolic) s
     print("\nFive materials against one on the same strips, CPU s ratios wavefront / symbolic "
-          "(every scene and mode of a row rendered in turn)\n")
+          "(rows of the table above)\n")
     print("| integrator | threads | five / one (`bumps`) | five / mean of each alone |")
     print("|---|---|---|---|")
-    for threads in args.threads:
-        dr.set_thread_count(threads)
-        loaded = {k: f() for k, f in material_scenes(args.res, args.spp,
-                                                     args.each_material).items()}
-        for name, integrator in integrators.items():
-            ones = {k: renderer(sc, integrator) for k, sc in loaded.items()}
-            t = medians_in_turn({(k, m): (lambda k=k, m=m: ones[k](m))
-                                 for k in loaded for m in MODES}, args.repeats)
-            row = [" / ".join(f"{t[('five materials', m)] / t[('one material', m)]:.2f}"
-                              for m in MODES), "–"]
-            alone = [k for k in loaded if k != "five materials"]
-            if len(alone) == len(FIVE):
-                row[1] = " / ".join(f"{t[('five materials', m)] / statistics.fmean(t[(k, m)] for k in alone):.2f}"
-                                    for m in MODES)
-            print(f"| {name} | {threads} | {row[0]} | {row[1]} |", flush=True)
+    for n, t in keys:
+        f, o = cost[(five, n, t)], cost[(one, n, t)]
+        alone = [cost[k] for m in FIVE
+                 if (k := (one if m == FIVE[0] else f"strips, all {m}", n, t)) in cost]
+        mean = "–"
+        if len(alone) == len(FIVE):
+            mean = " / ".join(f"{f[i] / statistics.fmean(a[i] for a in alone):.2f}"
+                              for i in (0, 1))
+        print(f"| {n} | {t} | {f[0] / o[0]:.2f} / {f[1] / o[1]:.2f} | {mean} |")
 
 
 def neubtf_path_against_path(args, integrators: dict, renderer) -> None:
@@ -321,6 +317,73 @@ def run_minimal(args) -> None:
             timed()
             row.append(statistics.median(cpu_seconds(timed, args.repeats)))
         print(f"| {share:.0%} | " + " | ".join(f"{t:.4f}" for t in row) + " |", flush=True)
+    recordings_per_render()
+
+
+class _CountingDiffuse:
+    """A diffuse Python BSDF that counts how often Mitsuba has it traced (made a
+    subclass of ``mi.BSDF`` on first use: the variant is set inside main)."""
+    calls: dict = {}
+
+    @classmethod
+    def make(cls, props):
+        import drjit as dr
+        import mitsuba as mi
+
+        class CountingDiffuse(mi.BSDF):
+            def __init__(self, props):
+                super().__init__(props)
+                self.m_flags = mi.BSDFFlags.DiffuseReflection | mi.BSDFFlags.FrontSide
+                self.m_components = [self.m_flags]
+
+            def _count(self, name):
+                cls.calls[name] = cls.calls.get(name, 0) + 1
+
+            def sample(self, ctx, si, s1, s2, active=True):
+                self._count("sample")
+                bs = dr.zeros(mi.BSDFSample3f)
+                bs.wo = mi.warp.square_to_cosine_hemisphere(s2)
+                bs.pdf = mi.warp.square_to_cosine_hemisphere_pdf(bs.wo)
+                bs.eta, bs.sampled_type = 1.0, +mi.BSDFFlags.DiffuseReflection
+                return bs, mi.Color3f(0.5)
+
+            def eval(self, ctx, si, wo, active=True):
+                return mi.Color3f(0.5 / dr.pi) * dr.maximum(mi.Frame3f.cos_theta(wo), 0)
+
+            def pdf(self, ctx, si, wo, active=True):
+                return mi.warp.square_to_cosine_hemisphere_pdf(wo)
+
+            def eval_pdf(self, ctx, si, wo, active=True):
+                self._count("eval_pdf")
+                return self.eval(ctx, si, wo, active), self.pdf(ctx, si, wo, active)
+
+            def to_string(self):
+                return "CountingDiffuse"
+        return CountingDiffuse(props)
+
+
+def recordings_per_render() -> None:
+    """How often a Python BSDF's methods are traced per symbolic render of stock ``path``."""
+    import drjit as dr
+    import mitsuba as mi
+    mi.register_bsdf("bench_counting_diffuse", _CountingDiffuse.make)
+    scene = mi.load_dict(plane_scene([{"type": "bench_counting_diffuse"}], 16, 1))
+    integrator = mi.load_dict({"type": "path", "max_depth": 3})
+    print("\na Python diffuse BSDF under stock `path`, plain `mi.render` (symbolic): "
+          "its methods traced per warm render\n")
+    print("| `OptimizeLoops` | `eval_pdf` | `sample` |")
+    print("|---|---|---|")
+    dr.eval(mi.render(scene, integrator=integrator))
+    for optimize in (True, False):
+        _CountingDiffuse.calls.clear()
+        with dr.scoped_set_flag(dr.JitFlag.OptimizeLoops, optimize):
+            dr.eval(mi.render(scene, integrator=integrator))
+        c = _CountingDiffuse.calls
+        print(f"| {'on' if optimize else 'off'} | {c.get('eval_pdf', 0)} | {c.get('sample', 0)} |")
+    print("\n(Dr.Jit's log at `Debug`: `re-recording loop \"unnamed\" to eliminate 2/38 "
+          "redundant loop state variables`, 1/38 with `OptimizeLoops` off: the path loop "
+          "has loop-invariant state, one variable of it of size 1, which Dr.Jit drops "
+          "and then traces the loop again; drjit-core `src/loop.cpp`.)")
 
 
 def main(argv=None):

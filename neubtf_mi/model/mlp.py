@@ -240,9 +240,10 @@ def literal_layers(layers: list) -> list:
 
     Made once, outside symbolic scopes, and reused by every trace: a symbolic
     render traces each network again (Mitsuba's ``path`` even records its loop
-    twice, drjit-core ``jit_var_loop`` "re-recording loop" for the size-1
-    ``ray.time``), and creating a literal per weight per trace was half of the
-    trace's time (2,600 multiply-adds: 3.6 ms per trace, 2.0 ms with these).
+    twice: drjit-core's ``jit_var_loop`` records it again after dropping its
+    loop-invariant state; ``bench_symbolic.py --minimal``), and creating a literal
+    per weight per trace was half of the trace's time (2,600 multiply-adds: 3.6 ms
+    per trace, 2.0 ms with these).
     """
     return [([[mi.Float(float(v)) for v in row] for row in w], [mi.Float(float(v)) for v in b])
             for w, b in layers]

@@ -320,53 +320,42 @@ def run_minimal(args) -> None:
     recordings_per_render()
 
 
-class _CountingDiffuse:
-    """A diffuse Python BSDF that counts how often Mitsuba has it traced (made a
-    subclass of ``mi.BSDF`` on first use: the variant is set inside main)."""
-    calls: dict = {}
-
-    @classmethod
-    def make(cls, props):
-        import drjit as dr
-        import mitsuba as mi
-
-        class CountingDiffuse(mi.BSDF):
-            def __init__(self, props):
-                super().__init__(props)
-                self.m_flags = mi.BSDFFlags.DiffuseReflection | mi.BSDFFlags.FrontSide
-                self.m_components = [self.m_flags]
-
-            def _count(self, name):
-                cls.calls[name] = cls.calls.get(name, 0) + 1
-
-            def sample(self, ctx, si, s1, s2, active=True):
-                self._count("sample")
-                bs = dr.zeros(mi.BSDFSample3f)
-                bs.wo = mi.warp.square_to_cosine_hemisphere(s2)
-                bs.pdf = mi.warp.square_to_cosine_hemisphere_pdf(bs.wo)
-                bs.eta, bs.sampled_type = 1.0, +mi.BSDFFlags.DiffuseReflection
-                return bs, mi.Color3f(0.5)
-
-            def eval(self, ctx, si, wo, active=True):
-                return mi.Color3f(0.5 / dr.pi) * dr.maximum(mi.Frame3f.cos_theta(wo), 0)
-
-            def pdf(self, ctx, si, wo, active=True):
-                return mi.warp.square_to_cosine_hemisphere_pdf(wo)
-
-            def eval_pdf(self, ctx, si, wo, active=True):
-                self._count("eval_pdf")
-                return self.eval(ctx, si, wo, active), self.pdf(ctx, si, wo, active)
-
-            def to_string(self):
-                return "CountingDiffuse"
-        return CountingDiffuse(props)
-
-
 def recordings_per_render() -> None:
     """How often a Python BSDF's methods are traced per symbolic render of stock ``path``."""
     import drjit as dr
     import mitsuba as mi
-    mi.register_bsdf("bench_counting_diffuse", _CountingDiffuse.make)
+    calls = {}
+
+    class CountingDiffuse(mi.BSDF):
+        """A diffuse BSDF that counts its ``eval_pdf`` and ``sample`` traces."""
+
+        def __init__(self, props):
+            super().__init__(props)
+            self.m_flags = mi.BSDFFlags.DiffuseReflection | mi.BSDFFlags.FrontSide
+            self.m_components = [self.m_flags]
+
+        def sample(self, ctx, si, s1, s2, active=True):
+            calls["sample"] = calls.get("sample", 0) + 1
+            bs = dr.zeros(mi.BSDFSample3f)
+            bs.wo = mi.warp.square_to_cosine_hemisphere(s2)
+            bs.pdf = mi.warp.square_to_cosine_hemisphere_pdf(bs.wo)
+            bs.eta, bs.sampled_type = 1.0, +mi.BSDFFlags.DiffuseReflection
+            return bs, mi.Color3f(0.5)
+
+        def eval(self, ctx, si, wo, active=True):
+            return mi.Color3f(0.5 / dr.pi) * dr.maximum(mi.Frame3f.cos_theta(wo), 0)
+
+        def pdf(self, ctx, si, wo, active=True):
+            return mi.warp.square_to_cosine_hemisphere_pdf(wo)
+
+        def eval_pdf(self, ctx, si, wo, active=True):
+            calls["eval_pdf"] = calls.get("eval_pdf", 0) + 1
+            return self.eval(ctx, si, wo, active), self.pdf(ctx, si, wo, active)
+
+        def to_string(self):
+            return "CountingDiffuse"
+
+    mi.register_bsdf("bench_counting_diffuse", CountingDiffuse)
     scene = mi.load_dict(plane_scene([{"type": "bench_counting_diffuse"}], 16, 1))
     integrator = mi.load_dict({"type": "path", "max_depth": 3})
     print("\na Python diffuse BSDF under stock `path`, plain `mi.render` (symbolic): "
@@ -375,11 +364,11 @@ def recordings_per_render() -> None:
     print("|---|---|---|")
     dr.eval(mi.render(scene, integrator=integrator))
     for optimize in (True, False):
-        _CountingDiffuse.calls.clear()
+        calls.clear()
         with dr.scoped_set_flag(dr.JitFlag.OptimizeLoops, optimize):
             dr.eval(mi.render(scene, integrator=integrator))
-        c = _CountingDiffuse.calls
-        print(f"| {'on' if optimize else 'off'} | {c.get('eval_pdf', 0)} | {c.get('sample', 0)} |")
+        print(f"| {'on' if optimize else 'off'} | {calls.get('eval_pdf', 0)} | "
+              f"{calls.get('sample', 0)} |")
     print("\n(Dr.Jit's log at `Debug`: `re-recording loop \"unnamed\" to eliminate 2/38 "
           "redundant loop state variables`, 1/38 with `OptimizeLoops` off: the path loop "
           "has loop-invariant state, one variable of it of size 1, which Dr.Jit drops "

@@ -47,7 +47,7 @@ _SIN_TAYLOR = tuple((-1) ** k / math.factorial(2 * k + 1) for k in range(7))
 
 
 def sin_two_pi(t):
-    r""":math:`\sin(2\pi t)` for a Float ``t`` in [0, 1) (a phase from :meth:`Sine._phase`).
+    r""":math:`\sin(2\pi t)` for a finite Float ``t`` (an integer t, every float32 from 2^23 on, gives 0).
 
     Why not ``dr.sin``: it reduces its argument again (Cody-Waite, both octant
     polynomials), 53 Dr.Jit variables per call against 25 here; a sine network
@@ -59,7 +59,11 @@ def sin_two_pi(t):
     (``dr.sin`` of the float32 product ``2 pi t``: 4.2e-7), and never above 1 in
     magnitude (tests/test_stability.py).
     """
-    u = t - dr.round(t)
+    return _sin_two_pi_reduced(t - dr.round(t))
+
+
+def _sin_two_pi_reduced(u):
+    """:func:`sin_two_pi` of a phase already reduced to [-1/2, 1/2] (:meth:`Sine._phase`)."""
     u = dr.select(dr.abs(u) > 0.25, dr.copysign(0.5, u) - u, u)
     x = TWO_PI * u
     x2 = x * x
@@ -74,10 +78,11 @@ class Sine(nn.Module):
 
     ``dr.sin`` loses all accuracy beyond |x| ~ 1e5 and returns NaN/Inf for
     |x| >~ 1e10, so the argument is first reduced to one period:
-    :math:`\sin(2\pi\,\mathrm{frac}(\omega_0 x / 2\pi))`. The reduction is exact
-    in exact arithmetic, has the same derivative (``floor`` is flat), and is
+    :math:`\sin(2\pi u)` with :math:`u = t - \mathrm{round}(t)`, :math:`t = \omega_0 x /
+    2\pi`. The reduction is exact (subtracting an integer from a float32 is), has the
+    same derivative (``round`` is flat), and is
     finite for every finite input. Non-finite inputs give 0.
-    In half precision the phase is computed in float32 (an fp16 ``frac`` of
+    In half precision the phase is computed in float32 (an fp16 reduction of
     ``omega0 x / 2 pi`` keeps ~5 bits at |x| ~ 1), the result cast back.
     """
 
@@ -87,16 +92,16 @@ class Sine(nn.Module):
         self.omega0 = float(omega0)
 
     def _phase(self, x):
-        """``frac(omega0 x / 2 pi)`` (float32) and whether it is finite."""
+        """``omega0 x / 2 pi`` reduced to [-1/2, 1/2] (float32), and whether it is finite."""
         t = mi.Float(x) * (self.omega0 / TWO_PI)
-        t = t - dr.floor(t)
-        return t, dr.isfinite(t)
+        u = t - dr.round(t)
+        return u, dr.isfinite(u)
 
     def __call__(self, arg):
         out = []
         for x in arg:
             t, ok = self._phase(x)
-            out.append(type(x)(dr.select(ok, sin_two_pi(t), 0.0)))
+            out.append(type(x)(dr.select(ok, _sin_two_pi_reduced(t), 0.0)))
         return nn.CoopVec(*out)
 
     def slope(self, x):

@@ -77,6 +77,19 @@ def tiny_gate(monkeypatch):
 
 
 @pytest.fixture
+def one_thread():
+    """One Dr.Jit thread for the test. Bit-exact comparisons, and results a test
+    holds to a threshold, need it: with several threads, floating-point atomics
+    (the backward pass's scatter-adds into the pyramids, the film's accumulation
+    of samples) sum in varying order, so two identical runs differ in the last
+    bits, and a fit can end elsewhere."""
+    n = dr.thread_count()
+    dr.set_thread_count(1)
+    yield
+    dr.set_thread_count(n)
+
+
+@pytest.fixture
 def small_model():
     return NeuralBTF.create(poster_config(4, resolution=16, hidden=16, seed=5))
 

@@ -75,14 +75,6 @@ def worst_ratio_error(targets):
     return worst
 
 
-@pytest.fixture
-def one_thread():
-    n = dr.thread_count()
-    dr.set_thread_count(1)
-    yield
-    dr.set_thread_count(n)
-
-
 def seen_errors(model, targets) -> float:
     """max |rho pi / a - 1| at every pixel centre's hit of every image, under that
     image's light and from its camera: the model at each texel the images see, in
@@ -103,15 +95,16 @@ def seen_errors(model, targets) -> float:
     return worst
 
 
-def test_fresh_material_recovers_a_lambertian_plane():
+def test_fresh_material_recovers_a_lambertian_plane(one_thread):
     model = fresh()
     targets = targets_for(model)
     before = worst_ratio_error(targets)
     r = fit_images(model, targets, FitOptions(steps=600, lr=1e-2, spp=4), eval_every=600)
     after = worst_ratio_error(targets)
-    # Measured: 0.7 % worst pixel after 600 steps, 1.0-1.2 % after 500 (three seeds),
-    # once 2.1 % (unfitted: 100 %). The renders' own noise is in it: the 2 %
-    # criterion is the noise-free one below.
+    # Measured: 1.1 % worst pixel after 600 steps at one thread, the same every run
+    # (unfitted: 100 %). At two threads the gradient sums vary the fit: 0.7-1.3 %,
+    # and 3.4-3.6 % in 2 of 12 runs, hence one thread. The renders' own noise is in
+    # it: the 2 % criterion is the noise-free one below.
     assert before > 0.3 and after < 0.03, (before, after)
     loss = r.history["image_loss"]
     assert loss[-1][1] < 1e-3, loss

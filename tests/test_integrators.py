@@ -134,11 +134,11 @@ def test_normalmap_and_bumpmap_reach_the_material(bare):
 
 
 @pytest.mark.parametrize("mode", ["wavefront", "symbolic"])
-def test_path_reuses_eval_pdfs_lookup_in_sample(monkeypatch, small_model, mode):
+def test_path_reuses_eval_pdfs_lookup_in_sample(monkeypatch, small_model, mode, one_thread):
     """Under Mitsuba's ``path``, in either of Dr.Jit's modes, ``sample`` takes the
     features ``eval_pdf`` computed for the same query (render/last_query.py): every
     ``sample`` after an emitter sample hits, and the image is the one without the
-    reuse, to the bit."""
+    reuse, to the bit (at one thread: with two, the film's atomic sums vary)."""
     from neubtf_mi.render import last_query
     from neubtf_mi.render.bsdf import in_memory
     from neubtf_mi.render.driver import render

@@ -60,18 +60,6 @@ def data(tmp_path_factory):
 OPTS = dict(batch_size=2048, lr=3e-3, seed=3)
 
 
-@pytest.fixture
-def one_thread():
-    """Bit-exact comparisons need one thread: with several, the backward pass's
-    floating-point atomics (scatter-add into the pyramids) sum in varying order,
-    so even two uninterrupted runs differ in the last bits."""
-    import drjit as dr
-    n = dr.thread_count()
-    dr.set_thread_count(1)
-    yield 0.0
-    dr.set_thread_count(n)
-
-
 def arrays(path):
     return weights.read(path)[1]
 
@@ -132,7 +120,7 @@ def test_resume_after_kill_matches_straight_run(data, tmp_path, config, one_thre
     assert not resumed.exists() and checkpoint_path(resumed).exists()   # checkpoint at step 8
     r = train(data, config, steps=16, output=resumed, checkpoint_every=4, **OPTS)
     assert r.info["resumed_from"] == 8
-    _assert_same(straight, resumed, one_thread)
+    _assert_same(straight, resumed, 0.0)
 
 
 @BIT_EXACT

@@ -19,8 +19,10 @@ the same plane of stock ``diffuse`` and ``roughplastic`` (controls), and a
 plane of five shipped materials in strips against the same strips all of one
 material (the cost of more materials under the default mode; ``--each-material``
 adds the strips all of each of the other four, so that the five can also be set
-against the mean of the five alone). A last table sets ``neubtf_path`` (footprint
-lod) against stock ``path``, both wavefront.
+against the mean of the five alone). ``--frozen`` adds a third mode: the symbolic
+render under ``dr.freeze``, recorded at its first call and replayed without tracing
+(``neubtf_path`` as ``wavefront="false"``: Dr.Jit records symbolic renders only). A
+last table sets ``neubtf_path`` (footprint lod) against stock ``path``, both wavefront.
 
 ``--minimal`` times a 40-32-32-3 ReLU ``drjit.nn`` MLP on 65,536 queries
 straight, inside a symbolic ``dr.while_loop``, inside a symbolic ``dr.switch``
@@ -126,18 +128,35 @@ def run_scenes(args) -> None:
     from neubtf_mi.render.driver import render
     integrators = {name: mi.load_dict({"type": name, "max_depth": args.max_depth})
                    for name in args.integrators}
+    modes = MODES + (("frozen",) if args.frozen else ())
+    # dr.freeze records symbolic renders only (Dr.Jit 1.5 fails to record an evaluated
+    # loop, stock path with a stock diffuse plane included): neubtf_path, wavefront
+    # inside by default, is frozen as its symbolic self
+    symbolic_self = {name: mi.load_dict({"type": name, "max_depth": args.max_depth,
+                                         "wavefront": False})
+                     for name in args.integrators if name == "neubtf_path"}
     print(f"{args.res}² px, {args.spp} spp, max depth {args.max_depth}; CPU seconds of a warm "
-          f"render (median of {args.repeats}), symbolic / wavefront\n")
-    print("| scene | integrator | threads | wavefront s | symbolic s | symbolic / wavefront |")
-    print("|---|---|---|---|---|---|")
-    def renderer(scene, integrator):
+          f"render (median of {args.repeats}), each mode against wavefront\n")
+    print("| scene | integrator | threads | " + " | ".join(f"{m} s" for m in modes) + " | "
+          + " | ".join(f"{m} / wavefront" for m in modes[1:]) + " |")
+    print("|---|---|---|" + "---|" * (2 * len(modes) - 1))
+
+    def renderer(scene, integrator, frozen_integrator=None):
+        frozen = dr.freeze(lambda scene, integrator, seed: mi.render(
+            scene, integrator=integrator, spp=args.spp, seed=seed))
+
         def one(mode):
-            img, _ = render(scene, spp=args.spp, mode=mode, seed=1, integrator=integrator)
+            if mode == "frozen":
+                # an opaque seed: a literal one would be part of the recording's key
+                # (a new seed, a new recording)
+                img = frozen(scene, frozen_integrator or integrator, dr.opaque(mi.UInt32, 1))
+            else:
+                img, _ = render(scene, spp=args.spp, mode=mode, seed=1, integrator=integrator)
             dr.eval(img)
             dr.sync_thread()
         return one
 
-    ratios, wavefront = {}, {}
+    cost = {}           # (scene, integrator, threads) -> {mode: CPU s}
     for threads in args.threads:
         dr.set_thread_count(threads)
         for scene_name, load in scenes(args.res, args.spp, args.each_material).items():
@@ -147,25 +166,26 @@ def run_scenes(args) -> None:
             for name, integrator in integrators.items():
                 if name == "neubtf_path" and scene_name in STOCK:
                     continue          # a stock BSDF: neubtf_path is stock path there
-                one = renderer(scene, integrator)
-                t = medians_in_turn({m: (lambda m=m: one(m)) for m in MODES}, args.repeats)
-                w, s = t["wavefront"], t["symbolic"]
-                ratios[(scene_name, name, threads)] = s / w
-                wavefront[(scene_name, name, threads)] = w
-                print(f"| {scene_name} | {name} | {threads} | {w:.3f} | {s:.3f} | {s / w:.2f} |",
-                      flush=True)
+                one = renderer(scene, integrator, symbolic_self.get(name))
+                t = medians_in_turn({m: (lambda m=m: one(m)) for m in modes}, args.repeats)
+                cost[(scene_name, name, threads)] = t
+                w = t["wavefront"]
+                print(f"| {scene_name} | {name} | {threads} | "
+                      + " | ".join(f"{t[m]:.3f}" for m in modes) + " | "
+                      + " | ".join(f"{t[m] / w:.2f}" for m in modes[1:]) + " |", flush=True)
     for threads in args.threads:
-        worst = max(r for (sc, _, t), r in ratios.items() if t == threads and sc not in STOCK)
+        worst = max(c["symbolic"] / c["wavefront"] for (sc, _, t), c in cost.items()
+                    if t == threads and sc not in STOCK)
         print(f"\n{threads} thread(s): the worst symbolic / wavefront over the neural scenes: "
               f"{worst:.2f}")
-    five_against_one(ratios, wavefront)
+    five_against_one(cost, modes)
     neubtf_path_against_path(args, integrators, renderer)
 
 
 MODES = ("wavefront", "symbolic")
 
 
-def five_against_one(ratios: dict, wavefront: dict) -> None:
+def five_against_one(cost: dict, modes: tuple) -> None:
     """The strips of five materials against the strips of one (``bumps``) and, with
     ``--each-material``, against the mean of the strips all of each of the five alone,
     from the main table's rows.
@@ -176,12 +196,12 @@ def five_against_one(ratios: dict, wavefront: dict) -> None:
     thread; the one material's kernel came from the cache), so rounds of reloads
     would time compilation."""
     five, one = "strips, five materials", "strips, one material"
-    keys = sorted({(n, t) for sc, n, t in wavefront if sc == five and (one, n, t) in wavefront},
+    keys = sorted({(n, t) for sc, n, t in cost if sc == five and (one, n, t) in cost},
                   key=lambda k: (k[1], k[0]))
     if not keys:
         return
-    cost = {k: (w, w * ratios[k]) for k, w in wavefront.items()}     # (wavefront, symbolic) s
-    print("\nFive materials against one on the same strips, CPU s ratios wavefront / symbolic "
+    names = " / ".join(modes)
+    print(f"\nFive materials against one on the same strips, CPU s ratios {names} "
           "(rows of the table above)\n")
     print("| integrator | threads | five / one (`bumps`) | five / mean of each alone |")
     print("|---|---|---|---|")
@@ -191,9 +211,9 @@ def five_against_one(ratios: dict, wavefront: dict) -> None:
                  if (k := (one if m == FIVE[0] else f"strips, all {m}", n, t)) in cost]
         mean = "–"
         if len(alone) == len(FIVE):
-            mean = " / ".join(f"{f[i] / statistics.fmean(a[i] for a in alone):.2f}"
-                              for i in (0, 1))
-        print(f"| {n} | {t} | {f[0] / o[0]:.2f} / {f[1] / o[1]:.2f} | {mean} |")
+            mean = " / ".join(f"{f[m] / statistics.fmean(a[m] for a in alone):.2f}"
+                              for m in modes)
+        print(f"| {n} | {t} | {' / '.join(f'{f[m] / o[m]:.2f}' for m in modes)} | {mean} |")
 
 
 def neubtf_path_against_path(args, integrators: dict, renderer) -> None:
@@ -385,6 +405,9 @@ def main(argv=None):
     p.add_argument("--each-material", action="store_true",
                    help="also the strips all of each of the other four shipped materials "
                         "(five against the mean of each alone)")
+    p.add_argument("--frozen", action="store_true",
+                   help="also the symbolic render under dr.freeze (recorded once, then "
+                        "replayed without tracing)")
     p.add_argument("--minimal", action="store_true",
                    help="time the Dr.Jit cause without neubtf instead of the scenes")
     args = p.parse_args(argv)

@@ -3,6 +3,7 @@
 import re
 from pathlib import Path
 
+import drjit as dr
 import mitsuba as mi
 import numpy as np
 import pytest
@@ -191,6 +192,18 @@ def test_no_dispatch_when_no_lane_is_active(monkeypatch):
             ptrs, *args, mi.Bool([True, False, False, False]))
     assert len(seen) == 1 and seen[0][1] == 1, seen        # lane 0's instance, lane 0 only
     assert np.asarray(pdf)[0] > 0 and np.all(np.asarray(pdf)[1:] == 0)
+
+
+def test_a_dr_jit_seed_renders_what_the_same_int_renders():
+    """``mi.render`` takes a ``UInt32`` seed (what a render under ``dr.freeze`` passes,
+    docs/rendering.md); ``neubtf_path`` seeds its passes with it as with the int."""
+    scene = plane_under({**ENV, **LAMP}, {"type": "neubtf_path", "max_depth": 3,
+                                          "max_paths": 16 * 16 * 2}, spp=4)
+    as_int = np.asarray(mi.render(scene, seed=7))
+    as_uint = np.asarray(mi.render(scene, seed=dr.opaque(mi.UInt32, 7)))
+    assert as_int.mean() > 0.1
+    assert np.array_equal(as_uint, as_int)
+    assert not np.array_equal(np.asarray(mi.render(scene, seed=8)), as_int)
 
 
 def test_uniform_environment_is_the_constant_emitter():

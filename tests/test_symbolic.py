@@ -28,6 +28,7 @@ from conftest import count_calls  # noqa: E402
 
 import neubtf_mi  # noqa: E402
 from neubtf_mi.model import mlp  # noqa: E402
+from neubtf_mi.model.neural_btf import NeuralBTF  # noqa: E402
 from neubtf_mi.render import active_packets  # noqa: E402
 from neubtf_mi.render.driver import render  # noqa: E402
 
@@ -136,6 +137,38 @@ def test_a_changed_weight_is_seen_by_the_next_symbolic_render():
     wavefront = np.asarray(render(scene, mode="wavefront", seed=3, integrator=integ)[0])
     assert np.abs(after - before).mean() > 1e-3 * before.mean()
     assert np.abs(after - wavefront).mean() < 0.05 * wavefront.mean()
+
+
+@pytest.mark.parametrize("integrator", ["path", "prb"])
+def test_a_frozen_render_replays_the_plain_image_and_follows_a_weight_change(
+        integrator, one_thread, monkeypatch):
+    """``mi.render`` under ``dr.freeze`` (docs/rendering.md, "Rendering a scene again"):
+    the second call replays the recording without tracing the material, with the plain
+    render's image, and a weight update through ``SceneParameters`` records again, so
+    the literal weights in the kernel (model/mlp.py) do not go stale."""
+    traces = count_calls(monkeypatch, NeuralBTF, "lookup")
+    scene = plane()
+    integ = mi.load_dict({"type": integrator, "max_depth": 2})
+    frozen = dr.freeze(lambda scene, integ, seed: mi.render(scene, integrator=integ, seed=seed))
+
+    def both():
+        plain = np.asarray(mi.render(scene, integrator=integ, seed=3))
+        first = np.asarray(frozen(scene, integ, dr.opaque(mi.UInt32, 3)))
+        traces.clear()
+        again = np.asarray(frozen(scene, integ, dr.opaque(mi.UInt32, 3)))
+        return plain, first, again, len(traces)
+    plain, first, again, traced = both()
+    assert plain.mean() > 0.05
+    assert traced == 0, "the second frozen call traced the material: it did not replay"
+    assert np.array_equal(first, plain) and np.array_equal(again, plain)
+    params = mi.traverse(scene)
+    key = next(k for k in params.keys() if k.endswith("decoder.mlp"))
+    params[key] = params[key] * 0.5
+    params.update()
+    changed = np.asarray(frozen(scene, integ, dr.opaque(mi.UInt32, 3)))
+    assert np.abs(changed - plain).mean() > 1e-3 * plain.mean()
+    assert np.array_equal(changed, np.asarray(mi.render(scene, integrator=integ, seed=3)))
+    assert frozen.n_recordings == 2
 
 
 def test_weights_with_gradients_take_the_buffer(monkeypatch):

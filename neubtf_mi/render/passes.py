@@ -35,8 +35,12 @@ MODES = ("wavefront", "symbolic")
 DEFAULT_MAX_PATHS = 1 << 18
 
 
-def pass_seed(seed: int, i: int) -> int:
-    """Seed of pass ``i`` of a render at ``seed``."""
+def pass_seed(seed, i: int):
+    """Seed of pass ``i`` of a render at ``seed``: an int, or a Dr.Jit ``UInt32`` (the
+    opaque seed of a render under ``dr.freeze``, which a Python int would make part of
+    the recording's key)."""
+    if isinstance(seed, dr.ArrayBase):
+        return seed + int(i) * SEED_STRIDE
     return int(seed) + int(i) * SEED_STRIDE
 
 

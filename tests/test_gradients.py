@@ -91,7 +91,7 @@ def test_fast_backward_constant_lod_no_parallax(config, lod):
 
 
 @GEMM_BACKWARD
-def test_fast_backward_is_really_used_and_is_deterministic():
+def test_fast_backward_is_really_used_and_is_deterministic(one_thread, monkeypatch):
     # The custom op is in the graph (not silently the plain path), and two
     # identical backward passes agree bit for bit on one thread.
     model = NeuralBTF.create(poster_config(4, resolution=16, parallax=True, seed=2))
@@ -103,15 +103,9 @@ def test_fast_backward_is_really_used_and_is_deterministic():
         calls.append(len(self.layers))
         original(self)
 
-    gemm_backward._GemmBackwardMLP.backward = spy
-    threads = dr.thread_count()
-    try:
-        dr.set_thread_count(1)
-        a = gradients(model, batch, fast=True)
-        b = gradients(model, batch, fast=True)
-    finally:
-        gemm_backward._GemmBackwardMLP.backward = original
-        dr.set_thread_count(threads)
+    monkeypatch.setattr(gemm_backward._GemmBackwardMLP, "backward", spy)
+    a = gradients(model, batch, fast=True)
+    b = gradients(model, batch, fast=True)
     assert sorted(calls) == [3, 3, 3, 3]          # decoder + offset, twice
     for key in a:
         np.testing.assert_array_equal(a[key], b[key], err_msg=key)

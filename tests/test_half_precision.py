@@ -41,26 +41,21 @@ def test_half_precision_model_matches_float32(config, monkeypatch):
 
 
 @BIT_EXACT
-def test_half_precision_trains_and_resumes_exactly(tmp_path, monkeypatch):
+def test_half_precision_trains_and_resumes_exactly(tmp_path, monkeypatch, one_thread):
     data = make_dataset(tmp_path / "ds")
     monkeypatch.setattr(mlp, "FORCE_HALF", True)
-    threads = dr.thread_count()
-    dr.set_thread_count(1)
-    try:
-        straight, resumed = tmp_path / "straight.npz", tmp_path / "resumed.npz"
-        r = train(data, 4, steps=8, output=straight, eval_every=4, **OPTS)
-        loss = [v for _, v in r.history["loss"]]
-        assert loss[-1] < loss[0], loss
-        assert all(a.dtype == np.float32 for a in arrays(straight).values())
+    straight, resumed = tmp_path / "straight.npz", tmp_path / "resumed.npz"
+    r = train(data, 4, steps=8, output=straight, eval_every=4, **OPTS)
+    loss = [v for _, v in r.history["loss"]]
+    assert loss[-1] < loss[0], loss
+    assert all(a.dtype == np.float32 for a in arrays(straight).values())
 
-        def kill(step, record):
-            if step == 6:
-                raise Killed
-        with pytest.raises(Killed):
-            train(data, 4, steps=8, output=resumed, checkpoint_every=4, callback=kill, **OPTS)
-        r = train(data, 4, steps=8, output=resumed, checkpoint_every=4, **OPTS)
-        assert r.info["resumed_from"] == 4
-        # exact only if the checkpoint kept Adam's float32 master of the float16 weights
-        _assert_same(straight, resumed, 0.0)
-    finally:
-        dr.set_thread_count(threads)
+    def kill(step, record):
+        if step == 6:
+            raise Killed
+    with pytest.raises(Killed):
+        train(data, 4, steps=8, output=resumed, checkpoint_every=4, callback=kill, **OPTS)
+    r = train(data, 4, steps=8, output=resumed, checkpoint_every=4, **OPTS)
+    assert r.info["resumed_from"] == 4
+    # exact only if the checkpoint kept Adam's float32 master of the float16 weights
+    _assert_same(straight, resumed, 0.0)

@@ -34,6 +34,10 @@ def main(argv=None) -> int:
                     help="comma-separated suite material names (default: all eight)")
     ap.add_argument("--setups", default=None,
                     help="comma-separated configuration names (default: all four)")
+    ap.add_argument("--seeds", type=int, default=1,
+                    help="train each recipe from this many seeds (default 1; the others are "
+                         "reported as <recipe>-seed<k>): one training moves single cases by "
+                         "up to 0.05, docs/fidelity.md")
     ap.add_argument("--steps", type=int, default=None, help="training steps (default 5000)")
     ap.add_argument("--spp", type=int, default=None, help="validation spp (default 512)")
     ap.add_argument("--quick", action="store_true",
@@ -56,12 +60,14 @@ def main(argv=None) -> int:
         for r in fid.RECIPES.values():
             print(f"recipe {r.name}: {r.note}")
         return 0
+    if args.seeds < 1:
+        ap.error(f"--seeds must be >= 1, got {args.seeds}")
     dr.set_thread_count(args.threads)
     pick = lambda text, known, what: [known[n] if n in known else _unknown(what, n, known)
                                       for n in text.split(",")]
     materials = (fid.MATERIALS if args.materials is None else
                  pick(args.materials, {m.name: m for m in fid.MATERIALS}, "material"))
-    recipes = pick(args.recipes, fid.RECIPES, "recipe")
+    recipes = fid.with_seeds(pick(args.recipes, fid.RECIPES, "recipe"), args.seeds)
     setups = (None if args.setups is None else
               {n: fid.SETUPS[n] if n in fid.SETUPS else _unknown("setup", n, fid.SETUPS)
                for n in args.setups.split(",")})

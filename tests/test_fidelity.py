@@ -50,6 +50,17 @@ RECIPES = (fid.Recipe("mse16", data={"directions": 16}, train={"loss": "mse"}),
            fid.Recipe("rel16", data={"directions": 16}, train={"loss": "relative"}))
 
 
+def test_with_seeds_adds_each_recipe_from_other_seeds():
+    out = fid.with_seeds(RECIPES, 3)
+    assert [r.name for r in out] == ["mse16", "mse16-seed1", "mse16-seed2",
+                                     "rel16", "rel16-seed1", "rel16-seed2"]
+    assert out[0] is RECIPES[0]
+    assert out[2].train == {"loss": "mse", "seed": 2} and out[2].data == RECIPES[0].data
+    assert fid.with_seeds(RECIPES, 1) == list(RECIPES)
+    with pytest.raises(ValueError, match="seeds"):
+        fid.with_seeds(RECIPES, 0)
+
+
 def test_tiny_suite_reports_every_case_and_a_rerun_reuses_them(tmp_path):
     materials = (fid.Material("bumps-plastic", "bumps", "roughplastic", 0.2),)
     setups = {k: fid.SETUPS[k] for k in ("default", "mirror")}

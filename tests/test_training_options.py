@@ -106,40 +106,36 @@ def data(tmp_path_factory):
 
 
 @BIT_EXACT
-def test_trainer_applies_the_blur_and_resume_stays_exact(data, tmp_path, monkeypatch):
-    n = dr.thread_count()
-    dr.set_thread_count(1)
-    try:
-        monkeypatch.setattr(anneal, "APPLICATIONS", 2)        # blurs after steps 4 and 8 of 16
-        calls = []
-        real = anneal.apply
-        monkeypatch.setattr(anneal, "apply",
-                            lambda m, o, s: (calls.append(s), real(m, o, s))[1])
-        plain, blurred = tmp_path / "plain.npz", tmp_path / "blur.npz"
-        train(data, 4, steps=16, output=plain, **OPTS)
-        assert calls == []
-        train(data, 4, steps=16, output=blurred, blur_anneal=True, **OPTS)
-        assert calls == [anneal.SIGMA0, anneal.SIGMA0 * 2 ** (-1 / 3)]
-        wp, wb = arrays(plain), arrays(blurred)
-        assert any(not np.array_equal(wp[k], wb[k]) for k in wp if "pyramid" in k)
-        assert weights.info(blurred)["info"]["training"]["blur_anneal"] is True
+def test_trainer_applies_the_blur_and_resume_stays_exact(data, tmp_path, monkeypatch,
+                                                         one_thread):
+    monkeypatch.setattr(anneal, "APPLICATIONS", 2)        # blurs after steps 4 and 8 of 16
+    calls = []
+    real = anneal.apply
+    monkeypatch.setattr(anneal, "apply",
+                        lambda m, o, s: (calls.append(s), real(m, o, s))[1])
+    plain, blurred = tmp_path / "plain.npz", tmp_path / "blur.npz"
+    train(data, 4, steps=16, output=plain, **OPTS)
+    assert calls == []
+    train(data, 4, steps=16, output=blurred, blur_anneal=True, **OPTS)
+    assert calls == [anneal.SIGMA0, anneal.SIGMA0 * 2 ** (-1 / 3)]
+    wp, wb = arrays(plain), arrays(blurred)
+    assert any(not np.array_equal(wp[k], wb[k]) for k in wp if "pyramid" in k)
+    assert weights.info(blurred)["info"]["training"]["blur_anneal"] is True
 
-        class Killed(Exception):
-            pass
+    class Killed(Exception):
+        pass
 
-        def kill(step, record):
-            if step == 11:
-                raise Killed
-        resumed = tmp_path / "resumed.npz"
-        with pytest.raises(Killed):
-            train(data, 4, steps=16, output=resumed, checkpoint_every=6, callback=kill,
-                  blur_anneal=True, **OPTS)
-        train(data, 4, steps=16, output=resumed, checkpoint_every=6, blur_anneal=True, **OPTS)
-        wr = arrays(resumed)
-        for k in wb:
-            np.testing.assert_array_equal(wb[k], wr[k], err_msg=k)
-    finally:
-        dr.set_thread_count(n)
+    def kill(step, record):
+        if step == 11:
+            raise Killed
+    resumed = tmp_path / "resumed.npz"
+    with pytest.raises(Killed):
+        train(data, 4, steps=16, output=resumed, checkpoint_every=6, callback=kill,
+              blur_anneal=True, **OPTS)
+    train(data, 4, steps=16, output=resumed, checkpoint_every=6, blur_anneal=True, **OPTS)
+    wr = arrays(resumed)
+    for k in wb:
+        np.testing.assert_array_equal(wb[k], wr[k], err_msg=k)
 
 
 # -- losses -------------------------------------------------------------------
@@ -159,15 +155,17 @@ def test_log_loss_is_the_poster_loss_of_the_log_encoded_values():
 
 
 def _fitted_constant(loss_fn, target, steps=600, lr=0.02):
-    """The constant c minimising ``loss_fn(c, target)`` by Adam (Dr.Jit's own), from
-    the target's median: what a network fits to one query's noisy samples."""
+    """The constant c minimising ``loss_fn(c, target, wi)`` by Adam (Dr.Jit's own), from
+    the target's median: what a network fits to one query's noisy samples (its light
+    70° from the normal, where the ``cosine`` loss's weight is not 1)."""
     from drjit.opt import Adam
     t = mi.Vector3f(*[mi.Float(target)] * 3)
+    wi = mi.Vector3f(float(np.sin(np.radians(70))), 0, float(np.cos(np.radians(70))))
     opt = Adam(lr=lr)
     opt["c"] = mi.Float(float(np.median(target)))
     for _ in range(steps):
         c = dr.gather(mi.Float, opt["c"], dr.zeros(mi.UInt32, len(target)))
-        loss = loss_fn(mi.Vector3f(c, c, c), t)
+        loss = loss_fn(mi.Vector3f(c, c, c), t, wi)
         dr.backward(loss)
         opt.step()
     return float(opt["c"][0])
@@ -188,10 +186,25 @@ def test_the_default_loss_fits_the_mean_of_a_noisy_target_not_its_median():
     assert mean > 5 * median                            # the case the test is about
     default = LOSSES[TrainOptions().loss]
     assert _fitted_constant(default, target) == pytest.approx(mean, rel=0.01)
-    for name in ("mse", "relative"):                    # the unbiased ones
+    for name in ("mse", "relative", "cosine"):          # the unbiased ones
         assert _fitted_constant(LOSSES[name], target) == pytest.approx(mean, rel=0.01), name
     # The poster's MAE term drags it to the dark side (why it is not the default).
     assert _fitted_constant(LOSSES["poster"], target) < 0.9 * mean
+
+
+def test_the_cosine_loss_is_the_mse_of_the_reflectance_factor():
+    """``cosine`` weighs a residual by ``1 / cos² θ_l`` (``B = ρ cos θ_l``): the MSE
+    loss of ``B / cos θ_l``; lights beyond the floor's angle weigh as at the floor."""
+    from neubtf_mi.train.loss import COSINE_FLOOR, LOSSES
+    cos = np.array([1.0, 0.5, 0.25, 0.01], np.float32)
+    wi = mi.Vector3f(np.sqrt(1 - cos ** 2), 0, cos)
+    pred = mi.Color3f([0.3, 0.2, 0.1, 0.05], [0.3, 0.2, 0.1, 0.05], [0.1, 0.1, 0.1, 0.1])
+    ref = mi.Color3f([0.2, 0.25, 0.0, 0.0], [0.3, 0.1, 0.05, 0.1], [0.1, 0.0, 0.2, 0.1])
+    p, r = np.array(pred), np.array(ref)
+    c = np.maximum(cos, COSINE_FLOOR)
+    expected = LOSSES["mse"](mi.Color3f(p / c), mi.Color3f(r / c))
+    assert float(LOSSES["cosine"](pred, ref, wi)[0]) == pytest.approx(float(expected[0]),
+                                                                       rel=1e-5)
 
 
 def test_unknown_loss_is_named():

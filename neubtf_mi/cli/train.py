@@ -69,7 +69,8 @@ def add_budget_arguments(parser) -> None:
                         "poster = MAE + 10 MSE (the poster's and NeuMIP's, biased dark on "
                         "glossy data; neubtf ablate's); log = the poster's on sign(x) "
                         "log(1 + |x|) (HDR-aware); relative = MSE over the local radiance "
-                        "(RawNeRF's; unbiased too)")
+                        "(RawNeRF's; unbiased too); cosine = MSE of B / cos(light angle), "
+                        "grazing lights weighed as much as the rest (unbiased)")
     g.add_argument("--blur-anneal", action="store_true",
                    help="blur-anneal the neural textures in the first half of training "
                         "(NeuMIP's trick; docs/training.md)")

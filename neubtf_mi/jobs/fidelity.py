@@ -114,6 +114,15 @@ RECIPES = {r.name: r for r in (
            note="mse on per-texel data (one (wi, wo) per texel) for every base"),
     Recipe("relative-texel", data={"per_texel": True}, train={"loss": "relative"},
            note="relative on per-texel data: the robust unbiased loss against mse-texel"),
+    Recipe("cosine", train={"loss": "cosine"},
+           note="MSE of the reflectance factor B / cos(light): grazing lights weigh as much"),
+    Recipe("cosine-texel", data={"per_texel": True}, train={"loss": "cosine"},
+           note="cosine on per-texel data: against mse-texel"),
+    Recipe("cosine-texel-wide", data={"per_texel": True}, train={"loss": "cosine"},
+           model={"channels": 8, "hidden": 64},
+           note="cosine-texel with twice the latent channels and MLP width"),
+    Recipe("mse-texel-long", data={"per_texel": True}, train={"loss": "mse", "steps": 20000},
+           note="mse-texel trained 4x as long (20,000 steps)"),
     # The highlight's hypotheses, each on top of mse-texel: capacity, the targets'
     # noise, the angular inputs.
     Recipe("mse-texel-wide", data={"per_texel": True}, train={"loss": "mse"},
@@ -124,6 +133,18 @@ RECIPES = {r.name: r for r in (
     Recipe("mse-texel-half", data={"per_texel": True}, train={"loss": "mse"},
            model={"angular": "half"}, note="mse-texel with the half-vector angular input"),
 )}
+
+
+def with_seeds(recipes, seeds: int) -> list[Recipe]:
+    """Each recipe, then the same recipe trained from seeds 1 .. ``seeds - 1`` (the
+    initial weights and the batches; ``<name>-seed<k>``). One training per recipe moves
+    single cases by up to 0.05 relative RMSE from seed to seed (docs/fidelity.md):
+    recipes closer than that need several seeds to be ranked."""
+    if seeds < 1:
+        raise ValueError(f"seeds must be >= 1, got {seeds}")
+    return [dataclasses.replace(r, name=f"{r.name}-seed{k}", train={**r.train, "seed": k},
+                                note=f"{r.name} from seed {k}") if k else r
+            for r in recipes for k in range(seeds)]
 
 
 @dataclass(frozen=True)

@@ -41,7 +41,7 @@ def backpropagate(model, batch: Batch, fast: bool = True, loss_fn=btf_loss):
     """
     with gemm_backward.enabled(fast):
         pred = model.query(batch.uv, batch.wi, batch.wo, batch.lod)
-    loss = loss_fn(pred, batch.rgb)
+    loss = loss_fn(pred, batch.rgb, batch.wi)
     dr.schedule(loss)     # computed with the step, not again when it is read back
     pyramids = [m.pyramid for m in model.modules().values()] if fast else []
     with expanded_scatters(pyramids):

@@ -22,6 +22,14 @@ eq. 6): each residual weighs relative to the local radiance, so glints do not
 dominate the dim texels, and it stays unbiased, since the weight depends on the
 prediction alone: for a fixed query, the expected gradient ``2 w(p) E[p - t]``
 vanishes at ``p = E[t]``, the mean.
+``cosine``: ``10 d² / max(cos θ_l, COSINE_FLOOR)²``, the MSE of the reflectance factor
+``ρ = B / cos θ_l`` rather than of the BTF value ``B`` (docs/radiometry.md: ``B``
+carries the light's foreshortening). Under plain MSE a residual at a light 75° from the
+normal weighs ``cos² 75° = 0.07`` of one at normal light, for the same relative error;
+this one weighs them alike. Unbiased too: the weight depends on the query alone.
+
+Every loss takes ``(pred, target, wi)``, ``wi`` the light direction of each sample
+(local frame, ``z`` the normal); only ``cosine`` reads it.
 """
 
 
@@ -32,7 +40,7 @@ import drjit as dr
 MSE_WEIGHT = 10.0
 
 
-def btf_loss(pred, target):
+def btf_loss(pred, target, wi=None):
     """Mean over samples and channels of ``|d| + 10 d²`` with ``d = pred - target``."""
     d = pred - target
     per_sample = dr.sum(dr.abs(d) + MSE_WEIGHT * dr.square(d)) / 3.0   # sum of 3 channels
@@ -43,12 +51,12 @@ def _log_encode(x):
     return dr.copysign(dr.log(1.0 + dr.abs(x)), x)
 
 
-def log_btf_loss(pred, target):
+def log_btf_loss(pred, target, wi=None):
     """:func:`btf_loss` on ``sign(x) log(1 + |x|)`` of both sides."""
     return btf_loss(_log_encode(pred), _log_encode(target))
 
 
-def mse_loss(pred, target):
+def mse_loss(pred, target, wi=None):
     """Mean over samples and channels of ``10 d²``: unbiased for noisy targets."""
     d = pred - target
     return dr.mean(dr.sum(MSE_WEIGHT * dr.square(d)) / 3.0)
@@ -59,12 +67,24 @@ def mse_loss(pred, target):
 RELATIVE_EPS = 0.05
 
 
-def relative_mse_loss(pred, target):
+def relative_mse_loss(pred, target, wi=None):
     """Mean over samples of ``10 |d|² / 3 / (sg(mean rgb of pred) + RELATIVE_EPS)²``."""
     d = pred - target
     scale = dr.detach(dr.abs(pred.x + pred.y + pred.z)) / 3.0 + RELATIVE_EPS
     return dr.mean(dr.sum(MSE_WEIGHT * dr.square(d)) / (3.0 * dr.square(scale)))
 
 
+#: The light cosine below which the ``cosine`` loss's weight stops growing: the data's
+#: cap is 80° (``data/directions.py``, cos 80° = 0.17), so it only guards the weight.
+COSINE_FLOOR = 0.1
+
+
+def cosine_mse_loss(pred, target, wi):
+    """Mean over samples of ``10 |d|² / 3 / max(cos θ_l, COSINE_FLOOR)²``."""
+    d = pred - target
+    cos = dr.maximum(wi.z, COSINE_FLOOR)
+    return dr.mean(dr.sum(MSE_WEIGHT * dr.square(d)) / (3.0 * dr.square(cos)))
+
+
 LOSSES = {"poster": btf_loss, "log": log_btf_loss, "mse": mse_loss,
-          "relative": relative_mse_loss}
+          "relative": relative_mse_loss, "cosine": cosine_mse_loss}

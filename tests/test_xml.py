@@ -74,3 +74,22 @@ def test_other_unknown_attributes_still_fail():
     xml = SCENE.format(bsdf=f'<bsdf type="neubtf" weights="{BUMPS}" colour="red"/>')
     with pytest.raises(Exception, match="colour"):
         neubtf_mi.load_string(xml)
+
+
+def test_neubtf_materials_are_loaded_on_the_calling_thread(monkeypatch):
+    """Mitsuba's parallel loading would run the constructors on its worker threads
+    (render/xml.py, ``_serial``: CPython 3.11's ast fails there now and then); the
+    preview's three materials, loaded three times, all on this thread."""
+    import threading
+
+    from neubtf_mi.render.bsdf import NeuBTF
+    threads = []
+    real = NeuBTF.__init__
+
+    def init(self, props):
+        threads.append(threading.get_ident())
+        real(self, props)
+    monkeypatch.setattr(NeuBTF, "__init__", init)
+    for _ in range(3):
+        neubtf_mi.load_file(ROOT / "scenes" / "preview.xml")
+    assert len(threads) >= 6 and set(threads) == {threading.get_ident()}

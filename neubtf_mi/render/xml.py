@@ -74,10 +74,22 @@ def add_to_neubtf(text: str, children: str) -> str:
                   rewrite(text))
 
 
+def _serial(args: tuple, kwargs: dict) -> dict:
+    """``kwargs`` with ``parallel=False`` unless the caller chose (Mitsuba's first
+    optional argument). Mitsuba's parallel loading runs plugin constructors on its own
+    worker threads (seen: the ``neubtf`` constructor on a worker in 2 of 6 loads of the
+    preview), and there CPython 3.11's ``ast`` (numpy's ``.npy`` header parser, reading
+    the weights) can raise a spurious ``SystemError: AST constructor recursion depth
+    mismatch`` (python/cpython#106905; seen once in a full test run). A Python plugin's
+    constructor holds the GIL, so loading in parallel gains it nothing."""
+    return kwargs if args or "parallel" in kwargs else {**kwargs, "parallel": False}
+
+
 def load_string(string: str, *args, **kwargs):
-    """``mi.load_string`` that also accepts ``<bsdf type="neubtf" weights=...>``."""
+    """``mi.load_string`` that also accepts ``<bsdf type="neubtf" weights=...>``
+    (loaded on this thread unless ``parallel`` is given: :func:`_serial`)."""
     check_variant(string, "scene string")
-    return mi.load_string(rewrite(string), *args, **kwargs)
+    return mi.load_string(rewrite(string), *args, **_serial(args, kwargs))
 
 
 @contextlib.contextmanager
@@ -99,12 +111,14 @@ def load_file(path, *args, **kwargs):
 
     A file that needs no rewriting goes to ``mi.load_file`` itself. Otherwise
     the rewritten text is parsed with the file's folder first on Mitsuba's file
-    resolver, so relative paths resolve as they would for the file.
+    resolver, so relative paths resolve as they would for the file. Loaded on this
+    thread unless ``parallel`` is given (:func:`_serial`).
     """
     path = Path(path)
     text = path.read_text()
     check_variant(text, str(path))
     new = rewrite(text)
+    kwargs = _serial(args, kwargs)
     if new == text:
         return mi.load_file(str(path), *args, **kwargs)
     with resolving_from(path.parent):

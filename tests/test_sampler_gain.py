@@ -67,17 +67,33 @@ def wrong_bins(model):
     return model
 
 
-def test_a_sampler_in_the_wrong_bins_loses(small_model):
+@pytest.fixture
+def one_second_each(monkeypatch):
+    """Every timed render reports 1 CPU s: the gain is then the error ratio alone. The
+    tests that render judge the error; timings are for benchmarks (a 24² render takes
+    milliseconds, and one hiccup of the shared machine turned a losing sampler's error
+    ratio of 0.14 into a gain of 1.3)."""
+    real = sampler_gain._timed
+    monkeypatch.setattr(sampler_gain, "_timed", lambda *a, **k: (real(*a, **k)[0], 1.0))
+
+
+def test_a_sampler_in_the_wrong_bins_loses(small_model, one_second_each):
     record = measure(wrong_bins(small_model), TINY)
     for name, m in record["scenes"].items():
         assert m["gain"] < 0.8, (name, m)
         assert m["rel_mse"]["learned"] > 1.5 * m["rel_mse"]["cosine"], (name, m)
-        assert m["seconds"]["learned"] > 0 and m["seconds"]["cosine"] > 0
     assert not pays(record)
     assert record["settings"]["resolution"] == 24
 
 
-def test_a_sampler_that_helps_wins():
+def test_the_renders_are_timed(small_model):
+    record = measure(wrong_bins(small_model), GainSettings(resolution=8, spp=2,
+                                                           reference_spp=8, seeds=1))
+    for m in record["scenes"].values():
+        assert m["seconds"]["learned"] > 0 and m["seconds"]["cosine"] > 0
+
+
+def test_a_sampler_that_helps_wins(one_second_each):
     """grooves, a conductor with narrow glints: its shipped sampler halves the error
     or better at equal spp in both scenes."""
     model = weights.load(ROOT / "scenes/materials/grooves.npz")

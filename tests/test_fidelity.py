@@ -61,6 +61,29 @@ def test_with_seeds_adds_each_recipe_from_other_seeds():
         fid.with_seeds(RECIPES, 0)
 
 
+def _case(recipe, material, setup, rel):
+    return {"recipe": recipe, "kind": "glossy", "material": material, "setup": setup,
+            "train_seconds": 10.0,
+            "neural": {"rel_rmse": rel, "rel_rmse_pixel": 2 * rel, "ratio": 1 + rel},
+            "noise_floor": {"rel_rmse": 0.01, "rel_rmse_pixel": 0.02}}
+
+
+def test_a_recipe_from_several_seeds_gets_a_row_over_all_of_them():
+    cases = [_case("mse", "a", "mirror", 0.10), _case("mse", "b", "mirror", 0.20),
+             _case("mse-seed1", "a", "mirror", 0.30), _case("mse-seed1", "b", "mirror", 0.05),
+             _case("rel", "a", "mirror", 0.40)]
+    rows = {r["recipe"]: r for r in fid.summarise(cases)}
+    assert list(rows) == ["mse", "mse-seed1", "mse (2 seeds)", "rel"]
+    both = rows["mse (2 seeds)"]
+    assert both["cases"] == 4 and both["rel_rmse_worst"] == 0.30
+    assert both["rel_rmse_median"] == pytest.approx(0.15)
+    assert both["worst_case"] == "a @ mirror, mse-seed1"
+    assert rows["mse"]["rel_rmse_worst"] == 0.20 and rows["mse"]["worst_case"] == "b @ mirror"
+    assert fid.base_recipe("mse-texel-seed12") == "mse-texel"
+    assert fid.base_recipe("mse-texel") == "mse-texel"
+    assert fid.base_recipe("a-seedless") == "a-seedless"
+
+
 def test_tiny_suite_reports_every_case_and_a_rerun_reuses_them(tmp_path):
     materials = (fid.Material("bumps-plastic", "bumps", "roughplastic", 0.2),)
     setups = {k: fid.SETUPS[k] for k in ("default", "mirror")}

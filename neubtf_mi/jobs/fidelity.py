@@ -135,6 +135,10 @@ RECIPES = {r.name: r for r in (
 )}
 
 
+#: ``<recipe><SEED_SUFFIX><k>``: the recipe trained from seed ``k`` (:func:`with_seeds`).
+SEED_SUFFIX = "-seed"
+
+
 def with_seeds(recipes, seeds: int) -> list[Recipe]:
     """Each recipe, then the same recipe trained from seeds 1 .. ``seeds - 1`` (the
     initial weights and the batches; ``<name>-seed<k>``). One training per recipe moves
@@ -142,7 +146,7 @@ def with_seeds(recipes, seeds: int) -> list[Recipe]:
     recipes closer than that need several seeds to be ranked."""
     if seeds < 1:
         raise ValueError(f"seeds must be >= 1, got {seeds}")
-    return [dataclasses.replace(r, name=f"{r.name}-seed{k}", train={**r.train, "seed": k},
+    return [dataclasses.replace(r, name=f"{r.name}{SEED_SUFFIX}{k}", train={**r.train, "seed": k},
                                 note=f"{r.name} from seed {k}") if k else r
             for r in recipes for k in range(seeds)]
 
@@ -284,32 +288,52 @@ def validate_case(weights, data, view_light, options: SuiteOptions, out: Path, n
 
 def summarise(cases: list[dict]) -> list[dict]:
     """Per (recipe, class): worst and median of ``rel_rmse`` (box and pixel), worst
-    ``|ratio - 1|`` (signed), the noise floor's worst, and the mean training time."""
+    ``|ratio - 1|`` (signed), the noise floor's worst, and the mean training time. A
+    recipe trained from several seeds (:func:`with_seeds`) also gets a row over all of
+    its seeds' cases, ``<recipe> (N seeds)``, after its last seed's."""
     out = []
     recipes = list(dict.fromkeys(c["recipe"] for c in cases))
+    seeds = {}                                  # base recipe -> its seeds' recipe names
+    for r in recipes:
+        seeds.setdefault(base_recipe(r), []).append(r)
     for recipe in recipes:
-        for kind in CLASSES:
-            mine = [c for c in cases if c["recipe"] == recipe and c["kind"] == kind
-                    and "neural" in c]
-            if not mine:
-                continue
-            box = [c["neural"]["rel_rmse"] for c in mine]
-            pix = [c["neural"]["rel_rmse_pixel"] for c in mine]
-            ratio = max((c["neural"]["ratio"] for c in mine), key=lambda r: abs(r - 1))
-            worst = max(mine, key=lambda c: c["neural"]["rel_rmse"])
-            seconds = {c["material"]: c["train_seconds"] for c in mine
-                       if c["train_seconds"] is not None}
-            out.append({
-                "recipe": recipe, "kind": kind, "cases": len(mine),
-                "rel_rmse_worst": max(box), "rel_rmse_median": statistics.median(box),
-                "worst_case": f"{worst['material']} @ {worst['setup']}",
-                "rel_rmse_pixel_worst": max(pix), "rel_rmse_pixel_median": statistics.median(pix),
-                "ratio_worst": ratio,
-                "floor_worst": max(c["noise_floor"]["rel_rmse"] for c in mine),
-                "floor_pixel_worst": max(c["noise_floor"]["rel_rmse_pixel"] for c in mine),
-                "train_seconds_mean": (sum(seconds.values()) / len(seconds)) if seconds else None,
-            })
+        groups = [(recipe, {recipe})]
+        family = seeds[base_recipe(recipe)]
+        if len(family) > 1 and recipe == family[-1]:
+            groups.append((f"{base_recipe(recipe)} ({len(family)} seeds)", set(family)))
+        for label, names in groups:
+            for kind in CLASSES:
+                mine = [c for c in cases if c["recipe"] in names and c["kind"] == kind
+                        and "neural" in c]
+                if mine:
+                    out.append(_summary_row(label, kind, mine, several=len(names) > 1))
     return out
+
+
+def base_recipe(name: str) -> str:
+    """The recipe a :func:`with_seeds` name was made from (``mse-seed1`` -> ``mse``)."""
+    head, sep, k = name.rpartition(SEED_SUFFIX)
+    return head if sep and k.isdigit() else name
+
+
+def _summary_row(label: str, kind: str, mine: list[dict], several: bool) -> dict:
+    box = [c["neural"]["rel_rmse"] for c in mine]
+    pix = [c["neural"]["rel_rmse_pixel"] for c in mine]
+    ratio = max((c["neural"]["ratio"] for c in mine), key=lambda r: abs(r - 1))
+    worst = max(mine, key=lambda c: c["neural"]["rel_rmse"])
+    seconds = {(c["material"], c["recipe"]): c["train_seconds"] for c in mine
+               if c["train_seconds"] is not None}
+    return {
+        "recipe": label, "kind": kind, "cases": len(mine),
+        "rel_rmse_worst": max(box), "rel_rmse_median": statistics.median(box),
+        "worst_case": f"{worst['material']} @ {worst['setup']}"
+                      + (f", {worst['recipe']}" if several else ""),
+        "rel_rmse_pixel_worst": max(pix), "rel_rmse_pixel_median": statistics.median(pix),
+        "ratio_worst": ratio,
+        "floor_worst": max(c["noise_floor"]["rel_rmse"] for c in mine),
+        "floor_pixel_worst": max(c["noise_floor"]["rel_rmse_pixel"] for c in mine),
+        "train_seconds_mean": (sum(seconds.values()) / len(seconds)) if seconds else None,
+    }
 
 
 def markdown(results: dict) -> str:

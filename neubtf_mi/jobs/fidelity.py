@@ -121,6 +121,10 @@ RECIPES = {r.name: r for r in (
     Recipe("cosine-texel-wide", data={"per_texel": True}, train={"loss": "cosine"},
            model={"channels": 8, "hidden": 64},
            note="cosine-texel with twice the latent channels and MLP width"),
+    Recipe("mse-zmin", train={"loss": "mse"}, model={"z_min": 0.3},
+           note="mse with the parallax clamp at wo.z 0.3 (72.5 deg) instead of 0.6 (53 deg)"),
+    Recipe("mse-texel-zmin", data={"per_texel": True}, train={"loss": "mse"},
+           model={"z_min": 0.3}, note="mse-texel with the parallax clamp at wo.z 0.3"),
     Recipe("mse-texel-long", data={"per_texel": True}, train={"loss": "mse", "steps": 20000},
            note="mse-texel trained 4x as long (20,000 steps)"),
     # The highlight's hypotheses, each on top of mse-texel: capacity, the targets'

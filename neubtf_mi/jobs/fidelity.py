@@ -150,9 +150,9 @@ def with_seeds(recipes, seeds: int) -> list[Recipe]:
     recipes closer than that need several seeds to be ranked."""
     if seeds < 1:
         raise ValueError(f"seeds must be >= 1, got {seeds}")
-    return [dataclasses.replace(r, name=f"{r.name}{SEED_SUFFIX}{k}", train={**r.train, "seed": k},
-                                note=f"{r.name} from seed {k}") if k else r
-            for r in recipes for k in range(seeds)]
+    return [dataclasses.replace(r, name=f"{r.name}{SEED_SUFFIX}{k}",
+                                train={**r.train, "seed": k}, note=f"{r.name} from seed {k}")
+            if k else r for r in recipes for k in range(seeds)]
 
 
 @dataclass(frozen=True)

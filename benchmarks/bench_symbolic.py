@@ -132,9 +132,8 @@ def run_scenes(args) -> None:
     # dr.freeze records symbolic renders only (Dr.Jit 1.5 fails to record an evaluated
     # loop, stock path with a stock diffuse plane included): neubtf_path, wavefront
     # inside by default, is frozen as its symbolic self
-    symbolic_self = {name: mi.load_dict({"type": name, "max_depth": args.max_depth,
-                                         "wavefront": False})
-                     for name in args.integrators if name == "neubtf_path"}
+    symbolic_self = {"neubtf_path": mi.load_dict({"type": "neubtf_path", "wavefront": False,
+                                                  "max_depth": args.max_depth})}
     print(f"{args.res}² px, {args.spp} spp, max depth {args.max_depth}; CPU seconds of a warm "
           f"render (median of {args.repeats}), each mode against wavefront\n")
     print("| scene | integrator | threads | " + " | ".join(f"{m} s" for m in modes) + " | "

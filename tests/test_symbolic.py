@@ -124,15 +124,20 @@ def rel_rmse(a, ref):
     return float(np.sqrt(np.mean((a - ref) ** 2)) / ref.mean())
 
 
+def halve_decoder_weights(scene) -> None:
+    """Scale the decoder MLP's weights by 0.5 through ``SceneParameters`` (traverse + update)."""
+    params = mi.traverse(scene)
+    key = next(k for k in params.keys() if k.endswith("decoder.mlp"))
+    params[key] = params[key] * 0.5
+    params.update()
+
+
 def test_a_changed_weight_is_seen_by_the_next_symbolic_render():
     """The literal copy follows parameter updates (mi.traverse + update)."""
     scene = plane()
     integ = mi.load_dict({"type": "path", "max_depth": 2})
     before = np.asarray(render(scene, mode="symbolic", seed=3, integrator=integ)[0])
-    params = mi.traverse(scene)
-    key = next(k for k in params.keys() if k.endswith("decoder.mlp"))
-    params[key] = params[key] * 0.5
-    params.update()
+    halve_decoder_weights(scene)
     after = np.asarray(render(scene, mode="symbolic", seed=3, integrator=integ)[0])
     wavefront = np.asarray(render(scene, mode="wavefront", seed=3, integrator=integ)[0])
     assert np.abs(after - before).mean() > 1e-3 * before.mean()
@@ -151,20 +156,14 @@ def test_a_frozen_render_replays_the_plain_image_and_follows_a_weight_change(
     integ = mi.load_dict({"type": integrator, "max_depth": 2})
     frozen = dr.freeze(lambda scene, integ, seed: mi.render(scene, integrator=integ, seed=seed))
 
-    def both():
-        plain = np.asarray(mi.render(scene, integrator=integ, seed=3))
-        first = np.asarray(frozen(scene, integ, dr.opaque(mi.UInt32, 3)))
-        traces.clear()
-        again = np.asarray(frozen(scene, integ, dr.opaque(mi.UInt32, 3)))
-        return plain, first, again, len(traces)
-    plain, first, again, traced = both()
+    plain = np.asarray(mi.render(scene, integrator=integ, seed=3))
+    first = np.asarray(frozen(scene, integ, dr.opaque(mi.UInt32, 3)))
+    traces.clear()
+    again = np.asarray(frozen(scene, integ, dr.opaque(mi.UInt32, 3)))
     assert plain.mean() > 0.05
-    assert traced == 0, "the second frozen call traced the material: it did not replay"
+    assert not traces, "the second frozen call traced the material: it did not replay"
     assert np.array_equal(first, plain) and np.array_equal(again, plain)
-    params = mi.traverse(scene)
-    key = next(k for k in params.keys() if k.endswith("decoder.mlp"))
-    params[key] = params[key] * 0.5
-    params.update()
+    halve_decoder_weights(scene)
     changed = np.asarray(frozen(scene, integ, dr.opaque(mi.UInt32, 3)))
     assert np.abs(changed - plain).mean() > 1e-3 * plain.mean()
     assert np.array_equal(changed, np.asarray(mi.render(scene, integrator=integ, seed=3)))

@@ -39,9 +39,7 @@ def pass_seed(seed, i: int):
     """Seed of pass ``i`` of a render at ``seed``: an int, or a Dr.Jit ``UInt32`` (the
     opaque seed of a render under ``dr.freeze``, which a Python int would make part of
     the recording's key)."""
-    if isinstance(seed, dr.ArrayBase):
-        return seed + int(i) * SEED_STRIDE
-    return int(seed) + int(i) * SEED_STRIDE
+    return (seed if isinstance(seed, dr.ArrayBase) else int(seed)) + int(i) * SEED_STRIDE
 
 
 def check_mode(mode: str) -> None:

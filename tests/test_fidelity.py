@@ -65,7 +65,8 @@ def _case(recipe, material, setup, rel):
     return {"recipe": recipe, "kind": "glossy", "material": material, "setup": setup,
             "train_seconds": 10.0,
             "neural": {"rel_rmse": rel, "rel_rmse_pixel": 2 * rel, "ratio": 1 + rel},
-            "noise_floor": {"rel_rmse": 0.01, "rel_rmse_pixel": 0.02}}
+            "noise_floor": {"rel_rmse": 0.01, "rel_rmse_pixel": 0.02},
+            "oracle": {"rel_rmse": rel / 4, "rel_rmse_pixel": rel / 2}}
 
 
 def test_a_recipe_from_several_seeds_gets_a_row_over_all_of_them():
@@ -78,6 +79,7 @@ def test_a_recipe_from_several_seeds_gets_a_row_over_all_of_them():
     assert both["cases"] == 4 and both["rel_rmse_worst"] == 0.30
     assert both["rel_rmse_median"] == pytest.approx(0.15)
     assert both["worst_case"] == "a @ mirror, mse-seed1"
+    assert both["oracle_worst"] == pytest.approx(0.075)     # the seeds' data are the same
     assert rows["mse"]["rel_rmse_worst"] == 0.20 and rows["mse"]["worst_case"] == "b @ mirror"
     assert fid.base_recipe("mse-texel-seed12") == "mse-texel"
     assert fid.base_recipe("mse-texel") == "mse-texel"
@@ -97,7 +99,7 @@ def test_tiny_suite_reports_every_case_and_a_rerun_reuses_them(tmp_path):
     cases = [c for c in r["cases"] if "error" not in c]
     assert len(cases) == 4
     for c in cases:
-        for who in ("neural", "noise_floor"):
+        for who in ("neural", "noise_floor", "oracle"):
             for key in ("rel_rmse", "rel_rmse_pixel", "ratio"):
                 assert np.isfinite(c[who][key]) and c[who][key] >= 0, (c["recipe"], who, key)
         assert c["train_seconds"] > 0
@@ -110,6 +112,10 @@ def test_tiny_suite_reports_every_case_and_a_rerun_reuses_them(tmp_path):
     md = fid.markdown(r)
     assert (tmp_path / "fidelity.md").read_text() == md
     assert "bumps-plastic @ " in md and "| rel16 | glossy | 2 |" in md and "failed" in md
+    assert "oracle worst" in md
+    # The oracle is the data's, not the recipe's: the same for both recipes.
+    assert {c["setup"]: c["oracle"]["rel_rmse"] for c in cases if c["recipe"] == "rel16"} \
+        == {c["setup"]: c["oracle"]["rel_rmse"] for c in cases if c["recipe"] == "mse16"}
     assert json.loads((tmp_path / "fidelity.json").read_text())["cases"] == r["cases"]
     assert (tmp_path / "fidelity.png").stat().st_size > 10000
     # One dataset for the three recipes, one reference pair per setup for the two trained.

@@ -98,6 +98,32 @@ def test_reference_reproduces_the_generators_btf_image(tmp_path):
     assert compare(ref, btf[::-1], setup)["psnr_linear"] < p["psnr_linear"] - 10
 
 
+def test_the_oracle_scores_what_a_perfect_fit_of_the_data_would(tmp_path):
+    """The oracle plane (the generator's BTF of the render's one pair) matches the
+    micro-geometry in the mean (without the 1 / cos(theta_i) of its reflectance the
+    ratio would be cos 60 = 0.5) and up to what texel-sized data can show; the BTF
+    of another light azimuth does not."""
+    from neubtf_mi.evaluate.oracle import oracle_btf, oracle_scene
+    from neubtf_mi.evaluate.validate import reference_images
+    height, albedo = PRESETS["bumps"](RES, seed=1)
+    g = _dataset(tmp_path / "bumps", height, albedo, height_scale=0.1)
+    setup = Setup(view=(35, 20), light=(60, 250), tiles=3, resolution=48, downsample=4,
+                  spp=64)
+    refs = reference_images(g, setup, 1)
+    floor = compare(refs["reference_seed2"], refs["reference"], setup)
+
+    def score(btf):
+        return compare(render_image(oracle_scene(btf, setup), setup, 5, "symbolic"),
+                       refs["reference"], setup)
+    good = score(oracle_btf(g, setup))
+    # Measured: ratio 1.003, 0.069 against a noise floor of 0.029 (16^2 texels, about
+    # one per pixel: the texel lookup's share); another azimuth 0.45.
+    assert abs(good["ratio"] - 1) < 0.02, good
+    assert floor["rel_rmse"] < good["rel_rmse"] < 0.1, (good, floor)
+    other = oracle_btf(g, Setup(**{**setup.__dict__, "light": (60, 70)}))
+    assert score(other)["rel_rmse"] > 4 * good["rel_rmse"]
+
+
 def _model_mean(model, u, v, light_phi):
     """The model's value averaged over texel positions (u, v), light at 50 deg, seen
     from straight above (no parallax then)."""
@@ -172,7 +198,7 @@ def test_cli_validate_writes_the_image_and_reports(material, tmp_path, capsys):
     report = json.loads(capsys.readouterr().out)
     assert out.stat().st_size > 5000 and report["image"] == str(out)
     assert report["setup"]["view"] == [45.0, 30.0] and report["bounces"] == 1
-    for key in ("neural", "textured", "noise_floor"):
+    for key in ("neural", "textured", "oracle", "noise_floor"):
         assert np.isfinite(report[key]["psnr_linear"]) and np.isfinite(report[key]["psnr_srgb"])
     assert report["noise_floor"]["psnr_linear"] > report["textured"]["psnr_linear"]
     from neubtf_mi.evaluate.validate import flip_available
@@ -187,11 +213,12 @@ def test_cli_validate_writes_the_image_and_reports(material, tmp_path, capsys):
     assert abs(report["noise_floor"]["ratio"] - 1) < 0.2
     assert neubtf(args + ["--out", str(out)]) == 0
     printed = capsys.readouterr().out
-    assert "mean ratio" in printed and "per pixel" in printed
+    assert "mean ratio" in printed and "per pixel" in printed and "oracle (the data)" in printed
     assert neubtf(args + ["--out", str(tmp_path / "s.png"), "--sphere", "--tiles", "1",
                           "--json"]) == 0
     sphere = json.loads(capsys.readouterr().out)
     assert sphere["setup"]["sphere"] and (tmp_path / "s.png").is_file()
+    assert "oracle" not in sphere                # no one pair on a sphere
     # The displaced sphere faces outwards (a mesh wound inwards would render black).
     assert sphere["mean"]["reference"] > 0.5 * sphere["mean"]["textured"] > 0
 
@@ -253,3 +280,21 @@ def test_flip_is_called_on_the_filtered_images_reference_first(monkeypatch):
     # Without the package: no "flip" entry, and flip_available says so.
     monkeypatch.setitem(sys.modules, "flip_evaluator", None)     # import raises ImportError
     assert not val.flip_available() and "flip" not in compare(a, b, setup)
+
+
+def test_training_fit_renders_the_images_own_pairs(material, tmp_path):
+    """oracle.training_fit compares the stored targets with the exact BTF of the same
+    pairs: the targets' noise falls as 1 / sqrt(spp) (4x the samples: half the error;
+    mismatched pairs would not fall), and the network's error does not depend on the
+    targets' spp."""
+    from neubtf_mi.evaluate.oracle import training_fit
+    data, weights = material
+    fine = tmp_path / "fine"
+    assert neubtf(["generate", "--preset", "bumps", "--resolution", "16", "--directions", "16",
+                   "--lods", "1", "--spp", "4", "--no-progress", "--out", str(fine)]) == 0
+    coarse, sharp = (training_fit(weights, d, images=8, spp=256, bands=((0, 90),))[0]
+                     for d in (data, fine))
+    assert coarse["texels"] == sharp["texels"] == 8 * 16 * 16
+    assert 1.6 < coarse["target"] / sharp["target"] < 2.5, (coarse, sharp)
+    assert abs(coarse["model"] / sharp["model"] - 1) < 0.05
+    assert coarse["model_vs_target"] > coarse["model"] > 0

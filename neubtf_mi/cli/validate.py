@@ -19,7 +19,10 @@ base BSDF; `path` with max_depth = 2 + the data's interreflections) and renders 
 neural material on the flat reference plane z = 0 with the same orthographic camera,
 sun (a directional light of irradiance 1) and tiling. It also renders the plain textured
 plane (base BSDF + albedo, no geometry) as a baseline, and the reference a second time
-with another seed: the PSNR between the two is the comparison's noise floor.
+with another seed: the PSNR between the two is the comparison's noise floor. On the
+plane, the oracle is the data's ceiling: the generator's own BTF image of the render's
+one (light, view) pair on the same flat plane, what a perfect fit of the data would
+score; the network's own error is what the neural material adds to it.
 
 PSNR (linear and sRGB, peak 1), the scale-free relative RMSE (RMSE / mean reference) and
 mean ratio (mean / mean reference), and, when the package flip-evaluator is installed
@@ -76,13 +79,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args) -> int:
+    from ..evaluate.oracle import add_oracle
     from ..evaluate.validate import validate
     from ..evaluate.validate_image import write_comparison
 
     setup = Setup.for_surface(args.sphere, tiles=args.tiles, view=args.view, light=args.light,
                               spp=args.spp, resolution=args.resolution,
                               downsample=args.downsample, seed=args.seed)
-    report = validate(args.weights, args.data, setup, progress=args.progress)
+    report = add_oracle(validate(args.weights, args.data, setup, progress=args.progress),
+                        args.data, setup)
     out = args.out or Path(f"{args.weights.stem}_validate.png")
     write_comparison(report, out)
     report.pop("images")
@@ -96,7 +101,9 @@ def run(args) -> int:
           f"{report['bounces']} bounce(s)); view {v[0]:g},{v[1]:g}, light {l[0]:g},{l[1]:g}, "
           f"{setup.spp} spp, {'sphere' if setup.sphere else f'{setup.tiles}x{setup.tiles} tiles'}")
     for key, label in (("neural", "neural material"), ("textured", "textured plane"),
-                       ("noise_floor", "reference, 2nd seed")):
+                       ("oracle", "oracle (the data)"), ("noise_floor", "reference, 2nd seed")):
+        if key not in report:          # the sphere has no oracle
+            continue
         r = report[key]
         flip = f"  FLIP {r['flip']:.4f}" if "flip" in r else ""
         print(f"  {label:<20} PSNR {r['psnr_linear']:7.2f} dB linear  "

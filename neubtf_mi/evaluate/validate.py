@@ -1,7 +1,7 @@
 """Fidelity in a real render: a neural material against its own micro-geometry.
 
 ``neubtf validate MATERIAL.npz DATA`` renders, with Mitsuba's stock ``path``
-integrator, the same camera, sun and tiling three times:
+integrator, the same camera, sun and tiling up to four times:
 
 ``reference``  the dataset's micro-geometry (:mod:`neubtf_mi.data.geometry`): a
                tiled triangle mesh, vertices at texel centres, ``z = scale (h -
@@ -10,7 +10,10 @@ integrator, the same camera, sun and tiling three times:
 ``neural``     a flat plane at z = 0 (the dataset's reference plane) carrying the
                ``neubtf`` material;
 ``textured``   the same flat plane with the base BSDF and albedo but no geometry
-               (what one would use without a BTF: a baseline, not a target).
+               (what one would use without a BTF: a baseline, not a target);
+``oracle``     (plane only; :func:`neubtf_mi.evaluate.oracle.add_oracle`) the same
+               flat plane leaving the generator's own BTF image of the render's one
+               (light, view) pair: what a perfect fit of the data would score.
 
 Why these match in expectation. A BTF value is the radiance leaving toward
 ``wo`` under a distant light of unit irradiance perpendicular to ``wi``, seen
@@ -239,6 +242,14 @@ def neural_scene(weights, setup: Setup, bounces: int, texels: tuple[int, int], s
 
 # ----------------------------------------------------------------------------- metrics
 
+def render_seed(setup: Setup, i: int) -> int:
+    """The seed of a validation's render ``i`` (0, 1: the reference pair; 2: the
+    textured plane; 3: the neural plane; 4: the oracle). A seed of its own per render:
+    shared seeds would correlate the renders' noise (the flat-plane test shares them on
+    purpose, to cancel it)."""
+    return setup.seed * SEED_STRIDE + 17 * i
+
+
 def render_image(scene, setup: Setup, seed: int, mode: str) -> np.ndarray:
     """Linear RGB ``[res, res, 3]`` float64 (row 0 = top of the image)."""
     image, _ = render(scene, spp=setup.spp, mode=mode, seed=seed)
@@ -314,7 +325,8 @@ def validate(weights, data, setup: Setup | None = None, progress: bool = True, *
              textured: bool = True, references=None) -> dict:
     """Render and compare (see module doc). Returns numbers, notes and images.
 
-    ``textured=False`` skips the textured-plane baseline. ``references``: a
+    ``textured=False`` skips the textured-plane baseline (the oracle is
+    :func:`neubtf_mi.evaluate.oracle.add_oracle`'s). ``references``: a
     folder where the two reference renders are kept (:func:`reference_images`),
     so that validating several materials trained on one dataset, with one setup,
     renders the micro-geometry once.
@@ -341,9 +353,7 @@ def validate(weights, data, setup: Setup | None = None, progress: bool = True, *
 
     # Stock-plugin scenes render fastest as Dr.Jit's default symbolic megakernel; the
     # neural plane renders wavefront (neubtf_mi.render.passes: it is faster there).
-    # A seed of its own per render: shared seeds would correlate the renders' noise
-    # (the flat-plane test shares them on purpose, to cancel it).
-    seed = lambda i: setup.seed * SEED_STRIDE + 17 * i
+    seed = lambda i: render_seed(setup, i)
     bar = tqdm(total=3 + textured, desc="validate", unit="render", disable=not progress)
     bar.set_postfix_str("reference")
     images = reference_images(geometry, setup, bounces, references, seeds=(seed(0), seed(1)))

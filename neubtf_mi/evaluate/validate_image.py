@@ -1,4 +1,5 @@
-"""The side-by-side PNG of ``neubtf validate``: reference, neural, textured plane, error map."""
+"""The side-by-side PNG of ``neubtf validate``: reference, neural, oracle, textured plane,
+error map."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ from ..color import srgb_encode
 
 
 def write_comparison(report: dict, path) -> None:
-    """PNG (atomic): micro-geometry | neural | textured plane, one exposure for all, and
+    """PNG (atomic): micro-geometry | neural | oracle | textured plane, one exposure for all, and
     the neural render's per-pixel error at the PSNR's resolution (box-downsampled)."""
     import matplotlib
     matplotlib.use("Agg")
@@ -29,6 +30,8 @@ def write_comparison(report: dict, path) -> None:
 
     panels = [("reference", "micro-geometry (path traced)", report["noise_floor"], "2nd seed"),
               ("neural", "neural material", report["neural"], "")]
+    if "oracle" in report:          # evaluate.oracle.add_oracle, the plane only
+        panels.append(("oracle", "oracle: the data's own BTF", report["oracle"], ""))
     if "textured" in report:        # validate(..., textured=False) leaves it out
         panels.append(("textured", "textured plane, no geometry", report["textured"], ""))
     fig, axes = plt.subplots(1, len(panels) + 1, figsize=(3.3 * (len(panels) + 1), 3.6))

@@ -13,6 +13,8 @@ vector is the normal, a grazing view, a grazing light). For every recipe of
 * ``rel_rmse_pixel``: the same per rendered pixel (the detail a close-up shows);
 * ``ratio``: mean neural / mean reference (a bias shows here first);
 * the reference's own noise floor (a second seed) in the same units;
+* the oracle (:mod:`neubtf_mi.evaluate.oracle`): the generator's exact BTF of the
+  case's (light, view) pair on the flat plane, what a perfect fit would score;
 
 and per material class the worst case and the median, with each recipe's
 training time. Three stages, each skipping what a previous run finished:
@@ -136,6 +138,21 @@ RECIPES = {r.name: r for r in (
            note="mse-texel on 4x the samples per texel"),
     Recipe("mse-texel-half", data={"per_texel": True}, train={"loss": "mse"},
            model={"angular": "half"}, note="mse-texel with the half-vector angular input"),
+    # What holds the network back from its data (docs/fidelity.md, "The data's
+    # ceiling"): a light-only visibility factor, capacity, the learning rate, data.
+    Recipe("mse-shadow", train={"loss": "mse"}, model={"shadow": True},
+           note="mse with the visibility module (a light-only factor for cast shadows)"),
+    Recipe("mse-texel-shadow", data={"per_texel": True}, train={"loss": "mse"},
+           model={"shadow": True}, note="mse-texel with the visibility module"),
+    Recipe("mse-texel-big", data={"per_texel": True}, train={"loss": "mse"},
+           model={"channels": 16, "hidden": 64, "depth": 3},
+           note="mse-texel with 4x the latent channels, twice the width, 3 hidden layers"),
+    Recipe("mse-texel-lr3", data={"per_texel": True}, train={"loss": "mse", "lr": 3e-3},
+           note="mse-texel at 3x the learning rate"),
+    Recipe("mse-texel-d4k", data={"per_texel": True, "directions": 4096},
+           train={"loss": "mse"}, note="mse-texel on 4x the training pairs per texel"),
+    Recipe("mse-texel-d16k", data={"per_texel": True, "directions": 16384},
+           train={"loss": "mse"}, note="mse-texel on 16x the training pairs per texel"),
 )}
 
 
@@ -248,8 +265,11 @@ def run_suite(out_dir, *, materials=MATERIALS, recipes=("default",), setups=None
             if row["status"] == "failed":
                 cases.append({**case, "error": row["error"]})
                 continue
-            cases.append({**case, **validate_case(row["output"], datasets[(m, r)], view_light,
-                                                  options, out, f"{m}-{r}-{setup_name}", log)})
+            data = datasets[(m, r)]
+            cases.append({**case, **validate_case(row["output"], data, view_light, options, out,
+                                                  f"{m}-{r}-{setup_name}", log),
+                          "oracle": oracle_case(data, view_light, options, out,
+                                                f"{data.name}-{setup_name}")})
     results = {"options": options.to_dict(), "setups": setups,
                "materials": [dataclasses.asdict(m) | {"kind": m.kind} for m in materials],
                "recipes": [dataclasses.asdict(r) for r in recipes],
@@ -263,10 +283,8 @@ def validate_case(weights, data, view_light, options: SuiteOptions, out: Path, n
                   log=print) -> dict:
     """The numbers of one case (kept in ``<out>/cases/<name>.json`` and reused while
     the weights file and the render setup are unchanged)."""
-    from ..evaluate.validate import Setup, validate
-    view, light = view_light
-    setup = Setup(view=tuple(view), light=tuple(light), tiles=options.tiles,
-                  resolution=options.render, downsample=options.downsample, spp=options.spp)
+    from ..evaluate.validate import validate
+    setup = case_setup(view_light, options)
     cached = out / "cases" / f"{name}.json"
     # Reused only for the same weights file (its mtime) and the same render setup.
     stamp = {"weights_mtime_ns": Path(weights).stat().st_mtime_ns,
@@ -285,6 +303,39 @@ def validate_case(weights, data, view_light, options: SuiteOptions, out: Path, n
     n = numbers["neural"]
     log(f"[{name}] rel. RMSE {n['rel_rmse']:.4f} (pixel {n['rel_rmse_pixel']:.4f}), "
         f"ratio {n['ratio']:.3f}; floor {numbers['noise_floor']['rel_rmse']:.4f}")
+    return numbers
+
+
+def case_setup(view_light, options: SuiteOptions):
+    """The validation setup of a configuration ``(view, light)``."""
+    from ..evaluate.validate import Setup
+    view, light = view_light
+    return Setup(view=tuple(view), light=tuple(light), tiles=options.tiles,
+                 resolution=options.render, downsample=options.downsample, spp=options.spp)
+
+
+def oracle_case(data, view_light, options: SuiteOptions, out: Path, name: str) -> dict:
+    """The oracle's numbers (:mod:`neubtf_mi.evaluate.oracle`) for a dataset and a
+    configuration: the data's, the same for every recipe trained on it. Kept in
+    ``<out>/cases/oracle-<name>.json`` while the dataset and the setup are unchanged."""
+    from ..data.geometry import MicroGeometry
+    from ..evaluate.oracle import oracle_image
+    from ..evaluate.validate import compare, reference_images, render_seed
+    setup = case_setup(view_light, options)
+    cached = out / "cases" / f"oracle-{name}.json"
+    stamp = {"meta_mtime_ns": (Path(data) / "meta.json").stat().st_mtime_ns,
+             "setup": json.loads(json.dumps(dataclasses.asdict(setup)))}
+    if cached.is_file():
+        kept = json.loads(cached.read_text())
+        if {k: kept.get(k) for k in stamp} == stamp:
+            return kept["numbers"]
+    geometry = MicroGeometry.from_dataset(data)
+    bounces = int(geometry.meta.get("effects", {}).get("interreflections", 0))
+    refs = reference_images(geometry, setup, bounces, out / "references",
+                            seeds=(render_seed(setup, 0), render_seed(setup, 1)))
+    numbers = compare(oracle_image(geometry, setup, render_seed(setup, 4)), refs["reference"],
+                      setup)
+    atomic_write_text(cached, json.dumps({**stamp, "numbers": numbers}, indent=1))
     return numbers
 
 
@@ -336,6 +387,8 @@ def _summary_row(label: str, kind: str, mine: list[dict], several: bool) -> dict
         "ratio_worst": ratio,
         "floor_worst": max(c["noise_floor"]["rel_rmse"] for c in mine),
         "floor_pixel_worst": max(c["noise_floor"]["rel_rmse_pixel"] for c in mine),
+        "oracle_worst": max(c["oracle"]["rel_rmse"] for c in mine),
+        "oracle_pixel_worst": max(c["oracle"]["rel_rmse_pixel"] for c in mine),
         "train_seconds_mean": (sum(seconds.values()) / len(seconds)) if seconds else None,
     }
 
@@ -350,8 +403,9 @@ def markdown(results: dict) -> str:
              f"{o['spp']} spp, {o['tiles']} × {o['tiles']} tiles, {o['downsample']}× box; "
              f"{results['backend']}.", "",
              "| recipe | class | cases | rel. RMSE worst (case) | median | per pixel worst | "
-             "median | ratio worst | floor worst (box / pixel) | train s |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "median | ratio worst | floor worst (box / pixel) | oracle worst (box / pixel) "
+             "| train s |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     num = lambda v, f=".3f": "—" if v is None else format(v, f)
     for s in results["summary"]:
         lines.append(f"| {s['recipe']} | {s['kind']} | {s['cases']} | "
@@ -359,23 +413,27 @@ def markdown(results: dict) -> str:
                      f"{s['rel_rmse_median']:.3f} | {s['rel_rmse_pixel_worst']:.3f} | "
                      f"{s['rel_rmse_pixel_median']:.3f} | {s['ratio_worst']:.3f} | "
                      f"{s['floor_worst']:.3f} / {s['floor_pixel_worst']:.3f} | "
+                     f"{s['oracle_worst']:.3f} / {s['oracle_pixel_worst']:.3f} | "
                      f"{num(s['train_seconds_mean'], '.0f')} |")
     lines += ["", "| material | recipe | setup | rel. RMSE | per pixel | ratio | floor | "
-              "floor per pixel | held-out PSNR |", "|---|---|---|---|---|---|---|---|---|"]
+              "floor per pixel | oracle | oracle per pixel | held-out PSNR |",
+              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for c in results["cases"]:
         if "error" in c:
             lines.append(f"| {c['material']} | {c['recipe']} | {c['setup']} | failed: "
-                         f"{c['error']} | | | | | |")
+                         f"{c['error']} | | | | | | | |")
             continue
-        n, f = c["neural"], c["noise_floor"]
+        n, f, o = c["neural"], c["noise_floor"], c["oracle"]
         lines.append(f"| {c['material']} | {c['recipe']} | {c['setup']} | {n['rel_rmse']:.4f} | "
                      f"{n['rel_rmse_pixel']:.4f} | {n['ratio']:.3f} | {f['rel_rmse']:.4f} | "
-                     f"{f['rel_rmse_pixel']:.4f} | {num(c['psnr_heldout'], '.2f')} |")
+                     f"{f['rel_rmse_pixel']:.4f} | {o['rel_rmse']:.4f} | "
+                     f"{o['rel_rmse_pixel']:.4f} | {num(c['psnr_heldout'], '.2f')} |")
     views = "; ".join(f"{k}: view {v[0][0]:g},{v[0][1]:g} light {v[1][0]:g},{v[1][1]:g}"
                       for k, v in results["setups"].items())
     lines += ["", f"Configurations (θ, φ in degrees): {views}.",
               "Relative RMSE = RMSE / mean of the reference; ratio = neural mean / reference "
-              "mean; floor = the reference against itself with another seed."]
+              "mean; floor = the reference against itself with another seed; oracle = the "
+              "generator's exact BTF of the pair on the flat plane (a perfect fit)."]
     return "\n".join(lines) + "\n"
 
 

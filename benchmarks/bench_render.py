@@ -1,6 +1,7 @@
 """Render speed of the preview scene: neubtf vs. diffuse, per execution mode.
 
     python benchmarks/bench_render.py [--res 256] [--spp 16] [--baked]
+    python benchmarks/bench_render.py --materials a.npz b.npz    # two materials, one run
 
 (in ``$NEUBTF_VARIANT``, ``llvm_ad_rgb`` when unset; the table goes to
 ``docs/results/bench_render.md``, ``--result``)
@@ -63,6 +64,9 @@ def main(argv=None):
     p.add_argument("--spp", type=int, default=16, help="samples per pixel (default 16)")
     p.add_argument("--repeats", type=int, default=3, help="timed renders per case (median)")
     p.add_argument("--baked", action="store_true", help="also time literal-baked weights")
+    p.add_argument("--materials", type=Path, nargs="+", default=None, metavar="NPZ",
+                   help="weights files put in the scene's $material one after the other, "
+                        "each timed against its own diffuse baseline (default: the scene's)")
     args = p.parse_args(argv)
 
     import neubtf_mi
@@ -71,7 +75,11 @@ def main(argv=None):
     from neubtf_mi.timing import median_time
     from neubtf_mi.render.driver import render
 
-    r = bench_render(args.scene, spp=args.spp, repeats=args.repeats, res=str(args.res))
+    materials = [{}] if args.materials is None else [
+        {"material": str(m.absolute())} for m in args.materials]
+    runs = [bench_render(args.scene, spp=args.spp, repeats=args.repeats, res=str(args.res),
+                         **material) for material in materials]
+    r = runs[0]
     baked = None
     if args.baked:
         scene = load_scene(args.scene, res=str(args.res))
@@ -83,7 +91,8 @@ def main(argv=None):
         mlp_mod.evaluate = originals[0]
     with _common.recorded(args, argv):
         print(f"variant {variant}")
-        print(format_results(r))
+        for run in runs:
+            print(format_results(run))
         if baked is not None:
             sym = r["modes"]["symbolic"]
             print(f"| baked literals (symbolic) | {baked:.3f} | {sym['diffuse_s']:.3f} | | | "

@@ -60,10 +60,14 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(pytest.mark.skip(reason=f"LLVM only ({VARIANT}): {reason}"))
 
 
-@pytest.fixture(params=[1, 2, 3, 4], ids=["neumip", "sin", "cat", "sincat"])
+@pytest.fixture(params=[1, 2, 3, 4, (4, True)],
+                ids=["neumip", "sin", "cat", "sincat", "sincat-shadow"])
 def any_model(request):
-    """A small, randomly initialised model of each poster configuration."""
-    return NeuralBTF.create(poster_config(request.param, resolution=16, hidden=16, seed=3))
+    """A small, randomly initialised model of each poster configuration, and of the
+    poster's model with the visibility module (ModelConfig.shadow)."""
+    which, shadow = request.param if isinstance(request.param, tuple) else (request.param, False)
+    return NeuralBTF.create(poster_config(which, resolution=16, hidden=16, seed=3,
+                                          shadow=shadow))
 
 
 @pytest.fixture

@@ -125,6 +125,33 @@ def test_the_model_is_differentiable_end_to_end(any_model):
         assert np.any(g != 0), f"no gradient reaches {name}"
 
 
+def test_the_visibility_module_scales_rho_by_a_factor_of_the_light_alone():
+    """ModelConfig.shadow: rho = decoder(features, wi, wo) * sigmoid(MLP(own features, wi.xy)).
+    The factor is the same for two views (no parallax: the same lookup point), lies in
+    (0, 1), varies over the surface and the light, and its output bias saturates it to
+    the decoder alone (1) or to black (0)."""
+    model = NeuralBTF.create(poster_config(4, resolution=16, hidden=16, seed=7,
+                                           parallax=False, shadow=True))
+    assert set(model.params()) == {"decoder.pyramid", "decoder.mlp", "shadow.pyramid",
+                                   "shadow.mlp"}
+    n = 512
+    uv, wi = pt2(np.random.default_rng(1).random((n, 2))), vec3(random_dirs(n, 2))
+    views = vec3(random_dirs(n, 3)), vec3(random_dirs(n, 4))
+    *rest, (w, b) = model.shadow.layers()
+
+    def rho(wo, bias=0.0):
+        model.shadow.set_layers([*rest, (w, b + bias)])
+        return to_np(model.query(uv, wi, wo))
+    lit = [rho(wo, bias=60.0) for wo in views]              # the decoder alone
+    ok = (np.abs(lit[0]) > 1e-3) & (np.abs(lit[1]) > 1e-3)  # (raw outputs: either sign)
+    factor = [(rho(wo) / np.where(ok, l, 1))[ok] for wo, l in zip(views, lit)]
+    np.testing.assert_allclose(factor[0], factor[1], rtol=1e-3)
+    assert ok.mean() > 0.9
+    assert 0 < factor[0].min() and factor[0].max() < 1 and factor[0].std() > 1e-3
+    assert np.abs(lit[0] - lit[1]).max() > 1e-3             # the decoder does see the view
+    assert np.abs(rho(views[0], bias=-60.0)).max() < 1e-12
+
+
 def test_no_parallax_means_no_offset_network():
     model = NeuralBTF.create(poster_config(4, resolution=8, parallax=False))
     assert model.offset is None

@@ -24,7 +24,8 @@ GRAZING = [0.999, 0.0, 0.0447]
 def histogram(model, seed=0, bins=8, **cfg):
     """A sampler whose bin masses vary over the texture and the view, with peaks ~e^4
     times the flattest bins, so the chi^2 test sees a far-from-cosine density."""
-    s = ImportanceSampler.create(SamplerConfig(seed=seed, bins=bins, **cfg), model.cfg.features)
+    s = ImportanceSampler.create(SamplerConfig(seed=seed, bins=bins, **cfg),
+                                 model.cfg.lookup_features)
     layers = s.layers()
     w, b = layers[-1]
     rng = np.random.default_rng(seed)
@@ -34,14 +35,16 @@ def histogram(model, seed=0, bins=8, **cfg):
     return model
 
 
-def fresh_model():
-    return NeuralBTF.create(poster_config(4, resolution=16, hidden=16, seed=5))
+def fresh_model(shadow=False):
+    return NeuralBTF.create(poster_config(4, resolution=16, hidden=16, seed=5, shadow=shadow))
 
 
-@pytest.fixture(params=["one band", "two bands"])
+@pytest.fixture(params=["one band", "two bands", "visibility module"])
 def sampled_model(request):
-    """A small material with a sampler of one band of rows, or of two."""
-    return histogram(fresh_model(), bands=1 if request.param == "one band" else 2)
+    """A small material with a sampler of one band of rows, or of two; or of one band
+    on a material with the visibility module (the sampler reads both pyramids' features)."""
+    return histogram(fresh_model(shadow=request.param == "visibility module"),
+                     bands=2 if request.param == "two bands" else 1)
 
 
 def _chi2(bsdf, view, uv=(0.3, 0.6), sample_count=400_000, ires=32):
@@ -251,7 +254,8 @@ def test_weights_file_round_trip_and_no_sampler(sampled_model, small_model, tmp_
     assert loaded.sampler is not None and loaded.sampler.cfg == sampled_model.sampler.cfg
     for (a, b), (c, d) in zip(loaded.sampler.layers(), sampled_model.sampler.layers()):
         assert np.array_equal(a, c) and np.array_equal(b, d)
-    assert loaded.float_count == small_model.float_count + sampled_model.sampler.float_count
+    assert loaded.float_count == (NeuralBTF(sampled_model.cfg).float_count
+                                  + sampled_model.sampler.float_count)
     si, s1, s2 = _queries(256, 9)
     a, _ = make_bsdf(sampled_model).sample(CTX, si, s1, s2)
     b, _ = make_bsdf(loaded).sample(CTX, si, s1, s2)

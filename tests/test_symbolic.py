@@ -36,7 +36,7 @@ ROOT = Path(__file__).resolve().parents[1]
 BUMPS = ROOT / "scenes" / "materials" / "bumps.npz"
 
 
-def plane(**bsdf):
+def plane(weights=BUMPS, **bsdf):
     return mi.load_dict({
         "type": "scene",
         "sensor": {"type": "perspective", "fov": 40,
@@ -49,7 +49,7 @@ def plane(**bsdf):
         "lamp": {"type": "point", "position": [0.5, -0.5, 1.5],
                  "intensity": {"type": "rgb", "value": [3, 3, 3]}},
         "plane": {"type": "rectangle",
-                  "bsdf": {"type": "neubtf", "weights": str(BUMPS), **bsdf}}})
+                  "bsdf": {"type": "neubtf", "weights": str(weights), **bsdf}}})
 
 
 @pytest.fixture
@@ -113,6 +113,29 @@ def test_symbolic_and_wavefront_agree_in_the_mean():
     # Seeds' noise only, against what losing one effect (parallax) does to the image.
     print(same, other)
     assert same < 0.5 * other, (same, other)
+
+
+def test_the_visibility_module_renders_the_same_in_either_mode(tmp_path):
+    """A material with ModelConfig.shadow (one lookup of two pyramids, a third MLP):
+    symbolic with active packets renders what it renders without them, to the bit, and
+    what wavefront renders in the mean; the factor darkens the decoder's image."""
+    from neubtf_mi.model import weights
+    bumps = weights.load(BUMPS)
+    model = NeuralBTF.create(bumps.cfg.replace(shadow=True))
+    model.set_params(bumps.params())          # bumps' decoder and offset, a new factor
+    model.lod_range = bumps.lod_range
+    path = weights.save(model, tmp_path / "shadowed.npz")
+    integ = mi.load_dict({"type": "path", "max_depth": 3})
+    sym, _ = render(plane(path), spp=64, mode="symbolic", seed=1, integrator=integ)
+    with pytest.MonkeyPatch.context() as m:
+        m.setattr(active_packets, "applies", lambda *inputs: False)
+        plain, _ = render(plane(path), spp=64, mode="symbolic", seed=1, integrator=integ)
+    wav, _ = render(plane(path), spp=64, mode="wavefront", seed=2, integrator=integ)
+    alone, _ = render(plane(), spp=64, mode="wavefront", seed=2, integrator=integ)
+    sym, plain, wav, alone = (np.asarray(a, np.float64) for a in (sym, plain, wav, alone))
+    assert np.array_equal(sym, plain)
+    assert abs(sym.mean() / wav.mean() - 1) < 0.02
+    assert 0.3 < wav.mean() / alone.mean() < 0.97      # sigmoid(2 + ...) ~ 0.88 at the start
 
 
 def blocks(img, k=6):

@@ -57,6 +57,31 @@ def test_angular_inputs_keep_the_fast_gradient_exact(angular):
     assert not above_tolerance(errs), errs
 
 
+def test_the_visibility_module_keeps_the_fast_gradient_exact():
+    model = NeuralBTF.create(poster_config(4, resolution=16, parallax=True, seed=1,
+                                           shadow=True))
+    errs = relative_errors(model, make_batch(n=2048))
+    assert not above_tolerance(errs), errs
+
+
+def test_train_shadow_on_the_command_line_trains_the_visibility_module(tmp_path):
+    """``neubtf train --shadow``: the file holds the module, and training moved it."""
+    from neubtf_mi.cli import main
+    data = make_dataset(tmp_path / "ds")
+    out = tmp_path / "m.npz"
+    assert main(["train", str(data), "--steps", "30", "--batch", "1024", "--shadow",
+                 "--no-progress", "-o", str(out)]) == 0
+    trained = weights.load(out)
+    assert trained.cfg.shadow and trained.shadow is not None
+    start = NeuralBTF.create(trained.cfg)          # the same seed: the initial weights
+    moved = [np.abs(a - b).max() for (a, _), (b, _) in zip(trained.shadow.layers(),
+                                                           start.shadow.layers())]
+    assert min(moved) > 1e-4, moved
+    assert main(["train", str(data), "--steps", "2", "--batch", "256", "--no-progress",
+                 "-o", str(tmp_path / "plain.npz")]) == 0
+    assert not weights.load(tmp_path / "plain.npz").cfg.shadow
+
+
 def test_angular_round_trips_and_old_files_default_to_xy(tmp_path):
     model = NeuralBTF.create(poster_config(4, resolution=16, hidden=16, angular="half"))
     path = weights.save(model, tmp_path / "m.npz")

@@ -26,7 +26,8 @@ def run(args) -> int:
     print(f"{d['path']}: {d['name']} ({cfg.activation} + {cfg.sampling}), {d['mb']:.3f} MB "
           f"({d['floats']:,} floats)")
     print(f"  pyramid: {cfg.levels} levels of {cfg.channels} channels from {cfg.resolution}²;"
-          f" MLPs: {cfg.depth} × {cfg.hidden}; parallax: {cfg.parallax}")
+          f" MLPs: {cfg.depth} × {cfg.hidden}; parallax: {cfg.parallax}; visibility module: "
+          f"{cfg.shadow}")
     lo, hi = d["lod_range"]
     print(f"  trained lod range: {lo:g} .. {hi:g} (render-time lookups are clamped to it)")
     s = d["sampler"]

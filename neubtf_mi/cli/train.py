@@ -34,11 +34,15 @@ def add_model_arguments(parser) -> None:
     g.add_argument("--angular", choices=tuple(ANGULAR_INPUTS), default=None,
                    help="directions the MLPs see: xy = wi.xy, wo.xy (the poster, default); "
                         "xyz = the full vectors; half = xy plus the half vector's h.xy")
+    g.add_argument("--shadow", action="store_true", default=None,
+                   help="add the visibility module: rho times a light-only factor "
+                        "sigmoid(MLP(own pyramid at uv', wi.xy)), for cast shadows "
+                        "(docs/fidelity.md)")
 
 
 def model_overrides(args) -> dict:
     out = {name: getattr(args, name) for name, _, _ in CUSTOM if getattr(args, name) is not None}
-    for name in ("activation", "sampling", "angular"):
+    for name in ("activation", "sampling", "angular", "shadow"):
         if getattr(args, name) is not None:
             out[name] = getattr(args, name)
     if args.parallax != "auto":

@@ -38,6 +38,9 @@ def load_scene(path: Path, diffuse: bool = False, **params):
         ident = f' id="{ident.group(1)}"' if ident else ""
         return f'<bsdf type="diffuse"{ident}><rgb name="reflectance" value="0.5"/></bsdf>'
     text = _NEUBTF_BLOCK.sub(repl, text)
+    # Mitsuba refuses a parameter the scene does not use: the neubtf blocks' own
+    # (e.g. $material) are gone with them.
+    params = {k: v for k, v in params.items() if f"${k}" in text}
     with resolving_from(path.parent):        # relative paths as for the file
         return load_string(text, **params)
 

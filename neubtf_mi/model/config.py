@@ -72,6 +72,12 @@ class ModelConfig:
         vector ``h = (wi + wo) / |wi + wo|``: a glossy lobe is a narrow
         function of ``|h.xy|``, which an MLP of ``wi.xy, wo.xy`` alone has to
         build from their sum and ``z`` terms).
+    shadow
+        add the visibility module: a light-only factor ``V = sigmoid(MLP_vis(
+        P_vis(uv', lod), wi.xy))`` multiplying ``rho``, with its own pyramid,
+        looked up where the decoder is (``uv'``). Cast shadows depend on the
+        shaded point and the light only; the decoder alone has to build them as
+        a function of both directions.
     seed
         seed of the weight initialisation.
     """
@@ -89,6 +95,7 @@ class ModelConfig:
     offset_scale: float = 0.05
     seed: int = 0
     angular: str = "xy"
+    shadow: bool = False
 
     def __post_init__(self):
         def bad(name, why):
@@ -128,6 +135,12 @@ class ModelConfig:
     def features(self) -> int:
         """Number of texture features the pyramid hands to an MLP."""
         return self.channels * (self.levels if self.sampling == "cat" else 1)
+
+    @property
+    def lookup_features(self) -> int:
+        """Features of one lookup (``NeuralBTF.lookup``): the decoder's, then the
+        visibility module's when ``shadow``; what the learned sampler reads."""
+        return self.features * (2 if self.shadow else 1)
 
     @property
     def decoder_inputs(self) -> int:

@@ -6,7 +6,11 @@ of detail ``lod >= 0``.
 
 1. Offset module: ``d = MLP_off(P_off(uv, lod), wo.xy)`` and the parallax shift
    ``uv' = uv + offset_scale * d * wo.xy / max(wo.z, z_min)``.
-2. Decoder module: ``rho = MLP_dec(P_dec(uv', lod), wi.xy, wo.xy)``.
+2. Decoder module: ``rho = MLP_dec(P_dec(uv', lod), wi.xy, wo.xy)``. With the
+   visibility module (``ModelConfig.shadow``, beyond the poster), ``rho`` is then
+   multiplied by ``V = sigmoid(MLP_vis(P_vis(uv', lod), wi.xy))``: a cast shadow
+   depends on the shaded point (``uv'``) and the light, not on the view, and a
+   factor that cannot see the view need not be rebuilt for every one of them.
 3. The BTF value is ``rho * cos(theta_i)``.
 
 Why the explicit ``cos(theta_i)``: the stored BTF (see docs/radiometry.md)
@@ -33,6 +37,8 @@ from .config import ANGULAR_INPUTS, ModelConfig
 from .pyramid import NeuralPyramid, wrap_unit
 
 BYTES_PER_FLOAT = 4
+#: Initial bias of the visibility module's output logit (ModelConfig.shadow).
+SHADOW_BIAS = 2.0
 
 
 class PyramidMLP:
@@ -85,6 +91,7 @@ class NeuralBTF:
         n_dec, n_off = ANGULAR_INPUTS[cfg.angular]
         self.offset = PyramidMLP(cfg, n_extra=n_off, n_out=1) if cfg.parallax else None
         self.decoder = PyramidMLP(cfg, n_extra=n_dec, n_out=3)
+        self.shadow = PyramidMLP(cfg, n_extra=2, n_out=1) if cfg.shadow else None
         #: ``(lo, hi)``: the levels of detail the training data covered. Lookups
         #: are clamped to it at render time. Until trained: every pyramid level.
         self.lod_range = (0.0, float(cfg.levels - 1))
@@ -101,12 +108,19 @@ class NeuralBTF:
         model.decoder.alloc(rng)
         if model.offset is not None:
             model.offset.alloc(rng)
+        if model.shadow is not None:
+            model.shadow.alloc(rng)
+            (w, b), *rest = model.shadow.layers()[::-1]
+            # Start lit: sigmoid(2 + small) ~ 0.88, so the decoder trains as without it.
+            model.shadow.set_layers([*rest[::-1], (w, b + SHADOW_BIAS)])
         return model
 
     def modules(self) -> dict[str, PyramidMLP]:
         mods = {"decoder": self.decoder}
         if self.offset is not None:
             mods["offset"] = self.offset
+        if self.shadow is not None:
+            mods["shadow"] = self.shadow
         return mods
 
     # -- parameters (for optimisers and Mitsuba's traverse) -------------------
@@ -179,7 +193,13 @@ class NeuralBTF:
     def _rho(self, uv, wi, wo, lod, active, parallax: bool = True, features=None) -> list:
         if features is None:
             features = self.lookup(uv, wo, lod, active, parallax)
-        return mlp.evaluate(self.decoder.net, features + self._pair_inputs(wi, wo))
+        n = self.cfg.features
+        rho = mlp.evaluate(self.decoder.net, features[:n] + self._pair_inputs(wi, wo))
+        if self.shadow is None:
+            return rho
+        logit = mlp.evaluate(self.shadow.net, features[n:] + [wi.x, wi.y])[0]
+        visible = dr.rcp(1 + dr.exp(-logit))
+        return [c * visible for c in rho]
 
     def lookup(self, uv, wo, lod=0.0, active=True, parallax: bool = True) -> list:
         """The decoder's pyramid features for view ``wo``: at ``uv'`` (:meth:`lookup_uv`).
@@ -187,8 +207,11 @@ class NeuralBTF:
         They depend on the view only, not on the light: one lookup serves every
         light direction of a query (the BSDF's ``eval_pdf`` and ``sample``).
         """
-        return self.decoder.pyramid.sample(self.lookup_uv(uv, wo, lod, active, parallax),
-                                           lod, active)
+        at = self.lookup_uv(uv, wo, lod, active, parallax)
+        features = self.decoder.pyramid.sample(at, lod, active)
+        if self.shadow is not None:      # its own features, after the decoder's
+            features = features + self.shadow.pyramid.sample(at, lod, active)
+        return features
 
     def lookup_uv(self, uv, wo, lod=0.0, active=True, parallax: bool = True):
         """Where the decoder is looked up for view ``wo``: ``uv'`` (module doc, step 1).
@@ -230,6 +253,7 @@ class NeuralBTF:
         return (f"NeuralBTF[{config_name(self.cfg)}: {self.cfg.sampling}/{self.cfg.activation}, "
                 f"{self.cfg.levels} levels of {self.cfg.channels} ch from {self.cfg.resolution}², "
                 f"MLP {self.cfg.depth}×{self.cfg.hidden}, parallax={self.cfg.parallax}, "
+                f"{'visibility module, ' if self.cfg.shadow else ''}"
                 f"{self.megabytes:.3f} MB]")
 
 

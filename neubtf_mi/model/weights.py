@@ -82,7 +82,7 @@ def expected_shapes(cfg: ModelConfig, sampler=None) -> dict[str, tuple]:
     model = NeuralBTF(cfg)   # structure only: no allocation
     shapes = {}
     if sampler is not None:
-        for j, (i, o) in enumerate(ImportanceSampler(sampler, cfg.features).layer_sizes()):
+        for j, (i, o) in enumerate(ImportanceSampler(sampler, cfg.lookup_features).layer_sizes()):
             shapes[f"sampler.mlp.{j}.weight"] = (o, i)
             shapes[f"sampler.mlp.{j}.bias"] = (o,)
     for name, m in model.modules().items():
@@ -192,7 +192,7 @@ def load(path) -> NeuralBTF:
         m.set_layers([(arrays[f"{name}.mlp.{j}.weight"], arrays[f"{name}.mlp.{j}.bias"])
                       for j in range(n_layers)])
     if header["sampler"] is not None:
-        model.sampler = ImportanceSampler(header["sampler"], cfg.features)
+        model.sampler = ImportanceSampler(header["sampler"], cfg.lookup_features)
         model.sampler.set_layers([(arrays[f"sampler.mlp.{j}.weight"],
                                    arrays[f"sampler.mlp.{j}.bias"])
                                   for j in range(header["sampler"].depth + 1)])

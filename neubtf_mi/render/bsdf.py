@@ -346,7 +346,7 @@ class NeuBTF(mi.BSDF):
         """Zeros shaped as :meth:`_query`'s ``(features, params)`` for this context."""
         if ctx.mode != mi.TransportMode.Radiance:
             return None, None
-        features = [dr.zeros(mi.Float, n) for _ in range(self.model.decoder.pyramid.features)]
+        features = [dr.zeros(mi.Float, n) for _ in range(self.model.cfg.lookup_features)]
         if self.sampling != "learned":
             return features, None
         return features, self.model.sampler.zero_marginals(n)

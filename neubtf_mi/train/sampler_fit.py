@@ -230,7 +230,7 @@ class SamplerFit(Objective):
         self.model, self.options, self.cfg, self.gate = model, options, config, gate
         self.base_info = info if info is not None else getattr(model, "info", {}) or {}
         self.steps = options.steps
-        model.sampler = ImportanceSampler.create(config, model.cfg.features)
+        model.sampler = ImportanceSampler.create(config, model.cfg.lookup_features)
         self.queries = max(1, options.batch_size // (config.bins * config.bins))
         self.opt = dr.opt.Adam(lr=options.lr)
         self.opt[KEY] = model.sampler.net["weights"]

@@ -14,7 +14,7 @@ So the oracle against the reference is what the network would score if it matche
 data exactly at this pair: the part of the error the data itself carries (its texel
 resolution, the texel-centre lookup, the footprint) and the renders' noise. The network's
 own error is the rest. Measured on the fidelity suite (docs/fidelity.md): the oracle is
-at 0.01-0.04 relative RMSE after the box filter where the networks are at 0.1-0.3.
+at 0.01-0.04 relative RMSE after the box filter where the networks are at 0.05-0.3.
 
 Only the plane has one pair per render; the sphere shows every pair at once.
 """
@@ -110,8 +110,9 @@ def training_fit(weights, data, images: int = 24, spp: int = 256, seed: int = 0,
     or view (``by="view"``) elevation.
 
     For ``images`` images of ``data``'s ``split`` (``train`` or ``test``; level 0;
-    their own pairs, per image or per texel), the generator renders the same pairs at ``spp`` samples per
-    texel: the exact BTF, up to its small noise. Per band of ``theta``, relative
+    their own pairs, per image or per texel), the generator renders the same pairs at
+    ``spp`` samples per texel: the exact BTF, up to its small noise. Per band of
+    ``theta``, relative
     to the exact BTF's mean there: ``target`` (the stored targets' own noise),
     ``model`` (the network's error), ``model_vs_target`` (what the training loss
     sees) and ``ratio`` (the network's mean / the exact mean). A network whose
@@ -123,12 +124,12 @@ def training_fit(weights, data, images: int = 24, spp: int = 256, seed: int = 0,
     from ..data.geometry import MicroGeometry
     from ..model import weights as weights_io
     from ..train.heldout import predict
-    ds = load_dataset(data)
-    geometry = MicroGeometry.from_dataset(data)
     if split not in ("train", "test"):
         raise ValueError(f"split={split!r}: must be 'train' or 'test'")
     if by not in ("light", "view"):
         raise ValueError(f"by={by!r}: must be 'light' or 'view'")
+    ds = load_dataset(data)
+    geometry = MicroGeometry.from_dataset(data)
     pool = ds.train_indices if split == "train" else ds.test_indices
     level0 = pool[ds.lod[pool] == 0]
     if len(level0) == 0:

@@ -153,6 +153,9 @@ RECIPES = {r.name: r for r in (
            train={"loss": "mse"}, note="mse-texel on 4x the training pairs per texel"),
     Recipe("mse-texel-d16k", data={"per_texel": True, "directions": 16384},
            train={"loss": "mse"}, note="mse-texel on 16x the training pairs per texel"),
+    Recipe("mse-texel-batch8", data={"per_texel": True},
+           train={"loss": "mse", "batch_size": 1 << 17},
+           note="mse-texel with 8x the queries per step (8x the samples, less gradient noise)"),
 )}
 
 

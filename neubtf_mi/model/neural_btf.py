@@ -110,9 +110,9 @@ class NeuralBTF:
             model.offset.alloc(rng)
         if model.shadow is not None:
             model.shadow.alloc(rng)
-            (w, b), *rest = model.shadow.layers()[::-1]
+            *rest, (w, b) = model.shadow.layers()
             # Start lit: sigmoid(2 + small) ~ 0.88, so the decoder trains as without it.
-            model.shadow.set_layers([*rest[::-1], (w, b + SHADOW_BIAS)])
+            model.shadow.set_layers([*rest, (w, b + SHADOW_BIAS)])
         return model
 
     def modules(self) -> dict[str, PyramidMLP]:

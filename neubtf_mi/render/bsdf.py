@@ -100,7 +100,8 @@ directions must be above the surface; use Mitsuba's ``twosided`` adapter for
 two-sided materials.
 
 ``traverse`` exposes ``decoder.pyramid``, ``decoder.mlp`` (and ``offset.*`` when
-the material has parallax) as differentiable parameters.
+the material has parallax, ``shadow.*`` when it has the visibility module) as
+differentiable parameters.
 
 .. code-block:: xml
 

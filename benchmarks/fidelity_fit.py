@@ -2,11 +2,12 @@
 
 For each ``LABEL=WEIGHTS:DATA`` the generator renders the exact BTF (256 samples per
 texel) of 24 level-0 images of the dataset's training split (and of its held-out
-split), at the images' own pairs, and compares, per band of light elevation and
-relative to the exact BTF's mean there: the stored targets (their noise), the network
-(its error) and the mean ratio (neubtf_mi.evaluate.oracle.training_fit). A network
-whose error on its training pairs is well above the targets' noise underfits; the same
-error on held-out pairs says it is not overfitting.
+split), at the images' own pairs, and compares, per band of light (and of view)
+elevation and relative to the exact BTF's mean there: the stored targets (their
+noise), the network (its error) and the mean ratio
+(neubtf_mi.evaluate.oracle.training_fit). A network whose error on its training pairs
+is well above the targets' noise underfits; the same error on held-out pairs says it
+is not overfitting.
 
     python benchmarks/fidelity_fit.py --out out/fidelity \\
         mse-texel=photo-plastic-0.2-mse-texel:photo-plastic-0.2-per_texel=True
@@ -27,6 +28,9 @@ def main(argv=None) -> int:
     ap.add_argument("runs", nargs="+", metavar="LABEL=WEIGHTS:DATA")
     ap.add_argument("--out", default="out/fidelity", help="the fidelity suite's folder")
     ap.add_argument("--images", type=int, default=24, help="images per split (default 24)")
+    ap.add_argument("--by", choices=("light", "view", "both"), default="both",
+                    help="bands of light elevation, of view elevation, or a table of each "
+                         "(default both)")
     args = ap.parse_args(argv)
 
     import drjit as dr
@@ -39,22 +43,26 @@ def main(argv=None) -> int:
     def resolve(name: str, folder: str, suffix: str = "") -> Path:
         path = Path(name)
         return path if path.exists() else out / folder / f"{name}{suffix}"
+    runs = []
+    for run in args.runs:
+        label, _, rest = run.partition("=")
+        weights, _, data = rest.rpartition(":")
+        if not (label and weights and data):
+            ap.error(f"{run!r}: expected LABEL=WEIGHTS:DATA")
+        runs.append((label, resolve(weights, "weights", ".npz"), resolve(data, "data")))
     with _common.recorded(args, argv):
-        print("| run | split | light θ (°) | texels | targets' noise | network | "
-              "network / targets | mean ratio |")
-        print("|---|---|---|---|---|---|---|---|")
-        for run in args.runs:
-            label, _, rest = run.partition("=")
-            weights, _, data = rest.rpartition(":")
-            if not (label and weights and data):
-                ap.error(f"{run!r}: expected LABEL=WEIGHTS:DATA")
-            weights, data = resolve(weights, "weights", ".npz"), resolve(data, "data")
-            for split in ("train", "test"):
-                for r in training_fit(weights, data, images=args.images, split=split):
-                    lo, hi = r["band"]
-                    print(f"| {label} | {split} | {lo}–{hi} | {r['texels']} | "
-                          f"{r['target']:.3f} | {r['model']:.3f} | "
-                          f"{r['model'] / r['target']:.1f}× | {r['ratio']:.3f} |")
+        for by in (("light", "view") if args.by == "both" else (args.by,)):
+            print(f"\n| run | split | {by} θ (°) | texels | targets' noise | network | "
+                  "network / targets | mean ratio |")
+            print("|---|---|---|---|---|---|---|---|")
+            for label, weights, data in runs:
+                for split in ("train", "test"):
+                    for r in training_fit(weights, data, images=args.images, split=split,
+                                          by=by):
+                        lo, hi = r["band"]
+                        print(f"| {label} | {split} | {lo}–{hi} | {r['texels']} | "
+                              f"{r['target']:.3f} | {r['model']:.3f} | "
+                              f"{r['model'] / r['target']:.1f}× | {r['ratio']:.3f} |")
     return 0
 
 

@@ -156,6 +156,9 @@ RECIPES = {r.name: r for r in (
     Recipe("mse-texel-batch8", data={"per_texel": True},
            train={"loss": "mse", "batch_size": 1 << 17},
            note="mse-texel with 8x the queries per step (8x the samples, less gradient noise)"),
+    Recipe("mse-texel-res2", data={"per_texel": True}, train={"loss": "mse"},
+           model={"resolution": 128},
+           note="mse-texel with neural textures of twice the data's resolution (128^2)"),
 )}
 
 

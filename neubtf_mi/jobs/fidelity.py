@@ -293,12 +293,10 @@ def validate_case(weights, data, view_light, options: SuiteOptions, out: Path, n
     setup = case_setup(view_light, options)
     cached = out / "cases" / f"{name}.json"
     # Reused only for the same weights file (its mtime) and the same render setup.
-    stamp = {"weights_mtime_ns": Path(weights).stat().st_mtime_ns,
-             "setup": json.loads(json.dumps(dataclasses.asdict(setup)))}
-    if cached.is_file():
-        kept = json.loads(cached.read_text())
-        if {k: kept.get(k) for k in stamp} == stamp:
-            return kept["numbers"]
+    stamp = {"weights_mtime_ns": Path(weights).stat().st_mtime_ns, "setup": _setup_record(setup)}
+    kept = _kept_numbers(cached, stamp)
+    if kept is not None:
+        return kept
     t0 = time.perf_counter()
     report = validate(weights, data, setup, progress=False, textured=False,
                       references=out / "references")
@@ -310,6 +308,19 @@ def validate_case(weights, data, view_light, options: SuiteOptions, out: Path, n
     log(f"[{name}] rel. RMSE {n['rel_rmse']:.4f} (pixel {n['rel_rmse_pixel']:.4f}), "
         f"ratio {n['ratio']:.3f}; floor {numbers['noise_floor']['rel_rmse']:.4f}")
     return numbers
+
+
+def _setup_record(setup) -> dict:
+    """``setup`` as its JSON round trip (tuples become lists), to compare with a file's."""
+    return json.loads(json.dumps(dataclasses.asdict(setup)))
+
+
+def _kept_numbers(cached: Path, stamp: dict) -> dict | None:
+    """The numbers kept in ``cached`` if its stamp is ``stamp``, else None."""
+    if not cached.is_file():
+        return None
+    kept = json.loads(cached.read_text())
+    return kept["numbers"] if {k: kept.get(k) for k in stamp} == stamp else None
 
 
 def case_setup(view_light, options: SuiteOptions):
@@ -330,11 +341,10 @@ def oracle_case(data, view_light, options: SuiteOptions, out: Path, name: str) -
     setup = case_setup(view_light, options)
     cached = out / "cases" / f"oracle-{name}.json"
     stamp = {"meta_mtime_ns": (Path(data) / "meta.json").stat().st_mtime_ns,
-             "setup": json.loads(json.dumps(dataclasses.asdict(setup)))}
-    if cached.is_file():
-        kept = json.loads(cached.read_text())
-        if {k: kept.get(k) for k in stamp} == stamp:
-            return kept["numbers"]
+             "setup": _setup_record(setup)}
+    kept = _kept_numbers(cached, stamp)
+    if kept is not None:
+        return kept
     geometry = MicroGeometry.from_dataset(data)
     bounces = int(geometry.meta.get("effects", {}).get("interreflections", 0))
     refs = reference_images(geometry, setup, bounces, out / "references",

@@ -123,6 +123,7 @@ def training_fit(weights, data, images: int = 24, spp: int = 256, seed: int = 0,
     from ..data.dataset import load_dataset
     from ..data.geometry import MicroGeometry
     from ..model import weights as weights_io
+    from ..train.batches import texel_queries
     from ..train.heldout import predict
     if split not in ("train", "test"):
         raise ValueError(f"split={split!r}: must be 'train' or 'test'")
@@ -137,19 +138,15 @@ def training_fit(weights, data, images: int = 24, spp: int = 256, seed: int = 0,
     idx = np.sort(np.random.default_rng(seed).choice(level0, min(images, len(level0)),
                                                      replace=False))
     H, W = ds.resolution
-    wi, wo = (np.asarray(a[idx], np.float32) for a in (ds.wi, ds.wo))
-    if not ds.per_texel:
-        wi, wo = (np.broadcast_to(a[:, None, None], (len(idx), H, W, 3)).copy()
-                  for a in (wi, wo))
+    # Every texel of the images, image by image (what training queries: texel centres).
+    uv, wi, wo, _, target = texel_queries(ds, idx)
     wi, wo = (a / np.linalg.norm(a, axis=-1, keepdims=True) for a in (wi, wo))
-    exact = exact_btf(geometry, wi[:, None], wo[:, None], 0.0, spp, seed)
-    exact = exact[:, 0].reshape(-1, 3).astype(np.float64)
-    target = np.asarray(ds.rgb[idx], np.float64).reshape(-1, 3)
-    ys, xs = np.meshgrid(np.arange(H), np.arange(W), indexing="ij")
-    uv = np.tile(np.stack([(xs + 0.5) / W, (ys + 0.5) / H], -1).reshape(-1, 2), (len(idx), 1))
-    model = predict(weights_io.load(weights), uv, wi.reshape(-1, 3), wo.reshape(-1, 3),
-                    None, 0.0).astype(np.float64)
-    axis = (wi if by == "light" else wo).reshape(-1, 3)
+    per_texel = lambda a: a.reshape(len(idx), 1, H, W, 3)      # exact_btf's layout
+    exact = exact_btf(geometry, per_texel(wi), per_texel(wo), 0.0, spp, seed)
+    exact = exact.reshape(-1, 3).astype(np.float64)
+    target = target.astype(np.float64)
+    model = predict(weights_io.load(weights), uv, wi, wo, None, 0.0).astype(np.float64)
+    axis = wi if by == "light" else wo
     theta = np.degrees(np.arccos(np.clip(axis[:, 2], -1, 1)))
     rows = []
     for lo, hi in bands:

@@ -35,10 +35,11 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     from neubtf_mi.cli import main as neubtf
     ray = [] if args.ray is None else ["--ray"] + ([args.ray] if args.ray else [])
-    texel = [] if args.per_image else ["--per-texel"]
+    texel = [] if args.per_image else ["--set", "data.per_texel=true"]
     rc = neubtf(["--threads", str(args.threads), "ablate", "--out", args.out,
                  "--suite", str(Path(args.out) / "data"), "--materials", args.materials,
-                 "--steps", args.steps, "--batch", args.batch, "--lr", args.lr, *texel,
+                 "--steps", args.steps, "--set", f"train.batch_size={args.batch}",
+                 "--set", f"train.lr={args.lr}", *texel,
                  "--no-progress", "--job-threads", str(args.threads), *ray])
     result = _common.result_path(args)
     if rc == 0 and result is not None:

@@ -30,11 +30,11 @@ from neubtf_mi.data import load_dataset  # noqa: E402
 from neubtf_mi.model import config_name  # noqa: E402
 from neubtf_mi.model import weights as weights_io  # noqa: E402
 from neubtf_mi.atomic import atomic_savefig, atomic_write_text  # noqa: E402
-from neubtf_mi.jobs.ablation import ABLATION_OPTIONS, find_suite  # noqa: E402
-from neubtf_mi.train.heldout import inference_speed  # noqa: E402
+from neubtf_mi.jobs.ablation import ABLATION_RECIPE, find_suite  # noqa: E402
+from neubtf_mi.evaluate.network_speed import inference_speed  # noqa: E402
 from neubtf_mi.jobs.job import Job, matches_run
 from neubtf_mi.jobs.runner import add_runner_arguments, run_jobs, runner_options
-from neubtf_mi.train.trainer import dataset_config  # noqa: E402
+from neubtf_mi.train.recipe import dataset_config  # noqa: E402
 
 
 def variants(steps_list, size_steps):
@@ -67,7 +67,7 @@ def main(argv=None) -> int:
     ap.add_argument("--materials", default="bricks,leather", help="datasets of the suite")
     ap.add_argument("--steps", default="100,300,1000", help="budgets for configs 1-4")
     ap.add_argument("--size-steps", type=int, default=300, help="budget of the size sweep")
-    ap.add_argument("--batch", type=int, default=ABLATION_OPTIONS.batch_size,
+    ap.add_argument("--batch", type=int, default=ABLATION_RECIPE.train.batch_size,
                     help="queries per step")
     ap.add_argument("--plot", default=None, metavar="PNG", help="also draw the two panels")
     ap.add_argument("--cache", default="out/accuracy_vs_time", help="weights of the runs")
@@ -82,7 +82,10 @@ def main(argv=None) -> int:
     steps_list = [int(s) for s in args.steps.split(",")]
     plan, jobs = [], []      # plan: (label, which, over, steps, opts, [job per material])
     for label, which, over, steps in variants(steps_list, args.size_steps):
-        opts = dataclasses.replace(ABLATION_OPTIONS, steps=steps, batch_size=args.batch)
+        recipe = ABLATION_RECIPE.with_changes(
+            {"model.config": which, "train.steps": steps, "train.batch_size": args.batch,
+             **{f"model.{k}": v for k, v in over.items()}})
+        opts = recipe.train
         mine = []
         for material, path in suite.items():
             cfg = dataset_config(load_dataset(path, check_values=False), which, **over)
@@ -91,8 +94,8 @@ def main(argv=None) -> int:
             ablated = Path(args.reuse) / f"{material}-{which}.npz"
             if not over and matches_run(ablated, opts.for_config(cfg), cfg):
                 target = ablated
-            mine.append(Job.make(path, target, which, name=f"{material} {label} @{steps}",
-                                 overrides=over, options=opts, material=material,
+            mine.append(Job.make(path, target, recipe, name=f"{material} {label} @{steps}",
+                                 material=material,
                                  threads=args.threads, eval_every=max(1, steps // 2),
                                  checkpoint_every=max(1, steps // 2)))
         plan.append((label, which, over, steps, mine))

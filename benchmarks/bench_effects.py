@@ -57,7 +57,7 @@ def main(argv=None):
 
     def decoder_alone():
         pyr = flat.decoder.pyramid
-        levels = range(pyr.levels) if pyr.sampling == "cat" else [0]
+        levels = range(pyr.levels) if pyr.mode == "cat" else [0]
         feats = []
         for k in levels:
             feats += bilinear(pyr.buffer, pyr.offsets[k], pyr.sizes[k], pyr.channels,
@@ -79,7 +79,7 @@ def main(argv=None):
             times[k].append(median_time(fn, args.repeats))
     base = statistics.median(times["decoder alone (baseline)"])
     with _common.recorded(args, argv):
-        print(f"configuration {args.config} ({cfg.sampling}/{cfg.activation}), {n:,} queries, "
+        print(f"configuration {args.config} ({cfg.pyramid_mode}/{cfg.activation}), {n:,} queries, "
               f"{cfg.levels} levels from {cfg.resolution}², {args.threads} thread(s)\n")
         print("| case | ms | × baseline | M queries/s |")
         print("|---|---|---|---|")

@@ -42,12 +42,10 @@ from neubtf_mi.atomic import atomic_write_report, atomic_write_text  # noqa: E40
 from neubtf_mi.jobs.ablation import DEFAULT_SUITE, generate_suite  # noqa: E402
 from neubtf_mi.jobs.job import Job  # noqa: E402
 from neubtf_mi.jobs.runner import run_jobs
-from neubtf_mi.train.trainer import TrainOptions  # noqa: E402
 
 
 def jobs_for(suite: dict, out: Path, steps: int, batch: int, threads: int | None) -> list[Job]:
-    opts = TrainOptions(steps=steps, batch_size=batch)
-    return [Job.make(path, out / f"{m}-4.npz", 4, options=opts, threads=threads)
+    return [Job.make(path, out / f"{m}-4.npz", 4, steps=steps, batch_size=batch, threads=threads)
             for m, path in suite.items()]
 
 

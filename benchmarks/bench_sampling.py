@@ -98,7 +98,7 @@ def scene_dict(bsdf: dict, light: str, integrator: str, res: int, env_weight: fl
 
 def neubtf(path: Path, sampling: str) -> dict:
     import mitsuba as mi
-    return {"type": "neubtf", "weights": str(path), "sampling": sampling,
+    return {"type": "neubtf", "weights": str(path), "importance": sampling,
             "to_uv": mi.ScalarTransform4f().scale([3, 3, 1])}
 
 

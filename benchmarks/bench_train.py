@@ -15,7 +15,7 @@ parallax=True)``), batch size and thread count this measures:
 * ``fwd ms``: our forward, ``NeuralBTF.query`` on the batch, evaluated, no
   gradients;
 * ``step ms``: one training step, ``neubtf_mi.train.fit.train_step`` (forward,
-  ``btf_loss``, backward, Adam, lr 1e-3), and from it ``step/fwd`` (goal:
+  ``poster_loss``, backward, Adam, lr 1e-3), and from it ``step/fwd`` (goal:
   <= 4), steps/s and M queries/s;
 * ``plain-AD ms`` (``--plain``): the same step with Dr.Jit's own autodiff of
   the same function (no GEMM MLP backward, no expanded scatters): what
@@ -58,7 +58,7 @@ taking the CPU from the thread that has work. The ratio is taken against the
 peer's better setting, not its pathological one.
 
 After the table, one line per configuration estimates the wall clock of the
-poster's full budget, ``neubtf train --full`` (15,000 steps of 2^20 = 4 x 512^2
+poster's full budget, ``neubtf train --recipe poster`` (15,000 steps of 2^20 = 4 x 512^2
 queries), from the step time at 2^20 and the largest thread count measured
 (linearly extrapolated from the largest batch when 2^20 is not measured).
 
@@ -83,7 +83,7 @@ import _common
 
 HERE = Path(__file__).resolve().parent
 
-FULL_STEPS = 15000          # neubtf train --full (TrainOptions.full)
+FULL_STEPS = 15000          # the poster recipe's (neubtf_mi.train.recipe.BUILTIN)
 FULL_BATCH = 1 << 20        # 4 x 512^2
 LR = 1e-3
 WARMUP_STEPS = 2            # the first step compiles; the second settles Adam's state
@@ -135,6 +135,7 @@ def _cell_ours(spec: dict, plain: bool) -> dict:
     _, model, (uv, wi, wo, lod, rgb) = _setup(spec)
     from neubtf_mi.train import fit
     from neubtf_mi.train.batches import Batch
+    from neubtf_mi.train.loss import poster_loss
 
     def sync():
         dr.eval()           # anything still scheduled
@@ -151,11 +152,11 @@ def _cell_ours(spec: dict, plain: bool) -> dict:
     batch = Batch(uv, wi, wo, lod, rgb)
 
     def step():
-        fit.train_step(model, opt, batch)
+        fit.train_step(model, opt, batch, poster_loss)
 
     def plain_step():       # Dr.Jit's own autodiff of the same function
         model.set_params(opt)
-        fit.backpropagate(model, batch, fast=False)
+        fit.backpropagate(model, batch, poster_loss, fast=False)
         opt.step()
 
     out["step_s"] = _min_time(plain_step if plain else step, sync, spec["repeats"],
@@ -218,7 +219,7 @@ def _cell_check(spec: dict) -> dict:
     """Same parameter count (asserted), values and loss, ours vs. the peer."""
     import numpy as np
     import torch
-    from neubtf_mi.train.loss import btf_loss
+    from neubtf_mi.train.loss import poster_loss
     cfg, model, (uv, wi, wo, lod, rgb) = _setup({**spec, "batch": CHECK_QUERIES})
     torch_peer, peer = _torch_model(cfg, model)
     device = torch.device(spec["torch_device"])
@@ -226,7 +227,7 @@ def _cell_check(spec: dict) -> dict:
     # uv outside the unit tile too: the lookups must be periodic in both
     uv = type(uv)(uv.x * 3 - 1, uv.y * 3 - 1)
     ours = model.query(uv, wi, wo, lod)
-    ours_loss = float(btf_loss(ours, rgb)[0])
+    ours_loss = float(poster_loss(ours, rgb)[0])
     tuv, twi, two, tlod, trgb = (t.to(device) for t in _torch_inputs(uv, wi, wo, lod, rgb))
     with torch.no_grad():
         theirs = peer(tuv, twi, two, tlod)
@@ -521,7 +522,7 @@ def _report(args, command, batches, threads, impls, checks, results, torch_versi
         text = _fmt(est.get("step_ms"), ".1f") + " h"
         if "torch_step_ms" in est:
             text += f" (torch: {est['torch_step_ms']:.1f} h)"
-        print(f"config {c}: `neubtf train --full` ({FULL_STEPS:,} steps x {FULL_BATCH:,} "
+        print(f"config {c}: `neubtf train --recipe poster` ({FULL_STEPS:,} steps x {FULL_BATCH:,} "
               f"queries) ~ {text} at {t_max} thread(s){how}")
 
     if args.json:

@@ -11,12 +11,14 @@ median per material class, with the training time of each recipe. Writes
 docs/results/fidelity.md / ``.png`` (``--result``). Every stage skips what an earlier run finished, so an interrupted
 suite restarts where it stopped:
 
-    python benchmarks/fidelity_suite.py --recipes poster,mse      # ~1 h on 2 cores
-    python benchmarks/fidelity_suite.py --recipes mse --ray       # training as Ray tasks
+    python benchmarks/fidelity_suite.py --recipes default,poster
+    python benchmarks/fidelity_suite.py --recipes default --ray       # training as Ray tasks
     python benchmarks/fidelity_suite.py --quick --out out/fid-quick --result -   # minutes
+    python benchmarks/fidelity_suite.py --recipes default,experiments/loss/recipes/relative.toml
 
-Recipes (--recipes, comma-separated): see RECIPES in neubtf_mi/jobs/fidelity.py
-(``--list``).
+Recipes (--recipes, comma-separated): the built-in names (default, poster) and recipe
+files (.toml, or a weights file's recorded recipe); ``--list`` shows the built-in ones
+and the experiments' files.
 """
 
 from __future__ import annotations
@@ -29,16 +31,17 @@ import _common
 def main(argv=None) -> int:
     ap = _common.parser(__doc__, "fidelity.md", threads=2)
     ap.add_argument("--out", default="out/fidelity", help="data, weights, renders and tables")
-    ap.add_argument("--recipes", default="default", help="comma-separated recipe names")
+    ap.add_argument("--recipes", default="default",
+                    help="comma-separated recipes: default, poster, or .toml / .npz files")
     ap.add_argument("--materials", default=None,
                     help="comma-separated suite material names (default: all eight)")
     ap.add_argument("--setups", default=None,
                     help="comma-separated configuration names (default: all four)")
     ap.add_argument("--seeds", type=int, default=1,
                     help="train each recipe from this many seeds (default 1; the others are "
-                         "reported as <recipe>-seed<k>): one training moves single cases by "
-                         "up to 0.05, docs/fidelity.md")
-    ap.add_argument("--steps", type=int, default=None, help="training steps (default 5000)")
+                         "reported as <recipe>-seed<k>; docs/fidelity.md)")
+    ap.add_argument("--steps", type=int, default=None,
+                    help="training steps of every recipe (default: each recipe's)")
     ap.add_argument("--spp", type=int, default=None, help="validation spp (default 512)")
     ap.add_argument("--quick", action="store_true",
                     help="a smoke run: 16² data, 200 steps, 64 spp at 64²")
@@ -57,8 +60,14 @@ def main(argv=None) -> int:
         for m in fid.MATERIALS:
             alpha = "" if m.bsdf == "diffuse" else f" α {m.roughness:g}"
             print(f"material {m.name}: {m.maps} maps, {m.bsdf}{alpha} ({m.kind})")
-        for r in fid.RECIPES.values():
-            print(f"recipe {r.name}: {r.note}")
+        from pathlib import Path
+
+        from neubtf_mi.train.recipe import BUILTIN
+        for r in BUILTIN.values():
+            print(f"recipe {r.name}: {r.description}")
+        root = Path(__file__).resolve().parents[1] / "experiments"
+        for path in sorted(root.glob("*/recipes/*.toml")):
+            print(f"recipe {path.relative_to(root.parent)}")
         return 0
     if args.seeds < 1:
         ap.error(f"--seeds must be >= 1, got {args.seeds}")
@@ -67,17 +76,19 @@ def main(argv=None) -> int:
                                       for n in text.split(",")]
     materials = (fid.MATERIALS if args.materials is None else
                  pick(args.materials, {m.name: m for m in fid.MATERIALS}, "material"))
-    recipes = fid.with_seeds(pick(args.recipes, fid.RECIPES, "recipe"), args.seeds)
+    from neubtf_mi.train.recipe import Recipe
+    recipes = [Recipe.load(r) for r in args.recipes.split(",") if r]
+    steps = {} if args.steps is None else {"train.steps": args.steps}
+    if args.quick:
+        steps = {"train.steps": 200, **steps}
+    recipes = fid.with_seeds([r.with_changes(steps) if steps else r for r in recipes],
+                             args.seeds)
     setups = (None if args.setups is None else
               {n: fid.SETUPS[n] if n in fid.SETUPS else _unknown("setup", n, fid.SETUPS)
                for n in args.setups.split(",")})
     options = fid.SuiteOptions()
     if args.quick:
-        options = dataclasses.replace(options, resolution=16, render=64, spp=64,
-                                      train=dataclasses.replace(options.train, steps=200))
-    if args.steps is not None:
-        options = dataclasses.replace(options, train=dataclasses.replace(options.train,
-                                                                         steps=args.steps))
+        options = dataclasses.replace(options, resolution=16, render=64, spp=64)
     if args.spp is not None:
         options = dataclasses.replace(options, spp=args.spp)
     ray = {} if args.ray is None else {"ray": args.ray, "node_ip": None}

@@ -161,7 +161,7 @@ class Module(nn.Module):
 
     def __init__(self, cfg, n_extra: int, n_out: int):
         super().__init__()
-        self.pyramid = Pyramid(cfg.level_sizes(), cfg.channels, cfg.sampling)
+        self.pyramid = Pyramid(cfg.level_sizes(), cfg.channels, cfg.pyramid_mode)
         self.mlp = make_mlp(self.pyramid.features + n_extra, cfg.hidden, cfg.depth, n_out,
                             cfg.activation, cfg.omega0)
 

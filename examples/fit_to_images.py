@@ -84,6 +84,7 @@ def main(argv=None):
     if args.threads is not None:
         dr.set_thread_count(args.threads)
     from neubtf_mi.jobs.fidelity import MATERIALS, SuiteOptions, generate_material
+    from neubtf_mi.train.recipe import DataRecipe
     from neubtf_mi.model.weights import load
     from neubtf_mi.render.fit_images import FitOptions, Target, fit_images
     from neubtf_mi.train.trainer import train
@@ -98,7 +99,7 @@ def main(argv=None):
         data = out / f"data-{args.resolution}px-{args.pairs}pairs"
         if not (data / "meta.json").is_file():
             generate_material(material, data, SuiteOptions(resolution=args.resolution),
-                              {"directions": args.pairs, "per_texel": False}, progress=True)
+                              DataRecipe(directions=args.pairs, per_texel=False), progress=True)
         start = out / f"start-{args.train_steps}.npz"
         if not start.is_file():
             train(data, 4, steps=args.train_steps, output=start, progress=True)

@@ -47,7 +47,8 @@ def main(argv=None):
     from neubtf_mi.data import load_dataset
     from neubtf_mi.train.heldout import evaluate
     from neubtf_mi.train.trainer import train
-    from neubtf_mi.train.sampler_fit import SamplerOptions, fit_sampler
+    from neubtf_mi.train.options import SamplerOptions
+    from neubtf_mi.train.sampler_fit import fit_sampler
 
     # 1. data: a Mitsuba-rendered micro-geometry BTF (docs/generator.md)
     data = args.out / "data" / f"{args.preset}_{args.resolution}px_{args.directions}"

@@ -4,7 +4,8 @@ For each preset: generate its dataset with the generator's defaults (64² texels
 256 pairs per level (1,024 for bumps, a glossy plastic; per texel for grooves, a
 conductor), every level 0-6 down to one texel, 8 spp; under out/shipped/data,
 skipped if present), then train configuration 4 with `neubtf train`'s default
-budget (and the preset's :data:`RECIPES`) and write scenes/materials/<preset>.npz:
+budget (the default recipe, or the preset's own recipe file
+``scripts/recipes/<preset>.toml``) and write scenes/materials/<preset>.npz:
 one job per preset on the job runner (neubtf_mi.jobs.runner), in this process or on
 Ray with --ray. A finished file of the same run is kept; a checkpoint makes an
 interrupted run resume.
@@ -17,7 +18,8 @@ interrupted run resume.
 ``--sampler`` trains nothing of the BTF: it adds (or replaces) the learned
 importance sampler of existing weights files in place
 (``neubtf train-sampler X.npz -o X.npz``; no dataset needed), with the default
-budget and the preset's :data:`SAMPLER_RECIPES`. Rerun it after retraining a material.
+budget and the ``sampler`` section of the preset's recipe. Rerun it after retraining a
+material.
 As there, a sampler is kept only where it pays in image space
 (:mod:`neubtf_mi.evaluate.sampler_gain`); otherwise the file is written without one.
 
@@ -37,18 +39,18 @@ from pathlib import Path
 from neubtf_mi.cli import main as neubtf
 from neubtf_mi.jobs.job import Job
 from neubtf_mi.jobs.runner import add_runner_arguments, run_jobs, runner_options
-from neubtf_mi.train.trainer import TrainOptions
+from neubtf_mi.train.recipe import Recipe
 
 PRESETS = ("bumps", "bricks", "leather", "weave", "grooves")
-#: Per preset, model overrides and training options beyond configuration 4's defaults.
-#: grooves: its glints need the MSE loss and a wider model: 35.15 dB at the default
-#: view on the plane against 33.41 (mse alone), 34.13 (mse, 4x the steps) and 33.09
-#: (the defaults), all on per-texel data (docs/fidelity.md).
-RECIPES = {"grooves": ({"channels": 8, "hidden": 64}, {"loss": "mse"})}
-#: Per preset, ``neubtf train-sampler`` options beyond its defaults (8 x 8 bins, one band).
-#: grooves: 4 bands of rows (40 outputs): its glints are narrow, and one column
-#: marginal for all rows holds less (docs/training.md, "What to expect").
-SAMPLER_RECIPES = {"grooves": ["--bands", "4"]}
+#: A preset's own recipe, where it has one (grooves: a wider model for its glints and a
+#: sampler with bands of rows; docs/training.md, "What to expect").
+RECIPE_DIR = Path(__file__).resolve().parent / "recipes"
+
+
+def recipe_of(preset: str) -> Recipe:
+    """The recipe a shipped preset is trained with: its file, else the default."""
+    path = RECIPE_DIR / f"{preset}.toml"
+    return Recipe.load(path if path.is_file() else "default")
 
 
 def main(argv=None) -> int:
@@ -70,8 +72,10 @@ def main(argv=None) -> int:
     if args.sampler:
         for name in args.presets.split(","):
             path = str(Path(args.out) / f"{name}.npz")
+            own = RECIPE_DIR / f"{name}.toml"
+            recipe = ["--recipe", str(own)] if own.is_file() else ["--recipe", "default"]
             rc = neubtf(["--threads", args.threads, "train-sampler", path, "-o", path,
-                         "--no-progress", *SAMPLER_RECIPES.get(name, [])])
+                         "--no-progress", *recipe])
             if rc:
                 return rc
         return 0
@@ -83,13 +87,11 @@ def main(argv=None) -> int:
                          "--out", str(data), "--no-progress"])
             if rc:
                 return rc
-        # neubtf train's defaults: its budget, evaluation and checkpoints every 100 steps.
-        overrides, train = RECIPES.get(name, ({}, {}))
+        # neubtf train's defaults: evaluation and checkpoints every 100 steps.
         steps = {} if args.steps is None else {"steps": args.steps}
-        opts = TrainOptions(**train, **steps)
-        jobs.append(Job.make(data, Path(args.out) / f"{name}.npz", 4, name=name, options=opts,
-                             overrides=overrides, threads=int(args.threads), eval_every=100,
-                             checkpoint_every=100))
+        jobs.append(Job.make(data, Path(args.out) / f"{name}.npz", recipe_of(name), name=name,
+                             threads=int(args.threads), eval_every=100, checkpoint_every=100,
+                             **steps))
     rows = run_jobs(jobs, **runner_options(args))
     return 1 if any(r["status"] == "failed" for r in rows) else 0
 

@@ -64,10 +64,10 @@ def pytest_collection_modifyitems(config, items):
                 ids=["neumip", "sin", "cat", "sincat", "sincat-shadow"])
 def any_model(request):
     """A small, randomly initialised model of each poster configuration, and of the
-    poster's model with the visibility module (ModelConfig.shadow)."""
-    which, shadow = request.param if isinstance(request.param, tuple) else (request.param, False)
+    poster's model with the visibility module (ModelConfig.visibility)."""
+    which, visibility = request.param if isinstance(request.param, tuple) else (request.param, False)
     return NeuralBTF.create(poster_config(which, resolution=16, hidden=16, seed=3,
-                                          shadow=shadow))
+                                          visibility=visibility))
 
 
 @pytest.fixture

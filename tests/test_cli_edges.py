@@ -31,8 +31,7 @@ from neubtf_mi.train.checkpoint import (  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 PREVIEW = ROOT / "scenes" / "preview.xml"
-TRAIN = ["--steps", "4", "--batch", "256", "--eval-every", "1000", "--checkpoint-every", "1",
-         "--no-progress"]
+TRAIN = ["--steps", "4", "--set", "train.batch_size=256", "--every", "1", "--no-progress"]
 
 
 @pytest.fixture(scope="module")
@@ -289,8 +288,8 @@ def test_train_sampler_phase_continues_without_overwrite(data, tmp_path, capsys,
     command (no --overwrite) continues that phase instead of refusing the output."""
     from neubtf_mi.train import sampler_fit
     out = tmp_path / "m.npz"
-    argv = ["train", str(data), *TRAIN, "-o", str(out), "--sampler", "--sampler-steps", "3",
-            "--sampler-batch", "256", "--sampler-force"]
+    argv = ["train", str(data), *TRAIN, "-o", str(out), "--sampler", "--set", "sampler.steps=3",
+            "--set", "sampler.batch_size=256", "--set", "sampler.force=true"]
     real = sampler_fit.fit_sampler
 
     def interrupted(*args, **kwargs):

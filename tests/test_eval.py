@@ -23,7 +23,7 @@ def trained(tmp_path_factory):
     root = tmp_path_factory.mktemp("eval")
     data = make_dataset(root / "ds")
     out = root / "m.npz"
-    assert main(["train", str(data), "--config", "cat", "--steps", "6", "--batch", "1024",
+    assert main(["train", str(data), "--config", "cat", "--steps", "6", "--set", "train.batch_size=1024",
                  "--no-progress", "-o", str(out)]) == 0
     return data, out
 
@@ -35,7 +35,7 @@ def test_eval_json_and_images(trained, tmp_path, capsys):
     assert main(["eval", str(weights), str(data), "--json", "--images", str(png),
                  "--n-images", "2"]) == 0
     rep = json.loads(capsys.readouterr().out)
-    assert rep["config"]["sampling"] == "cat" and rep["config_name"] == "cat"
+    assert rep["config"]["pyramid_mode"] == "cat" and rep["config_name"] == "cat"
     assert rep["config"]["resolution"] == 16 and rep["config"]["parallax"] is False
     assert rep["mb"] > 0 and np.isfinite(rep["psnr"]) and rep["psnr"] == rep["psnr_linear"]
     assert set(rep["per_lod"]) == {"0", "1"}
@@ -52,7 +52,7 @@ def test_bad_inputs_name_the_culprit(trained, tmp_path, capsys):
     assert "--output" in capsys.readouterr().err
     assert main(["train", str(data), "-o", str(tmp_path / "y.npz"), "--steps", "-3"]) == 1
     assert "steps" in capsys.readouterr().err
-    assert main(["train", str(data), "-o", str(tmp_path / "z.npz"), "--channels", "0"]) == 1
+    assert main(["train", str(data), "-o", str(tmp_path / "z.npz"), "--set", "model.channels=0"]) == 1
     assert "channels" in capsys.readouterr().err
 
 

@@ -15,6 +15,7 @@ neubtf_mi.set_variant()   # $NEUBTF_VARIANT (conftest)
 from neubtf_mi.evaluate.validate import Setup, compare  # noqa: E402
 from neubtf_mi.jobs import fidelity as fid  # noqa: E402
 from neubtf_mi.metrics import scale_free  # noqa: E402
+from neubtf_mi.train.recipe import DataRecipe, ModelRecipe, Recipe  # noqa: E402
 from neubtf_mi.train.trainer import TrainOptions  # noqa: E402
 
 
@@ -43,11 +44,12 @@ def test_per_pixel_error_sees_what_the_box_filter_averages_away():
     assert compare(upset, ref, dataclasses.replace(setup, border=0.25))["rel_rmse_pixel"] == 0
 
 
-TINY = fid.SuiteOptions(resolution=8, render=16, spp=2, downsample=2, tiles=2,
-                        train=TrainOptions(steps=8, batch_size=1024))
-#: Two recipes on one data design (16 pairs: quick to generate).
-RECIPES = (fid.Recipe("mse16", data={"directions": 16}, train={"loss": "mse"}),
-           fid.Recipe("rel16", data={"directions": 16}, train={"loss": "relative"}))
+TINY = fid.SuiteOptions(resolution=8, render=16, spp=2, downsample=2, tiles=2)
+#: Two recipes on one data design (16 pairs: quick to generate), at a tiny budget.
+SIXTEEN = DataRecipe(directions=16)
+RECIPES = tuple(Recipe(name=name, data=SIXTEEN,
+                       train=TrainOptions(steps=8, batch_size=1024, loss=loss))
+                for name, loss in (("mse16", "mse"), ("rel16", "relative")))
 
 
 def test_with_seeds_adds_each_recipe_from_other_seeds():
@@ -55,7 +57,8 @@ def test_with_seeds_adds_each_recipe_from_other_seeds():
     assert [r.name for r in out] == ["mse16", "mse16-seed1", "mse16-seed2",
                                      "rel16", "rel16-seed1", "rel16-seed2"]
     assert out[0] is RECIPES[0]
-    assert out[2].train == {"loss": "mse", "seed": 2} and out[2].data == RECIPES[0].data
+    assert out[2].train == dataclasses.replace(RECIPES[0].train, seed=2)
+    assert out[2].data == RECIPES[0].data and out[2].model == RECIPES[0].model
     assert fid.with_seeds(RECIPES, 1) == list(RECIPES)
     with pytest.raises(ValueError, match="seeds"):
         fid.with_seeds(RECIPES, 0)
@@ -89,7 +92,8 @@ def test_a_recipe_from_several_seeds_gets_a_row_over_all_of_them():
 def test_tiny_suite_reports_every_case_and_a_rerun_reuses_them(tmp_path):
     materials = (fid.Material("bumps-plastic", "bumps", "roughplastic", 0.2),)
     setups = {k: fid.SETUPS[k] for k in ("default", "mirror")}
-    bad = fid.Recipe("bad", data={"directions": 16}, model={"hidden": -1})
+    bad = Recipe(name="bad", data=SIXTEEN, model=ModelRecipe(hidden=-1),
+                 train=RECIPES[0].train)
     lines = []
     r = fid.run_suite(tmp_path, materials=materials, recipes=RECIPES + (bad,), setups=setups,
                       options=TINY, progress=False, log=lines.append)

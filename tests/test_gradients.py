@@ -17,6 +17,7 @@ from neubtf_mi.model import NeuralBTF, gemm_backward, mlp, poster_config
 from neubtf_mi.model import pyramid as pyramid_mod
 from neubtf_mi.train import fit
 from neubtf_mi.train.batches import Batch
+from neubtf_mi.train.loss import poster_loss
 from neubtf_mi.timing import random_queries
 from conftest import GEMM_BACKWARD
 
@@ -49,7 +50,7 @@ def gradients(model, batch, fast: bool) -> dict[str, np.ndarray]:
     params = model.params()
     for value in params.values():
         dr.enable_grad(value)
-    loss = fit.backpropagate(model, batch, fast=fast)
+    loss = fit.backpropagate(model, batch, poster_loss, fast=fast)
     out = {k: np.array(dr.grad(v).numpy(), dtype=np.float64) for k, v in params.items()}
     out["loss"] = np.array([float(loss[0])])
     for value in params.values():

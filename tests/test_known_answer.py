@@ -17,7 +17,7 @@ import pytest
 
 from neubtf_mi.model import NeuralBTF, poster_config, weights
 from neubtf_mi.train.fit import make_optimizer
-from neubtf_mi.train.batches import ArraySampler
+from neubtf_mi.train.batches import ArrayBatches
 from neubtf_mi.train.trainer import BTFFit, TrainOptions, run_steps
 
 from conftest import random_dirs
@@ -40,7 +40,7 @@ def fitted(tmp_path_factory):
     rgb = albedo(uv[:, 0], uv[:, 1]) * wi[:, 2:3] / math.pi
     model = NeuralBTF.create(poster_config(4, resolution=16, parallax=False, seed=1))
     opt = make_optimizer(model, lr=3e-3)
-    sampler = ArraySampler(uv, wi, wo, 0.0, rgb, batch_size=8192, seed=0)
+    sampler = ArrayBatches(uv, wi, wo, 0.0, rgb, batch_size=8192, seed=0)
     history = {"loss": [], "psnr": []}
     # 300 steps at 3e-3, then 400 at 5e-4: the one training loop, on arrays.
     run_steps(BTFFit(model, sampler, TrainOptions(steps=300, lr=3e-3, schedule="constant"),

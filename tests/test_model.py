@@ -19,7 +19,7 @@ from conftest import pt2, random_dirs, to_np, vec3
     (4, "sine", "cat", 4), ("SinCat", "sine", "cat", 4)])
 def test_poster_configurations_by_number_and_name(which, act, mode, ch):
     cfg = poster_config(which)
-    assert (cfg.activation, cfg.sampling, cfg.channels) == (act, mode, ch)
+    assert (cfg.activation, cfg.pyramid_mode, cfg.channels) == (act, mode, ch)
     assert cfg.hidden == 32 and cfg.depth == 2
 
 
@@ -126,21 +126,21 @@ def test_the_model_is_differentiable_end_to_end(any_model):
 
 
 def test_the_visibility_module_scales_rho_by_a_factor_of_the_light_alone():
-    """ModelConfig.shadow: rho = decoder(features, wi, wo) * sigmoid(MLP(own features, wi.xy)).
+    """ModelConfig.visibility: rho = decoder(features, wi, wo) * sigmoid(MLP(own features, wi.xy)).
     The factor is the same for two views (no parallax: the same lookup point), lies in
     (0, 1), varies over the surface and the light, and its output bias saturates it to
     the decoder alone (1) or to black (0)."""
     model = NeuralBTF.create(poster_config(4, resolution=16, hidden=16, seed=7,
-                                           parallax=False, shadow=True))
-    assert set(model.params()) == {"decoder.pyramid", "decoder.mlp", "shadow.pyramid",
-                                   "shadow.mlp"}
+                                           parallax=False, visibility=True))
+    assert set(model.params()) == {"decoder.pyramid", "decoder.mlp", "visibility.pyramid",
+                                   "visibility.mlp"}
     n = 512
     uv, wi = pt2(np.random.default_rng(1).random((n, 2))), vec3(random_dirs(n, 2))
     views = vec3(random_dirs(n, 3)), vec3(random_dirs(n, 4))
-    *rest, (w, b) = model.shadow.layers()
+    *rest, (w, b) = model.visibility.layers()
 
     def rho(wo, bias=0.0):
-        model.shadow.set_layers([*rest, (w, b + bias)])
+        model.visibility.set_layers([*rest, (w, b + bias)])
         return to_np(model.query(uv, wi, wo))
     lit = [rho(wo, bias=60.0) for wo in views]              # the decoder alone
     ok = (np.abs(lit[0]) > 1e-3) & (np.abs(lit[1]) > 1e-3)  # (raw outputs: either sign)

@@ -181,7 +181,7 @@ def test_training_batches_read_each_texels_own_pair(flat, monkeypatch, host):
     if host:
         monkeypatch.setattr(sampler_mod, "DEVICE_BYTES_LIMIT", 0)
     ds = load_dataset(flat)
-    s = sampler_mod.DatasetSampler(ds, 2048, seed=1)
+    s = sampler_mod.DatasetBatches(ds, 2048, seed=1)
     assert s.host == host
     b = s(5)
     uv, wi, wo, rgb = (np.array(getattr(b, k).numpy()).T for k in ("uv", "wi", "wo", "rgb"))

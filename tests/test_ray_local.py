@@ -52,9 +52,11 @@ def suite(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def in_process(suite, tmp_path_factory):
+    from neubtf_mi.train.recipe import Recipe
     from neubtf_mi.train.trainer import TrainOptions
     out = tmp_path_factory.mktemp("inproc")
-    res = train_suite(suite, out, configs=(1, 4), options=TrainOptions(**STEPS), threads=1,
+    res = train_suite(suite, out, configs=(1, 4), recipe=Recipe(train=TrainOptions(**STEPS)),
+                      threads=1,
                       progress=False, log=lambda _: None)
     return out, res
 
@@ -64,7 +66,7 @@ def test_suite_through_ray_cli_matches_in_process(ray_local, suite, in_process, 
     ref_dir, ref = in_process
     out = tmp_path / "ray"
     rc = main(["train-suite", str(suite), "--out", str(out), "--config", "1,4", "--ray",
-               "--steps", str(STEPS["steps"]), "--batch", str(STEPS["batch_size"]),
+               "--steps", str(STEPS["steps"]), "--set", f"train.batch_size={STEPS['batch_size']}",
                "--no-progress"])
     assert rc == 1                                     # the broken dataset failed ...
     res = json.loads((out / "suite.json").read_text())
@@ -94,8 +96,10 @@ def test_rerun_trains_only_what_is_missing(ray_local, suite, in_process, tmp_pat
     shutil.copytree(ref_dir / "weights", out / "weights")
     (out / "weights" / "alpha-4.npz").unlink()
     before = {p.name: p.stat().st_mtime_ns for p in (out / "weights").glob("*.npz")}
+    from neubtf_mi.train.recipe import Recipe
     from neubtf_mi.train.trainer import TrainOptions
-    res = train_suite(suite, out, configs=(1, 4), options=TrainOptions(**STEPS), threads=1,
+    res = train_suite(suite, out, configs=(1, 4), recipe=Recipe(train=TrainOptions(**STEPS)),
+                      threads=1,
                       ray="", progress=False, log=lambda _: None)
     status = {r["name"]: r["status"] for r in res["rows"]}
     assert status == {"alpha-1": "done", "alpha-4": "trained", "broken-1": "failed",
@@ -137,15 +141,15 @@ def test_killed_worker_is_retried_and_resumes(ray_local, suite, tmp_path):
 
 def test_ablate_through_ray_gives_the_in_process_run(ray_local, suite, tmp_path):
     from neubtf_mi.cli import main
-    from neubtf_mi.jobs.ablation import ABLATION_OPTIONS
-    # The same run in this process, with the ablation's loss (the poster's).
-    ref = Job.make(suite / "alpha", tmp_path / "ref" / "alpha-1.npz", 1, threads=1,
-                   loss=ABLATION_OPTIONS.loss, **STEPS)
+    from neubtf_mi.jobs.ablation import ABLATION_RECIPE
+    # The same run in this process, with the ablation's recipe (the poster's).
+    ref = Job.make(suite / "alpha", tmp_path / "ref" / "alpha-1.npz",
+                   ABLATION_RECIPE.with_config(1), threads=1, **STEPS)
     assert run_job(ref)["status"] == "trained"
     out = tmp_path / "abl"
     assert main(["ablate", "--suite", str(suite), "--materials", "alpha", "--configs", "1",
-                 "--steps", str(STEPS["steps"]), "--batch", str(STEPS["batch_size"]),
-                 "--speed-queries", "1024", "--out", str(out), "--no-progress",
+                 "--steps", str(STEPS["steps"]), "--set", f"train.batch_size={STEPS['batch_size']}",
+                 "--out", str(out), "--no-progress",
                  "--ray", "--job-threads", "1"]) == 0
     res = json.loads((out / "ablation.json").read_text())
     assert res["machine"]["threads"] == 1 and "Ray" in res["machine"]["backend"]

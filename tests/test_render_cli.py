@@ -90,7 +90,7 @@ def test_bad_render_input_is_named(tmp_path, capsys):
 def test_info_describes_the_shipped_material(capsys):
     assert main(["info", str(ROOT / "scenes/materials/bumps.npz"), "--json"]) == 0
     d = json.loads(capsys.readouterr().out)
-    assert d["config"]["sampling"] in ("cat", "interp") and d["mb"] > 0
+    assert d["config"]["pyramid_mode"] in ("cat", "interp") and d["mb"] > 0
 
 
 def test_diffuse_substitute_scene_has_no_neural_bsdf():

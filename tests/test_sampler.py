@@ -11,7 +11,8 @@ from mitsuba.chi2 import ChiSquareTest, SphericalDomain
 
 from neubtf_mi.model import NeuralBTF, importance_sampler, poster_config, weights
 from neubtf_mi.model.importance_sampler import ImportanceSampler, SamplerConfig
-from neubtf_mi.train.sampler_fit import (SamplerOptions, fit_sampler, relative_variance,
+from neubtf_mi.train.options import SamplerOptions
+from neubtf_mi.train.sampler_fit import (fit_sampler, relative_variance,
                                          sampler_checkpoint_path)
 
 from bsdf_utils import interaction, make_bsdf
@@ -35,15 +36,15 @@ def histogram(model, seed=0, bins=8, **cfg):
     return model
 
 
-def fresh_model(shadow=False):
-    return NeuralBTF.create(poster_config(4, resolution=16, hidden=16, seed=5, shadow=shadow))
+def fresh_model(visibility=False):
+    return NeuralBTF.create(poster_config(4, resolution=16, hidden=16, seed=5, visibility=visibility))
 
 
 @pytest.fixture(params=["one band", "two bands", "visibility module"])
 def sampled_model(request):
     """A small material with a sampler of one band of rows, or of two; or of one band
     on a material with the visibility module (the sampler reads both pyramids' features)."""
-    return histogram(fresh_model(shadow=request.param == "visibility module"),
+    return histogram(fresh_model(visibility=request.param == "visibility module"),
                      bands=2 if request.param == "two bands" else 1)
 
 
@@ -189,7 +190,7 @@ def test_eval_pdf_sample_is_eval_pdf_then_sample(sampled_model, sampling):
     """The one-call override ``neubtf_path`` dispatches to (one lookup, one sampler
     evaluation) gives what the two calls give, emitter directions below the horizon
     included."""
-    bsdf = make_bsdf(sampled_model, sampling=sampling)
+    bsdf = make_bsdf(sampled_model, importance=sampling)
     si, s1, s2 = _queries(4096, 11)
     wo = random_dirs(4096, 12)
     wo[::5, 2] *= -1
@@ -206,8 +207,8 @@ def test_eval_pdf_sample_is_eval_pdf_then_sample(sampled_model, sampling):
 def test_learned_is_the_default_and_cosine_a_choice(sampled_model):
     si, s1, s2 = _queries(512, 3)
     learned = make_bsdf(sampled_model)
-    cosine = make_bsdf(sampled_model, sampling="cosine")
-    assert "sampling = learned" in str(learned) and "sampling = cosine" in str(cosine)
+    cosine = make_bsdf(sampled_model, importance="cosine")
+    assert "importance = learned" in str(learned) and "importance = cosine" in str(cosine)
     bs, _ = cosine.sample(CTX, si, s1, s2)
     wo = to_np(bs.wo)
     np.testing.assert_allclose(to_np(bs.pdf), wo[:, 2] / math.pi, rtol=1e-5, atol=1e-7)
@@ -269,11 +270,11 @@ def test_weights_file_round_trip_and_no_sampler(sampled_model, small_model, tmp_
     header = json.loads(arrays["header"].tobytes())
     plain = weights.load(old)
     assert header["sampler"] is None and plain.sampler is None
-    assert "sampling = cosine" in str(make_bsdf(plain))
-    with pytest.raises(Exception, match="'sampling' is 'learned'.*no sampler"):
-        make_bsdf(plain, sampling="learned")
-    with pytest.raises(Exception, match="'sampling' must be one of"):
-        make_bsdf(sampled_model, sampling="ggx")
+    assert "importance = cosine" in str(make_bsdf(plain))
+    with pytest.raises(Exception, match="'importance' is 'learned'.*no sampler"):
+        make_bsdf(plain, importance="learned")
+    with pytest.raises(Exception, match="'importance' must be one of"):
+        make_bsdf(sampled_model, importance="ggx")
     # a sampler header without its arrays is named
     header["sampler"] = SamplerConfig().to_dict()
     arrays["header"] = np.frombuffer(json.dumps(header).encode(), np.uint8)
@@ -375,8 +376,8 @@ def test_cli_adds_a_sampler_without_data_and_never_clobbers(small_model, tmp_pat
     src = weights.save(small_model, tmp_path / "m.npz")
     before = src.read_bytes()
     out = tmp_path / "m_s.npz"
-    args = ["train-sampler", str(src), "-o", str(out), "--steps", "3", "--batch", "512",
-            "--no-progress", "--force"]
+    args = ["train-sampler", str(src), "-o", str(out), "--steps", "3", "--set", "sampler.batch_size=512",
+            "--no-progress", "--set", "sampler.force=true"]
     assert main(args) == 0
     assert src.read_bytes() == before                       # the input is left alone
     assert weights.load(out).sampler.cfg.cosine_share == 0.05   # the default
@@ -397,16 +398,17 @@ def test_cli_adds_a_sampler_without_data_and_never_clobbers(small_model, tmp_pat
     assert weights.load(again).info["sampler"]["image_gain"]["scenes"].keys() == {
         "sky", "sky+lamp"}
     custom = tmp_path / "m_c.npz"
-    assert main(args[:3] + [str(custom)] + args[4:] + ["--cosine-share", "0.25", "--bins", "6",
-                                                       "--hidden", "8"]) == 0
+    assert main(args[:3] + [str(custom)] + args[4:] + ["--set", "sampler.cosine_share=0.25",
+                                                       "--set", "sampler.bins=6",
+                                                       "--set", "sampler.hidden=8"]) == 0
     cfg = weights.load(custom).sampler.cfg
     assert (cfg.cosine_share, cfg.bins, cfg.hidden, cfg.n_out) == (0.25, 6, 8, 12)
     banded = tmp_path / "m_b.npz"
-    assert main(args[:3] + [str(banded)] + args[4:] + ["--bands", "2"]) == 0
+    assert main(args[:3] + [str(banded)] + args[4:] + ["--set", "sampler.bands=2"]) == 0
     assert weights.load(banded).sampler.cfg.n_out == 24
     assert main(["info", str(banded)]) == 0
     assert "(8 × 8 bins, row × column, 2 bands of rows)" in capsys.readouterr().out
-    assert main(args[:3] + [str(tmp_path / "z.npz")] + args[4:] + ["--bands", "3"]) == 1
+    assert main(args[:3] + [str(tmp_path / "z.npz")] + args[4:] + ["--set", "sampler.bands=3"]) == 1
     assert "bands=3 must divide bins=8" in capsys.readouterr().err
     assert not (tmp_path / "z.npz").exists()
 
@@ -426,7 +428,7 @@ def test_renders_with_the_learned_sampler(sampled_model):
                        "film": {"type": "hdrfilm", "width": 16, "height": 16},
                        "sampler": {"type": "independent", "sample_count": 32}},
             "env": {"type": "constant"},
-            "plane": {"type": "rectangle", "bsdf": {"type": "neubtf", "sampling": sampling,
+            "plane": {"type": "rectangle", "bsdf": {"type": "neubtf", "importance": sampling,
                                                     "weights": in_memory(sampled_model)}}})
         image, _ = render(scene)
         a = np.asarray(image)
@@ -452,7 +454,7 @@ def test_shipped_glossy_materials_carry_a_sampler_and_preview_uses_it():
             gain = header["info"]["sampler"]["image_gain"]
             assert gain["pays"] and all(m["gain"] >= 1 for m in gain["scenes"].values()), path
     scene = mi.load_file(str(root / "scenes/preview.xml"), res=8, spp=1)
-    assert any("sampling = learned" in str(s.bsdf()) for s in scene.shapes())
+    assert any("importance = learned" in str(s.bsdf()) for s in scene.shapes())
 
 
 def test_train_with_sampler_writes_both_phases(tmp_path, tiny_gate, capsys):
@@ -460,10 +462,10 @@ def test_train_with_sampler_writes_both_phases(tmp_path, tiny_gate, capsys):
     from test_train import make_dataset
     data = make_dataset(tmp_path / "ds", n_pairs=4)
     out = tmp_path / "m.npz"
-    argv = ["train", str(data), "-o", str(out), "--steps", "3", "--batch", "256",
-            "--eval-every", "3", "--sampler", "--sampler-steps", "3", "--sampler-batch", "256",
-            "--no-progress"]
-    assert main(argv + ["--sampler-force"]) == 0
+    argv = ["train", str(data), "-o", str(out), "--steps", "3", "--set", "train.batch_size=256",
+            "--every", "3", "--sampler", "--set", "sampler.steps=3",
+            "--set", "sampler.batch_size=256", "--no-progress"]
+    assert main(argv + ["--set", "sampler.force=true"]) == 0
     model = weights.load(out)
     assert model.sampler is not None
     assert model.info["trained_by"] == "neubtf train"           # the BTF phase's record kept

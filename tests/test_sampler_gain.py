@@ -12,6 +12,7 @@ from neubtf_mi.evaluate import sampler_gain
 from neubtf_mi.evaluate.sampler_gain import (GainSettings, efficiency, gain, measure, pays,
                                              relative_mse)
 from neubtf_mi.model import weights
+from neubtf_mi.train.recipe import Recipe
 from neubtf_mi.model.importance_sampler import ImportanceSampler, SamplerConfig
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -124,7 +125,7 @@ def fixed_measurement(gains):
 def test_cli_keeps_the_sampler_only_where_it_pays(small_model, tmp_path, capsys, monkeypatch):
     from neubtf_mi.cli import main
     src = weights.save(small_model, tmp_path / "m.npz")
-    args = ["--steps", "3", "--batch", "512", "--no-progress"]
+    args = ["--steps", "3", "--set", "sampler.batch_size=512", "--no-progress"]
     # it loses in one scene: no sampler in the output, and the command says why
     monkeypatch.setattr(sampler_gain, "measure", fixed_measurement([1.3, 0.91]))
     out = tmp_path / "lost.npz"
@@ -140,14 +141,17 @@ def test_cli_keeps_the_sampler_only_where_it_pays(small_model, tmp_path, capsys,
     assert info["sampler_refused"]["image_gain"]["scenes"]["sky+lamp"]["gain"] == 0.91
     # --force attaches it anyway, with the numbers and the fact
     forced = tmp_path / "forced.npz"
-    assert main(["train-sampler", str(src), "-o", str(forced), *args, "--force"]) == 0
+    assert main(["train-sampler", str(src), "-o", str(forced), *args, "--set", "sampler.force=true"]) == 0
     assert "attached (forced), though it does not pay in sky+lamp" in capsys.readouterr().out
     model = weights.load(forced)
     assert model.sampler is not None
     assert model.info["sampler"]["image_gain"]["forced"] is True
     assert "sampler_refused" not in model.info
-    # a material with a sampler, rewritten in place by a losing one: the file has none
-    assert main(["train-sampler", str(forced), "-o", str(forced), *args]) == 0
+    # the forced file records sampler.force in its recipe; with it off again, a material
+    # with a sampler rewritten in place by a losing one has none
+    assert Recipe.load(forced).sampler.force
+    assert main(["train-sampler", str(forced), "-o", str(forced), *args,
+                 "--set", "sampler.force=false"]) == 0
     captured = capsys.readouterr()
     assert "replacing its sampler (removing it if the new one does not pay)" in captured.err
     assert weights.load(forced).sampler is None
@@ -178,8 +182,8 @@ def test_cli_measures_and_refuses_for_real(small_model, tmp_path, capsys, monkey
     monkeypatch.setattr(sampler_fit.SamplerFit, "finish", scrambled)
     src = weights.save(small_model, tmp_path / "m.npz")
     out = tmp_path / "o.npz"
-    assert main(["train-sampler", str(src), "-o", str(out), "--steps", "3", "--batch", "512",
-                 "--no-progress"]) == 0
+    assert main(["train-sampler", str(src), "-o", str(out), "--steps", "3",
+                 "--set", "sampler.batch_size=512", "--no-progress"]) == 0
     captured = capsys.readouterr()
     assert "measuring the sampler's gain in image space" in captured.err
     model = weights.load(out)

@@ -116,12 +116,12 @@ def test_symbolic_and_wavefront_agree_in_the_mean():
 
 
 def test_the_visibility_module_renders_the_same_in_either_mode(tmp_path):
-    """A material with ModelConfig.shadow (one lookup of two pyramids, a third MLP):
+    """A material with ModelConfig.visibility (one lookup of two pyramids, a third MLP):
     symbolic with active packets renders what it renders without them, to the bit, and
     what wavefront renders in the mean; the factor darkens the decoder's image."""
     from neubtf_mi.model import weights
     bumps = weights.load(BUMPS)
-    model = NeuralBTF.create(bumps.cfg.replace(shadow=True))
+    model = NeuralBTF.create(bumps.cfg.replace(visibility=True))
     model.set_params(bumps.params())          # bumps' decoder and offset, a new factor
     model.lod_range = bumps.lod_range
     path = weights.save(model, tmp_path / "shadowed.npz")

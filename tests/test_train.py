@@ -166,9 +166,9 @@ def test_schedules():
 def test_sampler_targets_match_their_queries(data):
     """Each sample's target is the texel its uv (texel centre) and directions name."""
     from neubtf_mi.data import load_dataset
-    from neubtf_mi.train.batches import DatasetSampler
+    from neubtf_mi.train.batches import DatasetBatches
     ds = load_dataset(data)
-    b = DatasetSampler(ds, batch_size=256, seed=5)(7)
+    b = DatasetBatches(ds, batch_size=256, seed=5)(7)
     uv, rgb = np.array(b.uv.numpy()).T, np.array(b.rgb.numpy()).T
     wi, lod = np.array(b.wi.numpy()).T, np.array(b.lod.numpy())
     x, y = (uv * RES - 0.5).round().astype(int).T
@@ -178,9 +178,9 @@ def test_sampler_targets_match_their_queries(data):
         n = [i for i in train_set if np.allclose(ds.wi[i], wi[k]) and ds.lod[i] == lod[k]]
         assert len(n) == 1, "batch wi/lod must come from one training image"
         np.testing.assert_allclose(rgb[k], ds.rgb[n[0], y[k], x[k]], rtol=1e-3)
-    b2 = DatasetSampler(ds, batch_size=256, seed=5)(7)
+    b2 = DatasetBatches(ds, batch_size=256, seed=5)(7)
     assert np.array_equal(np.array(b2.rgb.numpy()), np.array(b.rgb.numpy()))
-    assert not np.array_equal(np.array(DatasetSampler(ds, 256, seed=5)(8).uv.numpy()),
+    assert not np.array_equal(np.array(DatasetBatches(ds, 256, seed=5)(8).uv.numpy()),
                               np.array(b.uv.numpy()))
 
 
@@ -193,8 +193,8 @@ def test_sigkill_then_rerun_resumes_exactly(data, tmp_path, one_thread):
     import time
     out = tmp_path / "killed.npz"
     cmd = [sys.executable, "-m", "neubtf_mi.cli", "--threads", "1", "train", str(data),
-           "--steps", "400", "--batch", "1024", "--checkpoint-every", "5", "--eval-every",
-           "1000", "--no-progress", "-o", str(out)]
+           "--steps", "400", "--set", "train.batch_size=1024", "--every", "5",
+           "--no-progress", "-o", str(out)]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     ckpt = checkpoint_path(out)
     deadline = time.time() + 60
@@ -215,9 +215,9 @@ def test_host_sampler_path_draws_the_same_batches(data, monkeypatch):
     from neubtf_mi.data import load_dataset
     from neubtf_mi.train import batches as sampler_mod
     ds = load_dataset(data)
-    device = sampler_mod.DatasetSampler(ds, 512, seed=2)(3)
+    device = sampler_mod.DatasetBatches(ds, 512, seed=2)(3)
     monkeypatch.setattr(sampler_mod, "DEVICE_BYTES_LIMIT", 0)
-    host_sampler = sampler_mod.DatasetSampler(ds, 512, seed=2)
+    host_sampler = sampler_mod.DatasetBatches(ds, 512, seed=2)
     assert host_sampler.host
     host = host_sampler(3)
     for name in ("uv", "wi", "rgb"):

@@ -59,27 +59,28 @@ def test_angular_inputs_keep_the_fast_gradient_exact(angular):
 
 def test_the_visibility_module_keeps_the_fast_gradient_exact():
     model = NeuralBTF.create(poster_config(4, resolution=16, parallax=True, seed=1,
-                                           shadow=True))
+                                           visibility=True))
     errs = relative_errors(model, make_batch(n=2048))
     assert not above_tolerance(errs), errs
 
 
-def test_train_shadow_on_the_command_line_trains_the_visibility_module(tmp_path):
-    """``neubtf train --shadow``: the file holds the module, and training moved it."""
+def test_the_visibility_module_set_on_the_command_line_is_trained(tmp_path):
+    """``--set model.visibility=true``: the file holds the module, and training moved it."""
     from neubtf_mi.cli import main
     data = make_dataset(tmp_path / "ds")
     out = tmp_path / "m.npz"
-    assert main(["train", str(data), "--steps", "30", "--batch", "1024", "--shadow",
+    assert main(["train", str(data), "--steps", "30", "--set", "train.batch_size=1024",
+                 "--set", "model.visibility=true",
                  "--no-progress", "-o", str(out)]) == 0
     trained = weights.load(out)
-    assert trained.cfg.shadow and trained.shadow is not None
+    assert trained.cfg.visibility and trained.visibility is not None
     start = NeuralBTF.create(trained.cfg)          # the same seed: the initial weights
-    moved = [np.abs(a - b).max() for (a, _), (b, _) in zip(trained.shadow.layers(),
-                                                           start.shadow.layers())]
+    moved = [np.abs(a - b).max() for (a, _), (b, _) in zip(trained.visibility.layers(),
+                                                           start.visibility.layers())]
     assert min(moved) > 1e-4, moved
-    assert main(["train", str(data), "--steps", "2", "--batch", "256", "--no-progress",
+    assert main(["train", str(data), "--steps", "2", "--set", "train.batch_size=256", "--no-progress",
                  "-o", str(tmp_path / "plain.npz")]) == 0
-    assert not weights.load(tmp_path / "plain.npz").cfg.shadow
+    assert not weights.load(tmp_path / "plain.npz").cfg.visibility
 
 
 def test_angular_round_trips_and_old_files_default_to_xy(tmp_path):
@@ -165,7 +166,7 @@ def test_trainer_applies_the_blur_and_resume_stays_exact(data, tmp_path, monkeyp
 
 # -- losses -------------------------------------------------------------------
 def test_log_loss_is_the_poster_loss_of_the_log_encoded_values():
-    from neubtf_mi.train.loss import LOSSES, btf_loss
+    from neubtf_mi.train.loss import LOSSES, poster_loss
     pred = mi.Color3f([0.1, -0.2], [1.2, 0.0], [0.03, 3.0])
     ref = mi.Color3f([0.0, 0.1], [0.5, 0.2], [0.05, 1.0])
     T = lambda x: np.sign(x) * np.log1p(np.abs(x))
@@ -173,9 +174,9 @@ def test_log_loss_is_the_poster_loss_of_the_log_encoded_values():
     d = T(p) - T(r)
     want = np.mean(np.sum(np.abs(d) + 10 * d * d, axis=0) / 3)
     assert float(LOSSES["log"](pred, ref)[0]) == pytest.approx(want, rel=1e-5)
-    assert float(LOSSES["poster"](pred, ref)[0]) == float(btf_loss(pred, ref)[0])
+    assert float(LOSSES["poster"](pred, ref)[0]) == float(poster_loss(pred, ref)[0])
     dd = p - r
-    assert float(btf_loss(pred, ref)[0]) == pytest.approx(
+    assert float(poster_loss(pred, ref)[0]) == pytest.approx(
         np.mean(np.sum(np.abs(dd) + 10 * dd * dd, axis=0) / 3), rel=1e-5)
 
 
@@ -246,7 +247,7 @@ def test_training_with_the_log_loss_learns(data):
 
 # -- default learning rate ----------------------------------------------------
 def test_default_learning_rate_follows_the_activation(data, tmp_path):
-    from neubtf_mi.train.trainer import DEFAULT_LR, TrainOptions
+    from neubtf_mi.train.options import DEFAULT_LR, TrainOptions
     assert TrainOptions().lr is None
     assert TrainOptions().for_config(poster_config(4)).lr == DEFAULT_LR["sine"] == 1e-3
     assert TrainOptions().for_config(poster_config(3)).lr == DEFAULT_LR["relu"] == 3e-3

@@ -31,8 +31,8 @@ def test_file_is_plain_arrays_without_pickle(small_model, tmp_path):
     with np.load(path, allow_pickle=False) as npz:
         header = json.loads(npz["header"].tobytes())
         assert all(npz[k].dtype != object for k in npz.files)
-    assert header["format"] == "neubtf-weights" and header["version"] == weights.FORMAT_VERSION == 3
-    assert header["config"]["sampling"] == "cat"
+    assert header["format"] == "neubtf-weights" and header["version"] == weights.FORMAT_VERSION == 4
+    assert header["config"]["pyramid_mode"] == "cat"
 
 
 def _rewrite(path, change):
@@ -86,7 +86,7 @@ def test_save_is_atomic_and_keeps_the_old_file_on_failure(small_model, tmp_path,
     assert [p.name for p in tmp_path.iterdir()] == ["m.npz"]
 
 
-@pytest.mark.parametrize("version", [1, 2, 4, None])
+@pytest.mark.parametrize("version", [1, 2, 3, None])
 def test_other_versions_are_refused_naming_the_file_and_version(small_model, tmp_path, version):
     path = weights.save(small_model, tmp_path / f"v{version}.npz")
 
@@ -99,7 +99,7 @@ def test_other_versions_are_refused_naming_the_file_and_version(small_model, tmp
         weights.load(path)
     message = str(exc.value)
     assert message.startswith(f"{path}: neubtf-weights version {version!r} is not supported")
-    assert message.endswith("reads version 3 only") and "\n" not in message
+    assert message.endswith("reads version 4 only") and "\n" not in message
     with pytest.raises(WeightsError, match=f"version {version!r} is not supported"):
         weights.info(path)
 

@@ -1,8 +1,9 @@
 """The ``neubtf`` command line.
 
-Each sub-command lives next to the code it drives and exposes two functions:
-``add_arguments(parser)`` and ``run(args) -> int``. This file only wires them up,
-so the list below reads as the pipeline: data -> model -> training -> rendering.
+Each sub-command is a module of this package (``neubtf_mi/cli/<command>.py``) that
+exposes two functions, ``add_arguments(parser)`` and ``run(args) -> int``, over the
+code it drives. This file only wires them up, so the list below reads as the
+pipeline: data -> model -> training -> rendering.
 """
 
 from __future__ import annotations
@@ -14,14 +15,13 @@ import sys
 
 #: (command, module, one-line help). A command's module is imported only when
 #: that command runs (or shows its --help), so ``neubtf --help`` imports none of
-#: them. It does import the package, whose ``__init__`` imports Mitsuba and
-#: Dr.Jit (0.18 s of it). Measured on 2 cores, median of 5: ``neubtf --help``
-#: 0.29-0.39 s, against 0.56 s when every command's module was imported.
+#: them (it does import the package, whose ``__init__`` imports Mitsuba and Dr.Jit).
 COMMANDS = (
     ("generate", "neubtf_mi.cli.generate", "render a synthetic BTF dataset with Mitsuba 3"),
     ("preview", "neubtf_mi.cli.preview", "write a contact sheet (PNG) of a dataset"),
     ("convert-ubo", "neubtf_mi.cli.convert_ubo", "convert a UBO2014 .btf file into our dataset format"),
     ("train", "neubtf_mi.cli.train", "train a neural BTF on a dataset"),
+    ("recipe", "neubtf_mi.cli.recipe", "show or write a training recipe (TOML)"),
     ("train-sampler", "neubtf_mi.cli.train_sampler",
      "add a learned importance sampler to a trained material (no dataset needed)"),
     ("eval", "neubtf_mi.cli.eval", "PSNR of a trained material on held-out directions"),
@@ -52,8 +52,22 @@ def weights_output(path, overwrite: bool, continues: bool = False, hint: str = "
 
 
 def resume_mode(args):
-    """The training loop's ``resume`` from ``--resume`` / ``--restart``: True, False or "auto"."""
-    return True if args.resume else False if args.restart else "auto"
+    """The training loop's ``resume``: ``"auto"`` (continue a checkpoint if there is one),
+    or False with ``--restart``."""
+    return False if args.restart else "auto"
+
+
+def add_loop_arguments(parser, every: int, evaluation: str) -> None:
+    """The training loop's options (a restart, checkpoints, progress), for every command
+    that runs it (``train``, ``train-sampler``, ``fit-images``). An existing checkpoint
+    of the output is continued unless ``--restart``."""
+    parser.add_argument("--restart", action="store_true",
+                        help="ignore the output's checkpoint (<stem>.ckpt.npz) instead of "
+                             "continuing it")
+    parser.add_argument("--every", type=int, default=every, metavar="N",
+                        help=f"steps between checkpoints and {evaluation}")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--json", action="store_true", help="print the run's record as JSON")
 
 
 def positive_int(text: str) -> int:

@@ -27,7 +27,8 @@ def add_arguments(parser) -> None:
 def evaluation_report(model, dataset, split="test", speed=False) -> dict:
     """The dict ``neubtf eval --json`` prints."""
     from ..model import config_name
-    from ..train.heldout import evaluate, inference_speed
+    from ..evaluate.network_speed import inference_speed
+    from ..train.heldout import evaluate
     res = evaluate(model, dataset, split)
     out = {"psnr": res["psnr_linear"], "psnr_linear": res["psnr_linear"],
            "psnr_srgb": res["psnr_srgb"], "per_lod": res["per_lod"], "mb": model.megabytes,
@@ -82,7 +83,7 @@ def comparison_image(model, dataset, path, n: int = 4, split="test") -> None:
             ax.imshow(srgb_encode(tiles[c]), interpolation="nearest", origin="lower")
             ax.set_title(titles[c], fontsize=8)
             ax.axis("off")
-    fig.suptitle(f"{dataset.path.name}: {model.cfg.sampling}/{model.cfg.activation}, "
+    fig.suptitle(f"{dataset.path.name}: {model.cfg.pyramid_mode}/{model.cfg.activation}, "
                  f"{model.megabytes:.3f} MB", fontsize=9)
     atomic_savefig(fig, path)
     plt.close(fig)

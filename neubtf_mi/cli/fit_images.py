@@ -21,8 +21,7 @@ import sys
 from pathlib import Path
 
 from ..render.fit_images import FIT_CHOICES, IMAGE_LOSSES, FitOptions
-from . import resume_mode, weights_output
-from .train import add_loop_arguments
+from . import add_loop_arguments, resume_mode, weights_output
 
 
 def add_arguments(parser) -> None:
@@ -124,7 +123,7 @@ def run(args) -> int:
               "trained for the material before the fit and no longer matches it; retrain one "
               f"with `neubtf train-sampler {out} -o {out}`)", file=sys.stderr)
     result = fit_images(model, targets, options, output=out, resume=resume,
-                        eval_every=args.eval_every, checkpoint_every=args.checkpoint_every,
+                        eval_every=args.every, checkpoint_every=args.every,
                         progress=not args.no_progress)
     record = result.info["image_fit"]
     if args.json:

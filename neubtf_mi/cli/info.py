@@ -23,11 +23,11 @@ def run(args) -> int:
     if args.json:
         print(json.dumps(d, indent=1))
         return 0
-    print(f"{d['path']}: {d['name']} ({cfg.activation} + {cfg.sampling}), {d['mb']:.3f} MB "
+    print(f"{d['path']}: {d['name']} ({cfg.activation} + {cfg.pyramid_mode}), {d['mb']:.3f} MB "
           f"({d['floats']:,} floats)")
     print(f"  pyramid: {cfg.levels} levels of {cfg.channels} channels from {cfg.resolution}²;"
           f" MLPs: {cfg.depth} × {cfg.hidden}; parallax: {cfg.parallax}; visibility module: "
-          f"{cfg.shadow}")
+          f"{cfg.visibility}")
     lo, hi = d["lod_range"]
     print(f"  trained lod range: {lo:g} .. {hi:g} (render-time lookups are clamped to it)")
     s = d["sampler"]

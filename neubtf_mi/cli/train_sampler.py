@@ -8,7 +8,10 @@ The trained sampler is kept only where it pays: where it renders a standard
 scene (:mod:`neubtf_mi.evaluate.sampler_gain`: a tiled plane under a sky
 gradient, alone and with a small lamp) at lower error than cosine sampling in
 the same CPU time, in both. Otherwise the output has no sampler (renders sample
-the cosine) and the command prints the numbers; ``--force`` attaches it anyway.
+the cosine) and the command prints the numbers; ``--set sampler.force=true``
+attaches it anyway. The sampler's size and budget are the recipe's ``sampler``
+section (``--set sampler.bins=8``), the recipe the material records unless
+``--recipe`` names another.
 """
 
 from __future__ import annotations
@@ -17,46 +20,8 @@ import json
 import sys
 from pathlib import Path
 
-from ..model.importance_sampler import SamplerConfig
-from ..train.sampler_fit import SamplerOptions
-from . import resume_mode, weights_output
-
-
-def add_sampler_arguments(parser, prefix: str = "") -> None:
-    """The sampler's size and budget (``prefix`` = ``sampler-`` inside ``neubtf train``)."""
-    c, o = SamplerConfig(), SamplerOptions()
-    g = parser.add_argument_group("learned sampler (N x N bins on the cosine-warped square, "
-                                  "each a row's probability times a column's)")
-    g.add_argument(f"--{prefix}bins", dest="sampler_bins", type=int, default=c.bins,
-                   help="N, for N x N bins")
-    g.add_argument(f"--{prefix}bands", dest="sampler_bands", type=int, default=c.bands,
-                   help="bands of rows, each with its own column probabilities (it must "
-                        "divide N; the network has (1 + bands) N outputs)")
-    g.add_argument(f"--{prefix}steps", dest="sampler_steps", type=int, default=o.steps,
-                   help="Adam steps of the sampler")
-    g.add_argument(f"--{prefix}batch", dest="sampler_batch", type=int, default=o.batch_size,
-                   help="BTF evaluations per sampler step, one per bin: batch / N^2 queries")
-    g.add_argument(f"--{prefix}lr", dest="sampler_lr", type=float, default=o.lr,
-                   help="peak learning rate (cosine decay)")
-    g.add_argument(f"--{prefix}hidden", dest="sampler_hidden", type=int, default=c.hidden,
-                   help="sampler MLP hidden width")
-    g.add_argument("--cosine-share", type=float, default=c.cosine_share,
-                   help="fixed share of plain cosine sampling (bounds the sample weight by "
-                        "pi rho / share)")
-    g.add_argument(f"--{prefix}force", dest="sampler_force", action="store_true",
-                   help="attach the sampler even where it does not pay in image space (by "
-                        "default it is attached only if it renders the standard scene, sky "
-                        "alone and sky with a lamp, at lower error in equal CPU time than "
-                        "cosine sampling in both)")
-
-
-def sampler_settings(args, seed: int) -> tuple[SamplerOptions, SamplerConfig]:
-    """The training options and the sampler configuration of the arguments."""
-    opts = SamplerOptions(steps=args.sampler_steps, batch_size=args.sampler_batch,
-                          lr=args.sampler_lr, seed=seed)
-    cfg = SamplerConfig(bins=args.sampler_bins, bands=args.sampler_bands,
-                        hidden=args.sampler_hidden, cosine_share=args.cosine_share, seed=seed)
-    return opts, cfg
+from . import add_loop_arguments, resume_mode, weights_output
+from .recipe_options import add_recipe_arguments, recipe_from_args
 
 
 def image_gate(force: bool):
@@ -85,42 +50,34 @@ def add_arguments(parser) -> None:
                              "(.npz); may be MATERIAL itself")
     parser.add_argument("--overwrite", action="store_true",
                         help="replace an existing output other than MATERIAL")
-    add_sampler_arguments(parser)
-    parser.add_argument("--seed", type=int, default=0, help="seed of the initial weights and "
-                                                            "batches")
-    r = parser.add_mutually_exclusive_group()
-    r.add_argument("--resume", action="store_true",
-                   help="require the output's checkpoint (<stem>.sampler.ckpt.npz) and "
-                        "continue it "
-                        "(default: continue it automatically if it exists)")
-    r.add_argument("--restart", action="store_true", help="ignore an existing checkpoint")
-    parser.add_argument("--checkpoint-every", type=int, default=100,
-                        help="steps between checkpoints")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    parser.add_argument("--json", action="store_true", help="print the sampler's record as JSON")
+    add_recipe_arguments(parser, default=None, config="", steps="sampler.steps",
+                         recipe_help="the recipe whose sampler section is trained: default or "
+                                     "poster, a .toml file or a weights file (default: the one "
+                                     "MATERIAL records, else default)")
+    add_loop_arguments(parser, every=100, evaluation="variance-gain measurements")
 
 
 def run(args) -> int:
     from ..model import weights
-    from ..train.sampler_fit import fit_sampler
+    from ..train.recipe import Recipe
 
     src = Path(args.material)
     out = weights_output(args.output, args.overwrite,
                          continues=Path(args.output).resolve() == src.resolve(),
                          hint=" (or name MATERIAL itself to add the sampler in place)")
     model = weights.load(src)
+    base = Recipe.load(args.recipe) if args.recipe is not None else (
+        Recipe.from_dict(model.info["recipe"], f"recipe recorded in {src}")
+        if "recipe" in model.info else Recipe.load("default"))
+    recipe = recipe_from_args(args, base, steps_key="sampler.steps").with_changes(
+        {"sampler.train": True})
     in_place = out.resolve() == src.resolve()
     if model.sampler is not None:
         print(f"{src}: replacing its sampler (removing it if the new one does not pay)"
               if in_place else
               f"{src} has a sampler; {out} gets a new one ({src} is left as it is)",
               file=sys.stderr)
-    opts, cfg = sampler_settings(args, args.seed)
-    resume = resume_mode(args)
-    return report(fit_sampler(model, opts, cfg, output=out, resume=resume,
-                              checkpoint_every=args.checkpoint_every,
-                              progress=not args.no_progress,
-                              gate=image_gate(args.sampler_force)), out, args.json)
+    return train_sampler_phase(args, model, recipe, resume_mode(args), output=out)
 
 
 def report(result, out, as_json: bool) -> int:
@@ -145,7 +102,7 @@ def report(result, out, as_json: bool) -> int:
     if not attached:
         print(f"{out}: written WITHOUT the sampler (renders sample the cosine): it does not "
               f"pay in image space in {' and '.join(losing)} (gain = efficiency learned / "
-              "cosine at equal CPU time, < 1); --force attaches it anyway")
+              "cosine at equal CPU time, < 1); --set sampler.force=true attaches it anyway")
     elif losing:
         print(f"{out}: sampler attached (forced), though it does not pay in "
               f"{' and '.join(losing)}")
@@ -154,3 +111,21 @@ def report(result, out, as_json: bool) -> int:
               "efficiency learned / cosine at equal CPU time, >= 1)")
     print("\n".join(describe(gain)))
     return 0
+
+
+def train_sampler_phase(args, model, recipe, resume, info=None, output=None) -> int:
+    """The importance sampler of ``model`` as ``recipe.sampler`` says, written to
+    ``output`` (default ``--output``) where it pays (``neubtf train --sampler`` and
+    ``neubtf train-sampler``)."""
+    from ..train.sampler_fit import fit_sampler
+    output = args.output if output is None else output
+    info = {**(info if info is not None else getattr(model, "info", None) or {}),
+            "recipe": recipe.to_dict()}
+    seed = recipe.train.seed
+    opts, scfg = recipe.sampler.options(seed), recipe.sampler.config(seed)
+    print(f"training the sampler ({scfg.shape}; {opts.steps} steps of {opts.batch_size} BTF "
+          "evaluations)", file=sys.stderr)
+    return report(fit_sampler(model, opts, scfg, output=output, resume=resume,
+                              checkpoint_every=args.every, progress=not args.no_progress,
+                              info=info, gate=image_gate(recipe.sampler.force)),
+                  output, args.json)

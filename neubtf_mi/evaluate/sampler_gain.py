@@ -20,9 +20,9 @@ about 53 degrees from its normal, lit by
   grooves sampler, 3.3x under the sky alone, at 0.93x).
 
 Each is rendered by the stock ``path`` integrator in wavefront mode
-(:func:`neubtf_mi.render.driver.render`), with ``sampling="learned"`` and with
-``sampling="cosine"``, against a reference of :attr:`GainSettings.reference_spp`
-samples per pixel with ``sampling="cosine"`` (both strategies are unbiased; the
+(:func:`neubtf_mi.render.driver.render`), with ``importance="learned"`` and with
+``importance="cosine"``, against a reference of :attr:`GainSettings.reference_spp`
+samples per pixel with ``importance="cosine"`` (both strategies are unbiased; the
 cosine reference does not depend on the sampler under test). After one warm-up
 render of each (which compiles the kernels), the two are rendered alternately,
 once per seed, and timed with :func:`time.process_time` (CPU seconds of every
@@ -60,8 +60,8 @@ SCENES = {"sky": False, "sky+lamp": True}
 LAMP_CENTER, LAMP_RADIUS = (0.3, 1.4, -2.2), 0.05
 #: The lamp's irradiance at the plane's centre over the sky's (its radiance follows).
 LAMP_SHARE = 0.25
-#: The strategies compared, as the ``neubtf`` BSDF's ``sampling`` parameter.
-SAMPLINGS = ("learned", "cosine")
+#: The strategies compared, as the ``neubtf`` BSDF's ``importance`` parameter.
+IMPORTANCE = ("learned", "cosine")
 
 
 @dataclass(frozen=True)
@@ -127,7 +127,7 @@ def scene(model, lamp: bool, sampling: str, settings: GainSettings = DEFAULT_SET
     """The standard scene (module doc) with ``model`` (a :class:`NeuralBTF`) on the plane,
     sampled by ``sampling`` (``"learned"`` or ``"cosine"``). The world's up is +y."""
     half = 3.0
-    bsdf = {"type": "neubtf", "weights": in_memory(model), "sampling": sampling,
+    bsdf = {"type": "neubtf", "weights": in_memory(model), "importance": sampling,
             "to_uv": mi.ScalarTransform4f().scale([settings.tiles, settings.tiles, 1.0])}
     d = {"type": "scene",
          "integrator": {"type": "path", "max_depth": settings.max_depth},
@@ -177,20 +177,20 @@ def measure_scene(model, lamp: bool, settings: GainSettings = DEFAULT_SETTINGS) 
     """One scene's measurement (module doc): ``{"gain", "rel_mse": {sampling: ...},
     "seconds": {sampling: ...}}``, relative MSE (the mean over the seeds) and CPU
     seconds (the median) of one timed render."""
-    scenes = {s: scene(model, lamp, s, settings) for s in SAMPLINGS}
+    scenes = {s: scene(model, lamp, s, settings) for s in IMPORTANCE}
     reference, _ = _timed(scenes["cosine"], settings.reference_spp, seed=1 << 20)
-    for s in SAMPLINGS:                                      # compile: not timed
+    for s in IMPORTANCE:                                      # compile: not timed
         _timed(scenes[s], settings.spp, seed=(1 << 20) + 1)
-    errors = {s: [] for s in SAMPLINGS}
-    seconds = {s: [] for s in SAMPLINGS}
+    errors = {s: [] for s in IMPORTANCE}
+    seconds = {s: [] for s in IMPORTANCE}
     for k in range(settings.seeds):
-        order = SAMPLINGS if k % 2 == 0 else SAMPLINGS[::-1]
+        order = IMPORTANCE if k % 2 == 0 else IMPORTANCE[::-1]
         for s in order:
             image, t = _timed(scenes[s], settings.spp, seed=k)
             errors[s].append(relative_mse(image, reference))
             seconds[s].append(t)
-    rel = {s: float(np.mean(errors[s])) for s in SAMPLINGS}
-    sec = {s: float(np.median(seconds[s])) for s in SAMPLINGS}
+    rel = {s: float(np.mean(errors[s])) for s in IMPORTANCE}
+    sec = {s: float(np.median(seconds[s])) for s in IMPORTANCE}
     return {"gain": gain(rel, sec), "rel_mse": rel, "seconds": sec}
 
 

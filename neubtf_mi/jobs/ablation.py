@@ -1,7 +1,8 @@
 """The poster's ablation (Table 1): configurations 1-4 on a suite of materials.
 
 For every ``(material, configuration)`` it trains a neural BTF with the same
-:class:`~neubtf_mi.train.trainer.TrainOptions`, evaluates PSNR on the held-out
+:class:`~neubtf_mi.train.recipe.Recipe` (:data:`ABLATION_RECIPE` unless told
+otherwise: the ``poster`` recipe at a quick budget), evaluates PSNR on the held-out
 directions, and records memory (MB), inference speed (``model.eval`` on
 512 x 512 queries, it/s) and training speed (steps/s). The runs are jobs of
 :func:`~neubtf_mi.jobs.runner.run_jobs`, in this process or on Ray (``--ray``).
@@ -17,8 +18,8 @@ from pathlib import Path
 
 from ..model import NeuralBTF, config_name, poster_config
 from ..atomic import atomic_write_report
-from ..train.heldout import inference_speed
-from ..train.trainer import TrainOptions
+from ..evaluate.network_speed import inference_speed
+from ..train.recipe import BUILTIN, Recipe
 
 #: The poster's Table 1 (PSNR per material, MB, it/s on an RTX 3080 Ti).
 POSTER_MATERIALS = ("wool2", "wool1", "shell", "rock", "foam",
@@ -37,9 +38,15 @@ POSTER_TABLE = {
 #: Presets of the default suite (``neubtf generate --preset``).
 DEFAULT_SUITE = ("bricks", "bumps", "grooves", "leather", "weave")
 
-#: A quick budget for 2 CPU cores (docs/ablation.md, "Budget"), with the poster's
-#: loss whatever the product's default: the ablation reproduces the poster.
-ABLATION_OPTIONS = TrainOptions(steps=300, batch_size=1 << 14, loss="poster")
+#: What ``neubtf ablate`` changes of the ``poster`` recipe by default: a quick budget
+#: for 2 CPU cores (docs/ablation.md, "Budget") and a small generated suite. The model
+#: and the loss stay the poster's, so the ablation reproduces the poster's trends.
+ABLATION_BUDGET = {"train.steps": 300, "train.batch_size": 1 << 14, "train.lr": None,
+                   "data.resolution": 32, "data.directions": 192, "data.spp": 16,
+                   "data.lods": 3, "data.per_texel": False}
+ABLATION_RECIPE = BUILTIN["poster"].with_changes(
+    ABLATION_BUDGET, name="ablation",
+    description="the poster recipe at neubtf ablate's quick budget")
 
 
 def find_suite(root, materials=None) -> dict[str, Path]:
@@ -56,20 +63,20 @@ def find_suite(root, materials=None) -> dict[str, Path]:
     return found
 
 
-def generate_suite(root, materials=DEFAULT_SUITE, *, resolution=32, directions=192, lods=3,
-                   spp=16, per_texel=False, progress=False) -> dict[str, Path]:
-    """Render the presets that ``root`` does not have yet; returns :func:`find_suite`."""
+def generate_suite(root, materials=DEFAULT_SUITE, data=ABLATION_RECIPE.data,
+                   progress=False) -> dict[str, Path]:
+    """Render the presets that ``root`` does not have yet with the generator options
+    ``data`` (a :class:`~neubtf_mi.train.recipe.DataRecipe`); returns :func:`find_suite`."""
     from ..data.generate import generate_preset
     root = Path(root)
     for name in materials:
         if not (root / name / "meta.json").is_file():
-            generate_preset(name, root / name, resolution=resolution, directions=directions,
-                            lods=lods, spp=spp, per_texel=per_texel, progress=progress)
+            generate_preset(name, root / name, progress=progress, **data.generator_kwargs())
     return find_suite(root, materials)
 
 
 def run_ablation(suite: dict, out_dir, *, configs=(1, 2, 3, 4),
-                 options: TrainOptions = ABLATION_OPTIONS, overrides: dict | None = None,
+                 recipe: Recipe = ABLATION_RECIPE,
                  speed_queries: int = 512 * 512, progress: bool = False, log=None,
                  ray=None, threads: int | None = None, **ray_options) -> dict:
     """Train every configuration on every material of ``suite``; returns the results
@@ -84,10 +91,10 @@ def run_ablation(suite: dict, out_dir, *, configs=(1, 2, 3, 4),
     from .job import Job
     from .runner import run_jobs
     out_dir = Path(out_dir)
-    overrides = overrides or {}
     jobs = [Job.make(path, out_dir / "weights" / f"{material}-{_number(which)}.npz",
-                     _number(which), name=f"{material} {config_name(poster_config(which))}",
-                     overrides=overrides, options=options, material=material, threads=threads)
+                     recipe.with_config(which),
+                     name=f"{material} {config_name(poster_config(which))}",
+                     material=material, threads=threads)
             for which in configs for material, path in suite.items()]
     done = dict(zip(((j.material, j.config) for j in jobs),
                     run_jobs(jobs, ray=ray, progress=progress, log=log, **ray_options)))
@@ -96,7 +103,7 @@ def run_ablation(suite: dict, out_dir, *, configs=(1, 2, 3, 4),
     for which in configs:
         base = poster_config(which)
         row = {"config": _number(which), "name": config_name(base),
-               "sin": base.activation == "sine", "cat": base.sampling == "cat",
+               "sin": base.activation == "sine", "cat": base.pyramid_mode == "cat",
                "psnr": {}, "psnr_srgb": {}, "train_steps_per_s": {}, "seconds": {}}
         last = None
         for material in materials:
@@ -133,7 +140,7 @@ def run_ablation(suite: dict, out_dir, *, configs=(1, 2, 3, 4),
     backend = ("LLVM (CPU)" if is_llvm() else "CUDA (GPU)") + (
         f", Ray ({ray or 'local'})" if ray is not None else "")
     return {"materials": materials, "datasets": {m: str(p) for m, p in suite.items()},
-            "options": options.to_dict(), "overrides": overrides, "rows": rows,
+            "recipe": recipe.to_dict(), "options": recipe.train.to_dict(), "rows": rows,
             "failed": failed, "speed_queries": speed_queries,
             "machine": {"threads": threads or (1 if ray is not None else dr.thread_count()),
                         "cpu": platform.processor() or platform.machine(),
@@ -175,9 +182,10 @@ def markdown_table(results: dict) -> str:
               f"{results['machine']['backend']}; it/s = model.eval calls per second on "
               f"{results['speed_queries']} queries (random uv, directions and level); train "
               "steps/s after the first (compiling) step."]
-    extra = {k: v for k, v in (results.get("overrides") or {}).items() if k != "seed"}
-    extra.update({k: o[k] for k in ("blur_anneal", "loss") if k in o
-                  and o[k] != getattr(ABLATION_OPTIONS, k)})
+    model = results["recipe"]["model"]
+    extra = {f"model.{k}": v for k, v in model.items() if k != "config" and v is not None}
+    extra.update({f"train.{k}": o[k] for k in ("blur_anneal", "loss")
+                  if o[k] != getattr(ABLATION_RECIPE.train, k)})
     if extra:
         lines.append("Beyond the poster: " + ", ".join(f"{k} = {v}" for k, v in extra.items()) + ".")
     for f in results.get("failed", []):

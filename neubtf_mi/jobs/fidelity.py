@@ -6,8 +6,10 @@ it was not chosen on. The suite is a fixed set of generated materials
 conductor alpha 0.1 / 0.25; synthetic maps and a photograph), each validated
 (:mod:`neubtf_mi.evaluate.validate`) at the view/light configurations of
 :data:`SETUPS` (the default one, the mirror configuration where the half
-vector is the normal, a grazing view, a grazing light). For every recipe of
-:data:`RECIPES` it reports, per case, in scale-free units:
+vector is the normal, a grazing view, a grazing light). For every recipe
+(:class:`~neubtf_mi.train.recipe.Recipe`: a built-in name or a file, e.g. the
+experiments' ``experiments/*/recipes/*.toml``) it reports, per case, in scale-free
+units:
 
 * ``rel_rmse``: RMSE / mean of the reference after the validation's box filter;
 * ``rel_rmse_pixel``: the same per rendered pixel (the detail a close-up shows);
@@ -19,8 +21,8 @@ vector is the normal, a grazing view, a grazing light). For every recipe of
 and per material class the worst case and the median, with each recipe's
 training time. Three stages, each skipping what a previous run finished:
 
-1. the datasets, one per (material, data design), generated in this process
-   under ``<out>/data``;
+1. the datasets, one per (material, data design: the recipe's ``data`` section),
+   generated in this process under ``<out>/data``;
 2. the training runs: :class:`~neubtf_mi.jobs.job.Job` s of
    :func:`~neubtf_mi.jobs.runner.run_jobs`, in this process or on Ray
    (``ray=``), writing ``<out>/weights/<material>-<recipe>.npz``;
@@ -28,7 +30,7 @@ training time. Three stages, each skipping what a previous run finished:
    kept in ``<out>/references`` (shared by the recipes), each case's numbers
    in ``<out>/cases/<material>-<recipe>-<setup>.json``.
 
-``benchmarks/fidelity_suite.py`` is the command; docs/fidelity.md the results.
+``benchmarks/fidelity_suite.py`` is the command; docs/fidelity.md the manual.
 """
 
 from __future__ import annotations
@@ -41,7 +43,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..atomic import atomic_write_report, atomic_write_text
-from ..train.trainer import TrainOptions
+from ..train.recipe import Recipe
 
 #: Material classes of the report, in order.
 CLASSES = ("diffuse", "glossy", "conductor")
@@ -86,114 +88,35 @@ SETUPS = {
 }
 
 
-@dataclass(frozen=True)
-class Recipe:
-    """How a material is made: generator options (the data design), training
-    options and model overrides. Empty dicts: the product's defaults."""
-    name: str
-    data: dict = field(default_factory=dict)        # neubtf_mi.data.generate.generate kwargs
-    train: dict = field(default_factory=dict)       # TrainOptions fields
-    model: dict = field(default_factory=dict)       # ModelConfig overrides
-    note: str = ""
-
-    @property
-    def data_name(self) -> str:
-        """The dataset this recipe trains on: one per distinct data design."""
-        if not self.data:
-            return "default"
-        return "-".join(f"{k}={self.data[k]}" for k in sorted(self.data))
-
-
-RECIPES = {r.name: r for r in (
-    Recipe("default", note="the product's defaults (neubtf generate, neubtf train)"),
-    Recipe("poster", train={"loss": "poster"}, note="the poster's loss, MAE + 10 MSE"),
-    Recipe("mse", train={"loss": "mse"}, note="10 MSE alone: the mean of noisy targets"),
-    Recipe("relative", train={"loss": "relative"},
-           note="MSE relative to the local radiance (RawNeRF): unbiased, HDR-robust"),
-    Recipe("mse-lods", data={"lods": None}, train={"loss": "mse"},
-           note="mse on every level (the generator's default), validated at level 0"),
-    Recipe("mse-texel", data={"per_texel": True}, train={"loss": "mse"},
-           note="mse on per-texel data (one (wi, wo) per texel) for every base"),
-    Recipe("relative-texel", data={"per_texel": True}, train={"loss": "relative"},
-           note="relative on per-texel data: the robust unbiased loss against mse-texel"),
-    Recipe("cosine", train={"loss": "cosine"},
-           note="MSE of the reflectance factor B / cos(light): grazing lights weigh as much"),
-    Recipe("cosine-texel", data={"per_texel": True}, train={"loss": "cosine"},
-           note="cosine on per-texel data: against mse-texel"),
-    Recipe("cosine-texel-wide", data={"per_texel": True}, train={"loss": "cosine"},
-           model={"channels": 8, "hidden": 64},
-           note="cosine-texel with twice the latent channels and MLP width"),
-    Recipe("mse-zmin", train={"loss": "mse"}, model={"z_min": 0.3},
-           note="mse with the parallax clamp at wo.z 0.3 (72.5 deg) instead of 0.6 (53 deg)"),
-    Recipe("mse-texel-zmin", data={"per_texel": True}, train={"loss": "mse"},
-           model={"z_min": 0.3}, note="mse-texel with the parallax clamp at wo.z 0.3"),
-    Recipe("mse-texel-long", data={"per_texel": True}, train={"loss": "mse", "steps": 20000},
-           note="mse-texel trained 4x as long (20,000 steps)"),
-    # The highlight's hypotheses, each on top of mse-texel: capacity, the targets'
-    # noise, the angular inputs.
-    Recipe("mse-texel-wide", data={"per_texel": True}, train={"loss": "mse"},
-           model={"channels": 8, "hidden": 64},
-           note="mse-texel with twice the latent channels and MLP width"),
-    Recipe("mse-texel-spp32", data={"per_texel": True, "spp": 32}, train={"loss": "mse"},
-           note="mse-texel on 4x the samples per texel"),
-    Recipe("mse-texel-half", data={"per_texel": True}, train={"loss": "mse"},
-           model={"angular": "half"}, note="mse-texel with the half-vector angular input"),
-    # What holds the network back from its data (docs/fidelity.md, "The data's
-    # ceiling"): a light-only visibility factor, capacity, the learning rate, data.
-    Recipe("mse-shadow", train={"loss": "mse"}, model={"shadow": True},
-           note="mse with the visibility module (a light-only factor for cast shadows)"),
-    Recipe("mse-texel-shadow", data={"per_texel": True}, train={"loss": "mse"},
-           model={"shadow": True}, note="mse-texel with the visibility module"),
-    Recipe("mse-texel-big", data={"per_texel": True}, train={"loss": "mse"},
-           model={"channels": 16, "hidden": 64, "depth": 3},
-           note="mse-texel with 4x the latent channels, twice the width, 3 hidden layers"),
-    Recipe("mse-texel-lr3", data={"per_texel": True}, train={"loss": "mse", "lr": 3e-3},
-           note="mse-texel at 3x the learning rate"),
-    Recipe("mse-texel-d4k", data={"per_texel": True, "directions": 4096},
-           train={"loss": "mse"}, note="mse-texel on 4x the training pairs per texel"),
-    Recipe("mse-texel-d16k", data={"per_texel": True, "directions": 16384},
-           train={"loss": "mse"}, note="mse-texel on 16x the training pairs per texel"),
-    Recipe("mse-texel-batch8", data={"per_texel": True},
-           train={"loss": "mse", "batch_size": 1 << 17},
-           note="mse-texel with 8x the queries per step (8x the samples, less gradient noise)"),
-    Recipe("mse-texel-res2", data={"per_texel": True}, train={"loss": "mse"},
-           model={"resolution": 128},
-           note="mse-texel with neural textures of twice the data's resolution (128^2)"),
-)}
-
-
 #: ``<recipe><SEED_SUFFIX><k>``: the recipe trained from seed ``k`` (:func:`with_seeds`).
 SEED_SUFFIX = "-seed"
 
 
 def with_seeds(recipes, seeds: int) -> list[Recipe]:
     """Each recipe, then the same recipe trained from seeds 1 .. ``seeds - 1`` (the
-    initial weights and the batches; ``<name>-seed<k>``). One training per recipe moves
-    single cases by up to 0.05 relative RMSE from seed to seed (docs/fidelity.md):
-    recipes closer than that need several seeds to be ranked."""
+    initial weights and the batches; ``<name>-seed<k>``): recipes closer than the
+    seed-to-seed spread of single cases (docs/fidelity.md) need several seeds to be
+    ranked."""
     if seeds < 1:
         raise ValueError(f"seeds must be >= 1, got {seeds}")
-    return [dataclasses.replace(r, name=f"{r.name}{SEED_SUFFIX}{k}",
-                                train={**r.train, "seed": k}, note=f"{r.name} from seed {k}")
+    return [r.with_changes({"train.seed": k}, name=f"{r.name}{SEED_SUFFIX}{k}",
+                           description=f"{r.name} from seed {k}")
             if k else r for r in recipes for k in range(seeds)]
 
 
 @dataclass(frozen=True)
 class SuiteOptions:
-    """What every case shares: the data's size, the budget and the validation render."""
+    """What every case shares: the data's size (unless a recipe's ``data`` sets it) and
+    the validation render. The training is each recipe's."""
     resolution: int = 64            # texels per side
     lods: int = 1                   # levels generated (validation renders level 0)
     spp: int = 512                  # validation samples per pixel
     render: int = 128               # rendered pixels per side
     downsample: int = 4             # box filter of rel_rmse and ratio
     tiles: int = 4
-    config: int = 4
-    train: TrainOptions = TrainOptions()
 
     def to_dict(self) -> dict:
-        d = dataclasses.asdict(self)
-        d["train"] = self.train.to_dict()
-        return d
+        return dataclasses.asdict(self)
 
 
 # ----------------------------------------------------------------------------- maps
@@ -215,14 +138,16 @@ def photo_maps(resolution: int):
             np.clip(resample_periodic(albedo, resolution), 0, 1))
 
 
-def generate_material(material: Material, out, options: SuiteOptions, data: dict,
+def generate_material(material: Material, out, options: SuiteOptions, data,
                       progress: bool = False) -> Path:
-    """The dataset of ``material`` with the data design ``data`` (generate kwargs)."""
+    """The dataset of ``material`` with the data design ``data`` (a recipe's
+    :class:`~neubtf_mi.train.recipe.DataRecipe`) over the suite's ``options``."""
     from ..data.generate import generate, generate_preset
     common = {"resolution": options.resolution, "lods": options.lods, "progress": progress,
-              "bsdf": material.bsdf, "roughness": material.roughness, **data}
+              "bsdf": material.bsdf, "roughness": material.roughness,
+              **data.generator_kwargs()}
     if material.maps == "photo":
-        height, albedo = photo_maps(options.resolution)
+        height, albedo = photo_maps(common["resolution"])
         scale = material.height_scale or PHOTO_HEIGHT_SCALE
         return generate(height, albedo, out, height_scale=scale,
                         meta={"material": material.name,
@@ -244,12 +169,12 @@ def run_suite(out_dir, *, materials=MATERIALS, recipes=("default",), setups=None
     from .runner import run_jobs
     out = Path(out_dir)
     setups = dict(SETUPS if setups is None else setups)
-    recipes = [RECIPES[r] if isinstance(r, str) else r for r in recipes]
+    recipes = [r if isinstance(r, Recipe) else Recipe.load(r) for r in recipes]
     material_of = {m.name: m for m in materials}
     recipe_of = {r.name: r for r in recipes}
     runs = [(m.name, r.name) for m in materials for r in recipes]
     # 1. data: one dataset per (material, data design), shared by the recipes using it
-    datasets = {(m, r): out / "data" / f"{m}-{recipe_of[r].data_name}" for m, r in runs}
+    datasets = {(m, r): out / "data" / f"{m}-{recipe_of[r].data.name}" for m, r in runs}
     for path, (m, r) in {path: run for run, path in datasets.items()}.items():
         if (path / "meta.json").is_file():
             load_dataset(path)                  # a broken folder fails here, by name
@@ -257,9 +182,8 @@ def run_suite(out_dir, *, materials=MATERIALS, recipes=("default",), setups=None
             log(f"generating {path}")
             generate_material(material_of[m], path, options, recipe_of[r].data,
                               progress=progress)
-    jobs = [Job.make(datasets[(m, r)], out / "weights" / f"{m}-{r}.npz", options.config,
-                     name=f"{m} {r}", material=m, overrides=recipe_of[r].model, threads=threads,
-                     options=dataclasses.replace(options.train, **recipe_of[r].train))
+    jobs = [Job.make(datasets[(m, r)], out / "weights" / f"{m}-{r}.npz", recipe_of[r],
+                     name=f"{m} {r}", material=m, threads=threads)
             for m, r in runs]
     rows = run_jobs(jobs, ray=ray, progress=progress, log=log, **ray_options)   # 2. training
     cases = []
@@ -278,7 +202,7 @@ def run_suite(out_dir, *, materials=MATERIALS, recipes=("default",), setups=None
                                                 f"{data.name}-{setup_name}")})
     results = {"options": options.to_dict(), "setups": setups,
                "materials": [dataclasses.asdict(m) | {"kind": m.kind} for m in materials],
-               "recipes": [dataclasses.asdict(r) for r in recipes],
+               "recipes": [r.to_dict() for r in recipes],
                "backend": "in-process" if ray is None else f"ray ({ray or 'local'})",
                "cases": cases, "summary": summarise(cases)}
     write_reports(results, out)
@@ -412,12 +336,15 @@ def _summary_row(label: str, kind: str, mine: list[dict], several: bool) -> dict
 def markdown(results: dict) -> str:
     """The summary table, then every case."""
     o = results["options"]
-    t = o["train"]
     lines = [f"Suite: {len(results['materials'])} materials × {len(results['setups'])} "
-             f"configurations; data {o['resolution']}², levels 0–{o['lods'] - 1}; configuration "
-             f"{o['config']}, {t['steps']} × {t['batch_size']}; validation {o['render']}², "
-             f"{o['spp']} spp, {o['tiles']} × {o['tiles']} tiles, {o['downsample']}× box; "
+             f"configurations; data {o['resolution']}², levels 0–{o['lods'] - 1} (unless a "
+             f"recipe's data says otherwise); validation {o['render']}², {o['spp']} spp, "
+             f"{o['tiles']} × {o['tiles']} tiles, {o['downsample']}× box; "
              f"{results['backend']}.", "",
+             *(f"- recipe {r['name']}: configuration {r['model']['config']}, "
+               f"{r['train']['steps']} × {r['train']['batch_size']}, loss {r['train']['loss']}"
+               + (f"; {r['description']}" if r['description'] else "")
+               for r in results["recipes"]), "",
              "| recipe | class | cases | rel. RMSE worst (case) | median | per pixel worst | "
              "median | ratio worst | floor worst (box / pixel) | oracle worst (box / pixel) "
              "| train s |",

@@ -13,10 +13,11 @@ import os
 import socket
 import time
 import traceback
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 from ..atomic import atomic_write_text
+from ..train.recipe import Recipe
 from ..train.trainer import TrainOptions
 
 #: Row statuses. ``done``: the output already held this run (skipped).
@@ -25,14 +26,13 @@ STATUSES = ("trained", "done", "failed")
 
 @dataclass(frozen=True)
 class Job:
-    """One training run. Paths are absolute (a Ray task may run elsewhere)."""
+    """One training run: a recipe on a dataset. Paths are absolute (a Ray task may run
+    elsewhere)."""
 
     name: str                       # unique in a batch, e.g. "bricks-4"
     dataset: str                    # dataset directory
     output: str                     # weights file (.npz); its checkpoint sits beside it
-    config: int | str = 4           # poster configuration 1-4 or its name
-    overrides: dict = field(default_factory=dict)    # ModelConfig fields, e.g. {"angular": "xy"}
-    options: TrainOptions = TrainOptions()
+    recipe: Recipe = Recipe()       # what is trained (its data section is not used here)
     threads: int | None = None      # Dr.Jit threads; None: leave the process's setting
     variant: str | None = None      # Mitsuba variant; None: the driver's (or the default)
     eval_every: int | None = None   # None: steps // 4
@@ -40,34 +40,39 @@ class Job:
     material: str = ""              # label in tables; default: the dataset's directory name
 
     @classmethod
-    def make(cls, dataset, output, config=4, *, name=None, overrides=None, options=None,
-             material=None, **option_changes) -> "Job":
-        """A job with absolute paths and the driver's variant; ``option_changes``
-        replace fields of ``options`` (e.g. ``steps=1000``)."""
-        opts = options or TrainOptions()
-        threads = option_changes.pop("threads", None)
-        every = {k: option_changes.pop(k) for k in ("eval_every", "checkpoint_every")
-                 if k in option_changes}
-        if option_changes:
-            opts = dataclasses.replace(opts, **option_changes)
+    def make(cls, dataset, output, recipe=4, *, name=None, material=None, threads=None,
+             eval_every=None, checkpoint_every=None, **train_changes) -> "Job":
+        """A job with absolute paths and the driver's variant. ``recipe`` as for
+        :func:`~neubtf_mi.train.trainer.train` (a :class:`Recipe`, a recipe name or file,
+        a poster configuration); ``train_changes``: fields of its ``train`` section
+        (``steps=1000``)."""
+        from ..train.trainer import as_recipe
+        recipe = as_recipe(recipe)
+        if train_changes:
+            recipe = recipe.with_changes({f"train.{k}": v for k, v in train_changes.items()})
         dataset = Path(dataset).resolve()
         material = material or dataset.name
-        return cls(name=name or f"{material}-{config}", dataset=str(dataset),
-                   output=str(Path(output).resolve()), config=config,
-                   overrides=dict(overrides or {}), options=opts, threads=threads,
-                   variant=_driver_variant(), material=material, **every)
+        return cls(name=name or f"{material}-{recipe.model.config}", dataset=str(dataset),
+                   output=str(Path(output).resolve()), recipe=recipe, threads=threads,
+                   variant=_driver_variant(), material=material, eval_every=eval_every,
+                   checkpoint_every=checkpoint_every)
+
+    @property
+    def config(self) -> int:
+        """The poster configuration the job trains (``recipe.model.config``)."""
+        return self.recipe.model.config
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
-        d["options"] = self.options.to_dict()
+        d["recipe"] = self.recipe.to_dict()
         return d
 
     @classmethod
     def from_dict(cls, d: dict) -> "Job":
-        return cls(**{**d, "options": TrainOptions(**d["options"])})
+        return cls(**{**d, "recipe": Recipe.from_dict(d["recipe"], f"job {d.get('name')}")})
 
     def every(self) -> tuple[int, int]:
-        quarter = max(1, self.options.steps // 4)
+        quarter = max(1, self.recipe.train.steps // 4)
         return self.eval_every or quarter, self.checkpoint_every or quarter
 
 
@@ -101,10 +106,9 @@ def _resolve(job: Job, check_values: bool = False):
     """``(dataset, cfg, opts)`` of a job; raises the dataset's own error.
     ``check_values``: also scan the images for NaN/negative values (before training)."""
     from ..data import load_dataset
-    from ..train.trainer import dataset_config
     dataset = load_dataset(job.dataset, check_values=check_values)
-    cfg = dataset_config(dataset, job.config, **job.overrides)
-    return dataset, cfg, job.options.for_config(cfg)
+    cfg = job.recipe.model_config(dataset)
+    return dataset, cfg, job.recipe.options(cfg)
 
 
 def _row(job: Job, status: str, info: dict | None = None, cfg=None, error=None) -> dict:
@@ -182,7 +186,7 @@ def run_job(job: Job, where: dict | None = None) -> dict:
         atomic_write_text(marker, json.dumps({"job": job.name, **where, "since": time.time()}))
         try:
             eval_every, checkpoint_every = job.every()
-            result = train(dataset, cfg, options=opts, output=job.output,
+            result = train(dataset, job.recipe, output=job.output,
                            eval_every=eval_every, checkpoint_every=checkpoint_every)
         finally:
             marker.unlink(missing_ok=True)

@@ -7,7 +7,7 @@ ablate``, ``neubtf train-suite``, ``scripts/shipped_materials.py`` and the
 sweeps build lists of jobs and hand them to :func:`run_jobs`::
 
     from neubtf_mi.jobs import Job, run_jobs
-    jobs = [Job.make("data/bricks", "out/bricks-4.npz", config=4, steps=1000)]
+    jobs = [Job.make("data/bricks", "out/bricks-4.npz", 4, steps=1000)]
     rows = run_jobs(jobs)                       # in-process (the default)
     rows = run_jobs(jobs, ray=True)             # a local Ray instance sized to this machine
     rows = run_jobs(jobs, ray="auto")           # an existing cluster (also "ray://host:port")

@@ -16,7 +16,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..atomic import atomic_write_report
-from ..train.trainer import TrainOptions
+from ..train.recipe import Recipe
 
 #: A sub-directory with one of these is meant to be a dataset (and fails loudly if it is not one).
 _DATASET_FILES = ("meta.json", "rgb.npy")
@@ -37,25 +37,29 @@ def list_datasets(root) -> dict[str, Path]:
     return found
 
 
-def suite_jobs(datasets: dict, out_dir, configs=(4,), options: TrainOptions | None = None,
-               threads: int | None = None, overrides: dict | None = None) -> list:
+def suite_jobs(datasets: dict, out_dir, recipe: Recipe = Recipe(), configs=None,
+               threads: int | None = None) -> list:
+    """One job per ``(configuration, dataset)``: ``recipe`` with each of ``configs``
+    (default: the recipe's own)."""
     from .job import Job
     out = Path(out_dir) / "weights"
-    return [Job.make(path, out / f"{name}-{c}.npz", c, options=options or TrainOptions(),
-                     threads=threads, overrides=overrides, material=name)
+    configs = configs or [recipe.model.config]
+    return [Job.make(path, out / f"{name}-{c}.npz", recipe.with_config(c), threads=threads,
+                     material=name)
             for c in configs for name, path in datasets.items()]
 
 
-def train_suite(root, out_dir, *, configs=(4,), options: TrainOptions | None = None,
-                threads: int | None = None, overrides: dict | None = None, ray=None,
-                progress: bool = True, log=None, **ray_options) -> dict:
-    """Train every dataset under ``root``; returns (and writes) the results."""
+def train_suite(root, out_dir, *, recipe: Recipe = Recipe(), configs=None,
+                threads: int | None = None, ray=None, progress: bool = True, log=None,
+                **ray_options) -> dict:
+    """Train every dataset under ``root`` with ``recipe`` (one run per configuration of
+    ``configs``, default the recipe's); returns (and writes) the results."""
     from .runner import run_jobs
-    options = options or TrainOptions()
-    jobs = suite_jobs(list_datasets(root), out_dir, configs, options, threads, overrides)
+    jobs = suite_jobs(list_datasets(root), out_dir, recipe, configs, threads)
     rows = run_jobs(jobs, ray=ray, progress=progress, log=log, **ray_options)
-    results = {"suite": str(Path(root).resolve()), "configs": list(configs),
-               "options": options.to_dict(), "overrides": overrides or {},
+    results = {"suite": str(Path(root).resolve()),
+               "configs": list(dict.fromkeys(j.config for j in jobs)),
+               "recipe": recipe.to_dict(), "options": recipe.train.to_dict(),
                "backend": "in-process" if ray is None else f"ray ({ray or 'local'})",
                "rows": [{k: v for k, v in r.items() if k != "traceback"} for r in rows]}
     write_reports(results, out_dir)

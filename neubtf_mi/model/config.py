@@ -1,6 +1,6 @@
 """The structure of a neural BTF, separate from its weights.
 
-A :class:`ModelConfig` says *what* network to build (sizes, sampling mode,
+A :class:`ModelConfig` says *what* network to build (sizes, pyramid mode,
 activation, which effects are modelled); :mod:`neubtf_mi.model.neural_btf`
 allocates it. The four configurations of the poster's Table 1 are presets:
 
@@ -22,7 +22,7 @@ import math
 from ..data.dataset import max_levels
 from dataclasses import dataclass
 
-SAMPLING_MODES = ("interp", "cat")
+PYRAMID_MODES = ("interp", "cat")
 ACTIVATIONS = ("relu", "sine")
 #: How the MLPs see the directions (ModelConfig.angular): extra inputs of the
 #: decoder / offset MLP besides the texture features.
@@ -47,7 +47,7 @@ class ModelConfig:
         texels per side. ``None`` = down to 1 × 1.
     channels
         feature channels per texel (poster: 7 for ``interp``, 4 for ``cat``).
-    sampling
+    pyramid_mode
         ``interp``: trilinear between the two levels around ``lod``;
         ``cat``: the bilinear samples of every level at or coarser than ``lod``
         are concatenated.
@@ -72,7 +72,7 @@ class ModelConfig:
         vector ``h = (wi + wo) / |wi + wo|``: a glossy lobe is a narrow
         function of ``|h.xy|``, which an MLP of ``wi.xy, wo.xy`` alone has to
         build from their sum and ``z`` terms).
-    shadow
+    visibility
         add the visibility module: a light-only factor ``V = sigmoid(MLP_vis(
         P_vis(uv', lod), wi.xy))`` multiplying ``rho``, with its own pyramid,
         looked up where the decoder is (``uv'``). Cast shadows depend on the
@@ -85,7 +85,7 @@ class ModelConfig:
     resolution: int = 256
     levels: int | None = None
     channels: int = 4
-    sampling: str = "cat"
+    pyramid_mode: str = "cat"
     activation: str = "sine"
     hidden: int = 32
     depth: int = 2
@@ -95,7 +95,7 @@ class ModelConfig:
     offset_scale: float = 0.05
     seed: int = 0
     angular: str = "xy"
-    shadow: bool = False
+    visibility: bool = False
 
     def __post_init__(self):
         def bad(name, why):
@@ -109,8 +109,8 @@ class ModelConfig:
                           f"{self.resolution}")
         if not isinstance(self.channels, int) or self.channels < 1:
             bad("channels", "must be a positive integer")
-        if self.sampling not in SAMPLING_MODES:
-            bad("sampling", f"must be one of {SAMPLING_MODES}")
+        if self.pyramid_mode not in PYRAMID_MODES:
+            bad("pyramid_mode", f"must be one of {PYRAMID_MODES}")
         if self.activation not in ACTIVATIONS:
             bad("activation", f"must be one of {ACTIVATIONS}")
         if self.angular not in ANGULAR_INPUTS:
@@ -134,13 +134,13 @@ class ModelConfig:
     @property
     def features(self) -> int:
         """Number of texture features the pyramid hands to an MLP."""
-        return self.channels * (self.levels if self.sampling == "cat" else 1)
+        return self.channels * (self.levels if self.pyramid_mode == "cat" else 1)
 
     @property
     def lookup_features(self) -> int:
         """Features of one lookup (``NeuralBTF.lookup``): the decoder's, then the
-        visibility module's when ``shadow``; what the learned sampler reads."""
-        return self.features * (2 if self.shadow else 1)
+        visibility module's when ``visibility``; what the learned sampler reads."""
+        return self.features * (2 if self.visibility else 1)
 
     @property
     def decoder_inputs(self) -> int:
@@ -171,10 +171,10 @@ def from_fields(cls, d: dict, what: str):
 
 # The poster's Table 1. Channel counts are the poster's (Sec. 2).
 _POSTER = {
-    1: ("neumip", dict(activation="relu", sampling="interp", channels=7)),
-    2: ("sin", dict(activation="sine", sampling="interp", channels=7)),
-    3: ("cat", dict(activation="relu", sampling="cat", channels=4)),
-    4: ("sincat", dict(activation="sine", sampling="cat", channels=4)),
+    1: ("neumip", dict(activation="relu", pyramid_mode="interp", channels=7)),
+    2: ("sin", dict(activation="sine", pyramid_mode="interp", channels=7)),
+    3: ("cat", dict(activation="relu", pyramid_mode="cat", channels=4)),
+    4: ("sincat", dict(activation="sine", pyramid_mode="cat", channels=4)),
 }
 CONFIG_NAMES = {name: number for number, (name, _) in _POSTER.items()}
 
@@ -194,8 +194,8 @@ def poster_config(which: int | str, **overrides) -> ModelConfig:
 
 
 def config_name(cfg: ModelConfig) -> str:
-    """The poster's name for a configuration's activation + sampling pair."""
+    """The poster's name for a configuration's activation + pyramid mode pair."""
     for number, (name, fields) in _POSTER.items():
-        if (cfg.activation, cfg.sampling) == (fields["activation"], fields["sampling"]):
+        if (cfg.activation, cfg.pyramid_mode) == (fields["activation"], fields["pyramid_mode"]):
             return name
     return "custom"

@@ -7,7 +7,7 @@ of detail ``lod >= 0``.
 1. Offset module: ``d = MLP_off(P_off(uv, lod), wo.xy)`` and the parallax shift
    ``uv' = uv + offset_scale * d * wo.xy / max(wo.z, z_min)``.
 2. Decoder module: ``rho = MLP_dec(P_dec(uv', lod), wi.xy, wo.xy)``. With the
-   visibility module (``ModelConfig.shadow``, beyond the poster), ``rho`` is then
+   visibility module (``ModelConfig.visibility``, beyond the poster), ``rho`` is then
    multiplied by ``V = sigmoid(MLP_vis(P_vis(uv', lod), wi.xy))``: a cast shadow
    depends on the shaded point (``uv'``) and the light, not on the view, and a
    factor that cannot see the view need not be rebuilt for every one of them.
@@ -37,8 +37,8 @@ from .config import ANGULAR_INPUTS, ModelConfig
 from .pyramid import NeuralPyramid, wrap_unit
 
 BYTES_PER_FLOAT = 4
-#: Initial bias of the visibility module's output logit (ModelConfig.shadow).
-SHADOW_BIAS = 2.0
+#: Initial bias of the visibility module's output logit (ModelConfig.visibility).
+VISIBILITY_BIAS = 2.0
 
 
 class PyramidMLP:
@@ -51,7 +51,7 @@ class PyramidMLP:
         self.cfg = cfg
         self.n_in = cfg.features + n_extra
         self.n_out = n_out
-        self.pyramid = NeuralPyramid(cfg.level_sizes(), cfg.channels, cfg.sampling)
+        self.pyramid = NeuralPyramid(cfg.level_sizes(), cfg.channels, cfg.pyramid_mode)
         self.structure = mlp.mlp_structure(self.n_in, cfg.hidden, cfg.depth, n_out,
                                            cfg.activation, cfg.omega0)
         self.net = None
@@ -91,7 +91,7 @@ class NeuralBTF:
         n_dec, n_off = ANGULAR_INPUTS[cfg.angular]
         self.offset = PyramidMLP(cfg, n_extra=n_off, n_out=1) if cfg.parallax else None
         self.decoder = PyramidMLP(cfg, n_extra=n_dec, n_out=3)
-        self.shadow = PyramidMLP(cfg, n_extra=2, n_out=1) if cfg.shadow else None
+        self.visibility = PyramidMLP(cfg, n_extra=2, n_out=1) if cfg.visibility else None
         #: ``(lo, hi)``: the levels of detail the training data covered. Lookups
         #: are clamped to it at render time. Until trained: every pyramid level.
         self.lod_range = (0.0, float(cfg.levels - 1))
@@ -108,19 +108,19 @@ class NeuralBTF:
         model.decoder.alloc(rng)
         if model.offset is not None:
             model.offset.alloc(rng)
-        if model.shadow is not None:
-            model.shadow.alloc(rng)
-            *rest, (w, b) = model.shadow.layers()
+        if model.visibility is not None:
+            model.visibility.alloc(rng)
+            *rest, (w, b) = model.visibility.layers()
             # Start lit: sigmoid(2 + small) ~ 0.88, so the decoder trains as without it.
-            model.shadow.set_layers([*rest, (w, b + SHADOW_BIAS)])
+            model.visibility.set_layers([*rest, (w, b + VISIBILITY_BIAS)])
         return model
 
     def modules(self) -> dict[str, PyramidMLP]:
         mods = {"decoder": self.decoder}
         if self.offset is not None:
             mods["offset"] = self.offset
-        if self.shadow is not None:
-            mods["shadow"] = self.shadow
+        if self.visibility is not None:
+            mods["visibility"] = self.visibility
         return mods
 
     # -- parameters (for optimisers and Mitsuba's traverse) -------------------
@@ -195,9 +195,9 @@ class NeuralBTF:
             features = self.lookup(uv, wo, lod, active, parallax)
         n = self.cfg.features
         rho = mlp.evaluate(self.decoder.net, features[:n] + self._pair_inputs(wi, wo))
-        if self.shadow is None:
+        if self.visibility is None:
             return rho
-        logit = mlp.evaluate(self.shadow.net, features[n:] + [wi.x, wi.y])[0]
+        logit = mlp.evaluate(self.visibility.net, features[n:] + [wi.x, wi.y])[0]
         visible = dr.rcp(1 + dr.exp(-logit))
         return [c * visible for c in rho]
 
@@ -209,8 +209,8 @@ class NeuralBTF:
         """
         at = self.lookup_uv(uv, wo, lod, active, parallax)
         features = self.decoder.pyramid.sample(at, lod, active)
-        if self.shadow is not None:      # its own features, after the decoder's
-            features = features + self.shadow.pyramid.sample(at, lod, active)
+        if self.visibility is not None:      # its own features, after the decoder's
+            features = features + self.visibility.pyramid.sample(at, lod, active)
         return features
 
     def lookup_uv(self, uv, wo, lod=0.0, active=True, parallax: bool = True):
@@ -250,10 +250,10 @@ class NeuralBTF:
 
     def __repr__(self) -> str:
         from .config import config_name
-        return (f"NeuralBTF[{config_name(self.cfg)}: {self.cfg.sampling}/{self.cfg.activation}, "
+        return (f"NeuralBTF[{config_name(self.cfg)}: {self.cfg.pyramid_mode}/{self.cfg.activation}, "
                 f"{self.cfg.levels} levels of {self.cfg.channels} ch from {self.cfg.resolution}², "
                 f"MLP {self.cfg.depth}×{self.cfg.hidden}, parallax={self.cfg.parallax}, "
-                f"{'visibility module, ' if self.cfg.shadow else ''}"
+                f"{'visibility module, ' if self.cfg.visibility else ''}"
                 f"{self.megabytes:.3f} MB]")
 
 

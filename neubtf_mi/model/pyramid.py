@@ -138,14 +138,14 @@ def _gather_texels(buffer, texels: list, offset, channels: int, active) -> list:
 class NeuralPyramid:
     """A learned ``levels × size_k² × channels`` feature mipmap.
 
-    ``NeuralPyramid(sizes, channels, sampling)`` declares the structure;
+    ``NeuralPyramid(sizes, channels, mode)`` declares the structure;
     ``buffer`` holds the data (set by :meth:`alloc` or from a weights file).
     """
 
-    def __init__(self, sizes: list[int], channels: int, sampling: str, buffer=None):
+    def __init__(self, sizes: list[int], channels: int, mode: str, buffer=None):
         self.sizes = list(sizes)
         self.channels = int(channels)
-        self.sampling = sampling
+        self.mode = mode
         self.offsets = level_offsets(self.sizes, self.channels)
         self.buffer = buffer
         self._tables = None
@@ -166,7 +166,7 @@ class NeuralPyramid:
 
     @property
     def features(self) -> int:
-        return self.channels * (self.levels if self.sampling == "cat" else 1)
+        return self.channels * (self.levels if self.mode == "cat" else 1)
 
     def alloc(self, rng: np.random.Generator, scale: float = 0.1) -> "NeuralPyramid":
         """Fill with ``U(±scale)`` features (small, so the MLP starts near-linear)."""
@@ -204,7 +204,7 @@ class NeuralPyramid:
 
     def _sample_static(self, u, v, lod: float, active) -> list:
         C = self.channels
-        if self.sampling == "cat":
+        if self.mode == "cat":
             out = []
             for k in range(self.levels):
                 w = min(max(k + 1.0 - lod, 0.0), 1.0)
@@ -224,7 +224,7 @@ class NeuralPyramid:
 
     def _sample_dynamic(self, u, v, lod, active) -> list:
         C = self.channels
-        if self.sampling == "cat":
+        if self.mode == "cat":
             out = []
             for k in range(self.levels):
                 w = dr.clip(k + 1.0 - lod, 0.0, 1.0)

@@ -1,12 +1,12 @@
 """The weights file: a trained neural BTF as plain arrays plus its configuration.
 
-Format ``neubtf-weights`` version 3: one uncompressed ``.npz`` (a zip of
+Format ``neubtf-weights`` version 4: one uncompressed ``.npz`` (a zip of
 ``.npy`` files, readable with ``numpy.load(path, allow_pickle=False)``):
 
 ``header``
     a UTF-8 JSON document stored as a ``uint8`` array::
 
-        {"format": "neubtf-weights", "version": 3,
+        {"format": "neubtf-weights", "version": 4,
          "config": {...ModelConfig fields...},
          "lod_range": [lo, hi],
          "sampler": {"kind": "separable", ...its config fields...} or null,
@@ -16,7 +16,9 @@ Format ``neubtf-weights`` version 3: one uncompressed ``.npz`` (a zip of
     sampler; ``info`` may be ``{}``). ``info["dataset"]`` (written by
     ``neubtf train``) is the provenance: ``{"name": <dataset directory name>,
     "meta": <its meta.json content>}``, no path of the machine that trained it
-    (:func:`trained_on`).
+    (:func:`trained_on`). ``info["recipe"]`` (written by every training run) is the
+    :class:`~neubtf_mi.train.recipe.Recipe` that made the file, every field included,
+    so ``neubtf train DATA --recipe FILE.npz`` trains it again.
 
     ``lod_range`` is the range of levels of detail the training data covered
     (``NeuralBTF.lod_range``), ``0 <= lo <= hi <= levels - 1``; the renderer
@@ -31,7 +33,8 @@ Format ``neubtf-weights`` version 3: one uncompressed ``.npz`` (a zip of
     only when ``header["sampler"]`` is set: the learned importance sampler's
     layers (:mod:`neubtf_mi.model.importance_sampler`, ``neubtf train-sampler``).
 
-Version 3 is the one this code reads and writes: a file of any other version
+Version 4 (``config`` names the pyramid's mode ``pyramid_mode``; the recipe in
+``info``) is the one this code reads and writes: a file of any other version
 is refused with an error naming the file, its version and this one.
 
 Loading checks the format and version, the header's keys, every array's
@@ -54,7 +57,7 @@ from .importance_sampler import ImportanceSampler, SamplerConfig
 from .neural_btf import NeuralBTF
 
 FORMAT_NAME = "neubtf-weights"
-FORMAT_VERSION = 3
+FORMAT_VERSION = 4
 #: The header's keys, all required.
 HEADER_KEYS = ("format", "version", "config", "lod_range", "sampler", "info")
 

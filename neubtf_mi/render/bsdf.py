@@ -36,7 +36,7 @@
      |false| skips it (e.g. a distant wall): the decoder is looked up at the
      surface's uv. Setting |true| on a material without parallax is an error.
      (Default: whether the material has parallax)
- * - sampling
+ * - importance
    - |string|
    - How ``sample`` draws the light direction: ``learned``, the material's
      own learned density (a weights file with a sampler, ``neubtf train-sampler``;
@@ -90,7 +90,7 @@ a fixed share ``c`` of the plain cosine: the weight ``rho * cos / pdf`` is at mo
 return the density of the sampling in use. The sampler is
 conditioned on the view, so it samples the light side: with
 ``TransportMode.Importance`` (``ptracer``), where the sampled direction is the
-sensor side, the material samples the cosine whatever ``sampling`` says, and
+sensor side, the material samples the cosine whatever ``importance`` says, and
 ``pdf`` agrees. ``eval_pdf_sample`` serves ``eval_pdf`` and ``sample`` with one
 decoder lookup and one sampler evaluation; ``neubtf_path`` reaches it. Mitsuba's
 own integrators call the two, and a ``sample`` right after ``eval_pdf`` on the same
@@ -100,7 +100,7 @@ directions must be above the surface; use Mitsuba's ``twosided`` adapter for
 two-sided materials.
 
 ``traverse`` exposes ``decoder.pyramid``, ``decoder.mlp`` (and ``offset.*`` when
-the material has parallax, ``shadow.*`` when it has the visibility module) as
+the material has parallax, ``visibility.*`` when it has the visibility module) as
 differentiable parameters.
 
 .. code-block:: xml
@@ -130,7 +130,7 @@ from .uv_transform import UVTransform
 
 PLUGIN_NAME = "neubtf"
 LOD_MODES = ("footprint", "fixed")
-SAMPLINGS = ("learned", "cosine")
+IMPORTANCE = ("learned", "cosine")
 
 
 MEMORY_PREFIX = "memory:"
@@ -233,12 +233,12 @@ class NeuBTF(mi.BSDF):
                              "parallax (it has no offset network)")
         self.to_uv = UVTransform.from_properties(props)
         has_sampler = self.model.sampler is not None
-        self.sampling = str(props.get("sampling", "learned" if has_sampler else "cosine"))
-        if self.sampling not in SAMPLINGS:
-            raise ValueError(f"neubtf: 'sampling' must be one of {SAMPLINGS}, "
-                             f"got {self.sampling!r}")
-        if self.sampling == "learned" and not has_sampler:
-            raise ValueError("neubtf: 'sampling' is 'learned' but the material has no sampler "
+        self.importance = str(props.get("importance", "learned" if has_sampler else "cosine"))
+        if self.importance not in IMPORTANCE:
+            raise ValueError(f"neubtf: 'importance' must be one of {IMPORTANCE}, "
+                             f"got {self.importance!r}")
+        if self.importance == "learned" and not has_sampler:
+            raise ValueError("neubtf: 'importance' is 'learned' but the material has no sampler "
                              "(add one with `neubtf train-sampler`)")
         flags = (mi.BSDFFlags.DiffuseReflection | mi.BSDFFlags.FrontSide
                  | mi.BSDFFlags.SpatiallyVarying)
@@ -309,13 +309,13 @@ class NeuBTF(mi.BSDF):
 
     def _sampler_params(self, features, si):
         """The learned sampler's parameters at this query (``sampler(features, view)``),
-        or None: sample the cosine (``sampling="cosine"``, or no ``features``).
+        or None: sample the cosine (``importance="cosine"``, or no ``features``).
 
         The sampler is conditioned on the view, so it samples the light side:
         only in ``TransportMode.Radiance`` (``features`` is None otherwise), where
         the sampled direction ``wo`` is the BTF's light and ``si.wi`` its view.
         """
-        if self.sampling != "learned" or features is None:
+        if self.importance != "learned" or features is None:
             return None
         # Detached: sampling carries no gradient (render/integrator.py), so a
         # differentiated render records nothing for the sampler's network.
@@ -348,7 +348,7 @@ class NeuBTF(mi.BSDF):
         if ctx.mode != mi.TransportMode.Radiance:
             return None, None
         features = [dr.zeros(mi.Float, n) for _ in range(self.model.cfg.lookup_features)]
-        if self.sampling != "learned":
+        if self.importance != "learned":
             return features, None
         return features, self.model.sampler.zero_marginals(n)
 
@@ -374,7 +374,7 @@ class NeuBTF(mi.BSDF):
     # it needs its own lobe or this cosine one.
     def pdf(self, ctx, si, wo, active=True):
         # the cosine's density needs no lookup
-        if self.sampling != "learned":
+        if self.importance != "learned":
             return self._pdf(ctx, si, wo, active, None)
         return self._in_active_packets(
             lambda: self._pdf(ctx, si, wo, active, self._query(ctx, si, active)[1]),
@@ -464,7 +464,7 @@ class NeuBTF(mi.BSDF):
         return (f"NeuBTF[\n  weights = {src},\n  model = {self.model!r},\n"
                 f"  lod = {self.lod}, lod_mode = {self.lod_mode}, lod_axis = {self.lod_axis},\n"
                 f"  lod_range = {self.model.lod_range}, parallax = {self.parallax},\n"
-                f"  to_uv = {self.to_uv}, sampling = {self.sampling}\n]")
+                f"  to_uv = {self.to_uv}, importance = {self.importance}\n]")
 
 
 def register_plugin() -> None:

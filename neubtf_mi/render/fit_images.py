@@ -68,7 +68,8 @@ from ..seeds import SEED_STRIDE
 from ..train.batches import batch_rng
 from ..train.loss import LOSSES
 from ..train.sampler_fit import material_digest
-from ..train.trainer import Objective, Run, TrainResult, learning_rate, optimise
+from ..train.options import learning_rate
+from ..train.trainer import Objective, Run, TrainResult, optimise
 from .integrator import PLUGIN_NAME, NeuBTFPath
 from .passes import film_pixels
 

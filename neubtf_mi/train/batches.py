@@ -16,8 +16,8 @@ instead; it asks the (bilinear) texture to reproduce the texel's value at every
 sub-texel position, which blurs it (lower PSNR at the centres) but is an
 option for data whose texels are point samples at random positions.
 
-:class:`DatasetSampler` has the ``sampler(step) -> Batch`` shape of
-:class:`ArraySampler` (below): batch ``k`` depends only on
+:class:`DatasetBatches` has the ``batches(step) -> Batch`` shape of
+:class:`ArrayBatches` (below): batch ``k`` depends only on
 ``(seed, k)`` (a PCG32 stream per step, :func:`batch_rng`),
 so a resumed run draws exactly the batches an uninterrupted one would.
 """
@@ -47,7 +47,7 @@ def single_lod(dataset) -> float | None:
     return float(lods[0]) if len(lods) == 1 else None
 
 
-class DatasetSampler:
+class DatasetBatches:
     """Random ``(image, texel)`` batches from the train (or any) split of a dataset."""
 
     def __init__(self, dataset, batch_size: int = 65536, seed: int = 0,
@@ -164,7 +164,7 @@ def batch_rng(seed: int, step: int, size: int) -> "mi.PCG32":
                     dr.opaque(mi.UInt64, seq) + dr.arange(mi.UInt64, size))
 
 
-class ArraySampler:
+class ArrayBatches:
     """Random batches (with replacement) from flat sample arrays.
 
     ``uv [N,2]``, ``wi [N,3]``, ``wo [N,3]``, ``lod [N]`` (or a scalar) and
@@ -176,9 +176,9 @@ class ArraySampler:
         for name, a, w in (("uv", uv, 2), ("wi", wi, 3), ("wo", wo, 3), ("rgb", rgb, 3)):
             a = np.asarray(a)
             if a.shape != (n, w):
-                raise ValueError(f"ArraySampler: {name} has shape {a.shape}, expected ({n}, {w})")
+                raise ValueError(f"ArrayBatches: {name} has shape {a.shape}, expected ({n}, {w})")
             if not np.all(np.isfinite(a)):
-                raise ValueError(f"ArraySampler: {name} contains NaN or Inf")
+                raise ValueError(f"ArrayBatches: {name} contains NaN or Inf")
         self.n = n
         self.batch_size = int(batch_size)
         self.seed = seed

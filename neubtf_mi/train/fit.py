@@ -12,7 +12,6 @@ import drjit as dr
 
 from ..model import gemm_backward
 from ..model.pyramid import expanded_scatters
-from .loss import btf_loss
 from .batches import Batch
 
 
@@ -24,7 +23,7 @@ def make_optimizer(model, lr: float = 1e-3, **adam_args) -> "dr.opt.Adam":
     return opt
 
 
-def backpropagate(model, batch: Batch, fast: bool = True, loss_fn=btf_loss):
+def backpropagate(model, batch: Batch, loss_fn, fast: bool = True):
     """Loss of ``model`` on ``batch``, and its gradient in the parameters' ``.grad``.
 
     The function differentiated is ``model.query``, the one the BSDF renders
@@ -49,9 +48,9 @@ def backpropagate(model, batch: Batch, fast: bool = True, loss_fn=btf_loss):
     return loss
 
 
-def train_step(model, opt, batch: Batch, loss_fn=btf_loss):
+def train_step(model, opt, batch: Batch, loss_fn):
     """One Adam step on ``batch`` (docs/training.md, "Training speed"); returns the (lazy) loss."""
     model.set_params(opt)
-    loss = backpropagate(model, batch, loss_fn=loss_fn)
+    loss = backpropagate(model, batch, loss_fn)
     opt.step()
     return loss

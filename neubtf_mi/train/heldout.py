@@ -1,4 +1,4 @@
-"""Quality and speed of a trained neural BTF on a dataset.
+"""Held-out quality of a trained neural BTF on a dataset (its speed: :mod:`neubtf_mi.evaluate.network_speed`).
 
 PSNR is reported two ways (see docs/training.md, "Which PSNR"):
 
@@ -22,7 +22,6 @@ import mitsuba as mi
 import numpy as np
 
 from ..metrics import psnr_pair
-from ..timing import median_time, random_queries
 from .batches import single_lod, texel_queries
 
 CHUNK = 1 << 20
@@ -60,23 +59,3 @@ def evaluate(model, dataset, split: str = "test") -> dict:
         m = lod == level
         out["per_lod"][f"{float(level):g}"] = {"samples": int(m.sum()), **psnr_pair(pred[m], ref[m])}
     return out
-
-
-def inference_speed(model, n: int = 512 * 512, repeats: int = 5, lod=0.0, seed: int = 0) -> dict:
-    """Queries per second of ``model.eval`` on ``n`` random queries (default 512²).
-
-    ``lod``: a Python float (one level for all queries, resolved while tracing),
-    or ``("uniform", a, b)`` for a per-query level drawn uniformly in ``[a, b]``
-    (a multi-scale scene: the poster's queries vary "UV, light, view and
-    distance per pixel").
-    One warm-up evaluation (kernel compilation) is excluded; each timed repeat
-    evaluates the full batch and waits for it (``dr.sync_thread``); the median
-    repeat is reported. ``it/s`` is
-    batches of ``n`` per second, the poster's unit.
-    """
-    uv, wi, wo, rng = random_queries(n, seed)
-    if isinstance(lod, tuple):
-        lod = lod[1] + (lod[2] - lod[1]) * rng.next_float32()
-        dr.eval(lod)
-    t = median_time(lambda: model.eval(uv, wi, wo, lod), repeats)
-    return {"queries": n, "seconds": t, "it_per_s": 1.0 / t, "queries_per_s": n / t}

@@ -40,7 +40,7 @@ import drjit as dr
 MSE_WEIGHT = 10.0
 
 
-def btf_loss(pred, target, wi=None):
+def poster_loss(pred, target, wi=None):
     """Mean over samples and channels of ``|d| + 10 d²`` with ``d = pred - target``."""
     d = pred - target
     per_sample = dr.sum(dr.abs(d) + MSE_WEIGHT * dr.square(d)) / 3.0   # sum of 3 channels
@@ -51,9 +51,9 @@ def _log_encode(x):
     return dr.copysign(dr.log(1.0 + dr.abs(x)), x)
 
 
-def log_btf_loss(pred, target, wi=None):
-    """:func:`btf_loss` on ``sign(x) log(1 + |x|)`` of both sides."""
-    return btf_loss(_log_encode(pred), _log_encode(target))
+def log_loss(pred, target, wi=None):
+    """:func:`poster_loss` on ``sign(x) log(1 + |x|)`` of both sides."""
+    return poster_loss(_log_encode(pred), _log_encode(target))
 
 
 def mse_loss(pred, target, wi=None):
@@ -67,7 +67,7 @@ def mse_loss(pred, target, wi=None):
 RELATIVE_EPS = 0.05
 
 
-def relative_mse_loss(pred, target, wi=None):
+def relative_loss(pred, target, wi=None):
     """Mean over samples of ``10 |d|² / 3 / (sg(mean rgb of pred) + RELATIVE_EPS)²``."""
     d = pred - target
     scale = dr.detach(dr.abs(pred.x + pred.y + pred.z)) / 3.0 + RELATIVE_EPS
@@ -79,12 +79,13 @@ def relative_mse_loss(pred, target, wi=None):
 COSINE_FLOOR = 0.1
 
 
-def cosine_mse_loss(pred, target, wi):
+def cosine_loss(pred, target, wi):
     """Mean over samples of ``10 |d|² / 3 / max(cos θ_l, COSINE_FLOOR)²``."""
     d = pred - target
     cos = dr.maximum(wi.z, COSINE_FLOOR)
     return dr.mean(dr.sum(MSE_WEIGHT * dr.square(d)) / (3.0 * dr.square(cos)))
 
 
-LOSSES = {"poster": btf_loss, "log": log_btf_loss, "mse": mse_loss,
-          "relative": relative_mse_loss, "cosine": cosine_mse_loss}
+#: The losses by name: ``LOSSES[k]`` is the function ``<k>_loss`` of this module.
+LOSSES = {f.__name__.removesuffix("_loss"): f
+          for f in (mse_loss, poster_loss, log_loss, relative_loss, cosine_loss)}

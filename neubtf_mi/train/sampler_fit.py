@@ -46,7 +46,8 @@ from ..model import weights as weights_io
 from ..model.importance_sampler import ImportanceSampler, SamplerConfig
 from .batches import batch_rng
 from .checkpoint import checkpoint_path
-from .trainer import Objective, Run, TrainResult, learning_rate, optimise
+from .options import SamplerOptions
+from .trainer import Objective, Run, TrainResult, optimise
 
 #: The optimiser's key of the sampler's packed MLP weights.
 KEY = "sampler.mlp"
@@ -54,34 +55,6 @@ KEY = "sampler.mlp"
 #: evaluation and for every training seed).
 EVAL_SEED = 1009
 EVAL_QUERIES = 256
-
-
-@dataclass(frozen=True)
-class SamplerOptions:
-    """How the sampler is trained (with the BTF and the seed, these fix the result)."""
-    steps: int = 4000
-    batch_size: int = 1 << 13      # BTF evaluations per step: batch_size // N^2 queries
-    lr: float = 1e-2
-    lr_final: float = 0.1          # cosine decay to lr * lr_final
-    seed: int = 0
-
-    def __post_init__(self):
-        def bad(name, why):
-            raise ValueError(f"sampler training option {name}={getattr(self, name)!r}: {why}")
-        for name in ("steps", "batch_size"):
-            v = getattr(self, name)
-            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
-                bad(name, "must be a positive integer")
-        if not (math.isfinite(self.lr) and self.lr > 0):
-            bad("lr", "must be a positive number")
-        if not 0 < self.lr_final <= 1:
-            bad("lr_final", "must be in (0, 1]")
-
-    def learning_rate(self, step: int) -> float:
-        return learning_rate(step, self.steps, self.lr, self.lr_final, "cosine")
-
-    def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
 
 
 @dataclass
@@ -93,7 +66,7 @@ class BinQueries:
     norm: mi.Float        # the sum of every target of the batch (the loss's scale)
 
 
-def random_queries(model, seed: int, step: int, n: int):
+def sampler_queries(model, seed: int, step: int, n: int):
     """``(uv, view, lod)`` of ``n`` random queries of batch ``step`` (module doc)."""
     nxt = batch_rng(seed, step, n).next_float32
     uv = mi.Point2f(nxt(), nxt())
@@ -108,7 +81,7 @@ def draw_bins(model, seed: int, step: int, queries: int) -> BinQueries:
     ``model.sampler``, jittered uniformly inside it (module doc)."""
     n = model.sampler.cfg.bins
     bins = n * n
-    uv, view, lod = random_queries(model, seed, step, queries)
+    uv, view, lod = sampler_queries(model, seed, step, queries)
     with dr.suspend_grad():
         features = model.lookup(uv, view, lod)
         lane = dr.arange(mi.UInt32, queries * bins)

@@ -1,9 +1,10 @@
 """The training loop: everything that optimises, with checkpoints, Ctrl-C and exact resumption.
 
     from neubtf_mi.data import load_dataset
-    from neubtf_mi.train.trainer import train, dataset_config
+    from neubtf_mi.train.trainer import train
     ds = load_dataset("data/bricks")
-    result = train(ds, 4, steps=5000, output="bricks.npz")   # config 1-4, a name, or a ModelConfig
+    result = train(ds, 4, steps=5000, output="bricks.npz")   # the default recipe, configuration 4
+    result = train(ds, "poster", output="poster.npz")          # a recipe (neubtf_mi.train.recipe)
     result.model, result.info["psnr_linear"]
 
 What is optimised is an :class:`Objective`. :func:`optimise` runs one to the
@@ -14,8 +15,8 @@ the output atomically, removing the checkpoint. Two objectives use it:
 
 * :class:`BTFFit` (:func:`train`, ``neubtf train``): a neural BTF fitted to a
   dataset, :func:`neubtf_mi.train.fit.train_step` on batches of a
-  :class:`~neubtf_mi.train.batches.DatasetSampler` (any ``batches(step) ->
-  Batch`` serves, e.g. :class:`~neubtf_mi.train.batches.ArraySampler` on plain
+  :class:`~neubtf_mi.train.batches.DatasetBatches` (any ``batches(step) ->
+  Batch`` serves, e.g. :class:`~neubtf_mi.train.batches.ArrayBatches` on plain
   arrays), the held-out PSNR as its evaluation;
 * :class:`~neubtf_mi.train.sampler_fit.SamplerFit`
   (:func:`~neubtf_mi.train.sampler_fit.fit_sampler`, ``neubtf train-sampler``):
@@ -30,7 +31,8 @@ An objective provides (attributes, and methods the loop calls):
     (:mod:`neubtf_mi.train.checkpoint`), so a resumed run continues bit for bit.
 ``steps``, ``learning_rate(k)``
     the number of steps and the learning rate of step ``k``
-    (:func:`learning_rate`: the one schedule, cosine, step or constant).
+    (:func:`~neubtf_mi.train.options.learning_rate`: the one schedule, cosine, step or
+    constant).
 ``step(k)``
     one optimisation step on batch ``k`` (the loop has set the learning rate):
     the model's parameters from ``opt``, the loss, its gradient,
@@ -64,8 +66,6 @@ weights file. Its checkpoints, Ctrl-C and output come from :func:`optimise`.
 
 from __future__ import annotations
 
-import dataclasses
-import math
 import signal
 import sys
 import threading
@@ -75,108 +75,17 @@ from pathlib import Path
 
 import drjit as dr
 
-from ..model import ModelConfig, NeuralBTF, config_name, poster_config
+from ..model import ModelConfig, NeuralBTF, config_name
+from ..model.config import CONFIG_NAMES
 from ..model import weights as weights_io
 from .checkpoint import checkpoint_path, resume_state, save_checkpoint
 from ..metrics import psnr_pair
 from . import anneal, heldout
 from .fit import make_optimizer, train_step
 from .loss import LOSSES
-from .batches import DatasetSampler, heldout_subset, single_lod
-
-SCHEDULES = ("constant", "cosine", "step")
-
-#: Peak learning rate when ``TrainOptions.lr`` is None, by the configuration's
-#: activation. Sine networks fall behind at 3e-3 with a longer budget: at 1e-3
-#: configs 2 and 4 gain +1.95 and +0.96 dB (mean over the 5-preset suite,
-#: 2,000 steps), the ReLU ones lose 0.64 and 0.07 dB (docs/ablation.md, "The
-#: Sin question").
-DEFAULT_LR = {"relu": 3e-3, "sine": 1e-3}
-
-
-def learning_rate(step: int, steps: int, lr: float, lr_final: float,
-                  schedule: str = "cosine") -> float:
-    """The learning rate of step ``step`` (0-based) of ``steps``: the one schedule.
-
-    ``cosine``: from ``lr`` down to ``lr * lr_final`` along half a cosine;
-    ``step``: ``lr``, then ``lr * sqrt(lr_final)`` from 50 %, ``lr * lr_final``
-    from 75 %; ``constant``: ``lr``.
-    """
-    if schedule == "constant" or steps <= 1:
-        return lr
-    t = step / (steps - 1)
-    if schedule == "cosine":
-        f = lr_final + (1 - lr_final) * 0.5 * (1 + math.cos(math.pi * t))
-    else:
-        f = 1.0 if t < 0.5 else math.sqrt(lr_final) if t < 0.75 else lr_final
-    return lr * f
-
-
-@dataclass(frozen=True)
-class TrainOptions:
-    """How to train (everything that, with the dataset and config, fixes the result).
-
-    Defaults are the *quick* budget for a 2-core CPU (docs/training.md, "Budgets");
-    :meth:`full` is the poster's schedule.
-    """
-    steps: int = 5000
-    batch_size: int = 1 << 14
-    lr: float | None = None       # None: DEFAULT_LR of the configuration's activation
-    schedule: str = "cosine"
-    lr_final: float = 0.05        # cosine/step: final lr as a fraction of lr
-    seed: int = 0
-    uv_mode: str = "centre"
-    blur_anneal: bool = False     # NeuMIP's texture blur annealing (train/anneal.py)
-    loss: str = "mse"             # a name in train/loss.LOSSES (unbiased: docs/fidelity.md)
-
-    def __post_init__(self):
-        def bad(name, why):
-            raise ValueError(f"training option {name}={getattr(self, name)!r}: {why}")
-        if not isinstance(self.steps, int) or self.steps < 1:
-            bad("steps", "must be a positive integer")
-        if not isinstance(self.batch_size, int) or self.batch_size < 1:
-            bad("batch_size", "must be a positive integer")
-        if self.lr is not None and not (math.isfinite(self.lr) and self.lr > 0):
-            bad("lr", "must be a positive number (or None: the configuration's default)")
-        if self.schedule not in SCHEDULES:
-            bad("schedule", f"must be one of {SCHEDULES}")
-        if not 0 < self.lr_final <= 1:
-            bad("lr_final", "must be in (0, 1]")
-        if self.loss not in LOSSES:
-            bad("loss", f"must be one of {tuple(LOSSES)}")
-
-    @classmethod
-    def full(cls, **changes) -> "TrainOptions":
-        """The poster's budget: 15,000 steps of 4 x 512^2 queries."""
-        return cls(**{"steps": 15000, "batch_size": 4 * 512 * 512, "lr": 1e-3, **changes})
-
-    def for_config(self, cfg) -> "TrainOptions":
-        """These options with ``lr`` set: :data:`DEFAULT_LR` of ``cfg`` when it is None."""
-        return self if self.lr is not None else dataclasses.replace(
-            self, lr=DEFAULT_LR[cfg.activation])
-
-    def learning_rate(self, step: int) -> float:
-        """Learning rate of step ``step`` (0-based): :func:`learning_rate`."""
-        if self.lr is None:
-            raise ValueError("TrainOptions.lr is None: resolve it with for_config(cfg) first")
-        return learning_rate(step, self.steps, self.lr, self.lr_final, self.schedule)
-
-    def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
-
-
-def dataset_config(dataset, which=4, **overrides) -> ModelConfig:
-    """A poster configuration (1-4 or name) sized for ``dataset``.
-
-    The neural texture resolution defaults to the dataset's texel resolution,
-    and the offset (parallax) module is dropped when the data has no parallax.
-    """
-    h, w = dataset.resolution
-    base = {"resolution": max(h, w), "parallax": bool(dataset.effects.get("parallax", True))}
-    if isinstance(which, ModelConfig):
-        return which.replace(**overrides) if overrides else which
-    return poster_config(which, **{**base, **overrides})
-
+from .batches import DatasetBatches, heldout_subset, single_lod
+from .options import TrainOptions
+from .recipe import ModelRecipe, Recipe
 
 def trained_lod_range(dataset, cfg: ModelConfig) -> tuple[float, float]:
     """Levels of detail the data covers (clamped to the pyramid): the render range."""
@@ -399,11 +308,14 @@ class BTFFit(Objective):
 
     batches
         ``batches(step) -> Batch``
-        (:class:`~neubtf_mi.train.batches.DatasetSampler`, :class:`ArraySampler`).
+        (:class:`~neubtf_mi.train.batches.DatasetBatches`, :class:`ArrayBatches`).
     options
         :class:`TrainOptions` with ``lr`` resolved (:meth:`TrainOptions.for_config`).
     opt
         the optimiser (default: a new Adam over the model's parameters).
+    recipe
+        the :class:`~neubtf_mi.train.recipe.Recipe` of the run, recorded in the output's
+        ``info["recipe"]`` (None: none recorded).
     dataset
         the :class:`BTFDataset` ``batches`` draws from: its held-out PSNR
         (``eval_samples`` test samples) is the evaluation ``"psnr"``, its
@@ -412,8 +324,9 @@ class BTFFit(Objective):
     """
 
     def __init__(self, model, batches, options: TrainOptions, *, opt=None, dataset=None,
-                 eval_samples: int = 32768):
+                 eval_samples: int = 32768, recipe=None):
         self.model, self.batches, self.options, self.dataset = model, batches, options, dataset
+        self.recipe = recipe
         self.steps = options.steps
         self.opt = make_optimizer(model, options.lr) if opt is None else opt
         self.loss_fn = LOSSES[options.loss]
@@ -450,8 +363,9 @@ class BTFFit(Objective):
         warm = opts.steps - run.start - 1
         final = heldout.evaluate(self.model, dataset,
                                  "test" if len(dataset.test_indices) else "train")
+        recipe = {} if self.recipe is None else {"recipe": self.recipe.to_dict()}
         return {"trained_by": "neubtf train", "config_name": config_name(self.model.cfg),
-                "dataset": _describe_dataset(dataset), "training": opts.to_dict(),
+                "dataset": _describe_dataset(dataset), **recipe, "training": opts.to_dict(),
                 "seconds": round(run.elapsed, 3),
                 "steps_per_s": round(opts.steps / max(run.elapsed, 1e-9), 3),
                 "steps_per_s_warm": (round(warm / (run.t_end - run.t_warm), 3)
@@ -461,18 +375,19 @@ class BTFFit(Objective):
                 "resumed_from": run.start or None}
 
 
-def train(dataset, config=4, steps: int | None = None, *, options: TrainOptions | None = None,
-          output=None, resume="auto", eval_every: int = 100, checkpoint_every: int = 100,
-          eval_samples: int = 32768, progress: bool = False, callback=None,
-          **option_changes) -> TrainResult:
+def train(dataset, recipe=4, steps: int | None = None, *, output=None, resume="auto",
+          eval_every: int = 100, checkpoint_every: int = 100, eval_samples: int = 32768,
+          progress: bool = False, callback=None, **train_changes) -> TrainResult:
     """Train a neural BTF on ``dataset`` (a :class:`BTFDataset` or a path): :class:`BTFFit`
-    run by :func:`optimise`.
+    run by :func:`optimise`, the recipe recorded in the output.
 
-    config
-        1-4, a poster name (``neumip``, ``sin``, ``cat``, ``sincat``) or a
-        :class:`ModelConfig`; see :func:`dataset_config`.
-    steps, option_changes
-        override fields of ``options`` (:class:`TrainOptions`), e.g. ``lr=1e-3``.
+    recipe
+        a :class:`~neubtf_mi.train.recipe.Recipe`, a built-in recipe name or a recipe
+        file (:meth:`Recipe.load`), a poster configuration (1-4 or its name: the
+        default recipe with it) or a :class:`ModelConfig` (the default recipe with that
+        model, every field explicit); see :func:`as_recipe`.
+    steps, train_changes
+        fields of the recipe's ``train`` section (:class:`TrainOptions`), e.g. ``lr=1e-3``.
     output, resume, checkpoint_every, callback
         as for :func:`optimise`: the weights file, its checkpoint ``<stem>.ckpt.npz``.
     eval_every, eval_samples
@@ -481,17 +396,30 @@ def train(dataset, config=4, steps: int | None = None, *, options: TrainOptions 
     if not hasattr(dataset, "rgb"):
         from ..data import load_dataset
         dataset = load_dataset(dataset)
-    opts = options or TrainOptions()
     if steps is not None:
-        option_changes["steps"] = int(steps)
-    if option_changes:
-        opts = dataclasses.replace(opts, **option_changes)
-    cfg = dataset_config(dataset, config)
-    opts = opts.for_config(cfg)
+        train_changes["steps"] = int(steps)
+    recipe = as_recipe(recipe)
+    if train_changes:
+        recipe = recipe.with_changes({f"train.{k}": v for k, v in train_changes.items()})
+    cfg = recipe.model_config(dataset)
+    opts = recipe.options(cfg)
 
     model = NeuralBTF.create(cfg)
     model.lod_range = trained_lod_range(dataset, cfg)
-    batches = DatasetSampler(dataset, opts.batch_size, opts.seed, opts.uv_mode)
-    objective = BTFFit(model, batches, opts, dataset=dataset, eval_samples=eval_samples)
+    batches = DatasetBatches(dataset, opts.batch_size, opts.seed, opts.uv_mode)
+    objective = BTFFit(model, batches, opts, dataset=dataset, eval_samples=eval_samples,
+                       recipe=recipe)
     return optimise(objective, output=output, resume=resume, eval_every=eval_every,
                     checkpoint_every=checkpoint_every, progress=progress, callback=callback)
+
+
+def as_recipe(recipe):
+    """A :class:`~neubtf_mi.train.recipe.Recipe` from what :func:`train` accepts."""
+    if isinstance(recipe, Recipe):
+        return recipe
+    if isinstance(recipe, ModelConfig):
+        return Recipe(model=ModelRecipe.of(recipe))
+    if isinstance(recipe, int) or (isinstance(recipe, str) and (
+            recipe.isdigit() or recipe.lower() in CONFIG_NAMES)):
+        return Recipe.load("default").with_config(recipe)
+    return Recipe.load(recipe)

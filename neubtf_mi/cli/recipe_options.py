@@ -1,0 +1,56 @@
+"""The recipe options every training command shares: ``--recipe``, ``--config``,
+``--steps`` and ``--set`` (:mod:`neubtf_mi.train.recipe`)."""
+
+from __future__ import annotations
+
+SET_HELP = ("change one field of the recipe, e.g. --set train.loss=poster --set "
+            "model.channels=8 (repeatable; `neubtf recipe --keys` lists the keys)")
+
+
+def add_recipe_arguments(parser, *, default: str | None = "default", config: str = "one",
+                         steps: str = "train.steps", recipe_help: str = "") -> None:
+    """``--recipe``, ``--config`` (``config``: ``"one"``, ``"list"`` or ``""`` for none),
+    ``--steps`` (the field it sets) and ``--set`` on ``parser``."""
+    g = parser.add_argument_group("the recipe (docs/training.md, \"Recipes\")")
+    g.add_argument("--recipe", default=default, metavar="NAME|FILE",
+                   help=recipe_help or "default or poster, a .toml recipe file, or a weights "
+                                       "file (the recipe it records) (default: default)")
+    if config == "one":
+        g.add_argument("--config", default=None,
+                       help="poster configuration: 1/neumip, 2/sin, 3/cat, 4/sincat (default: "
+                            "the recipe's)")
+    elif config == "list":
+        g.add_argument("--config", default=None,
+                       help="poster configuration(s), comma-separated: 1-4 or neumip, sin, cat, "
+                            "sincat (default: the recipe's)")
+    g.add_argument("--steps", type=int, default=None,
+                   help=f"Adam steps ({steps}; default: the recipe's)")
+    g.add_argument("--set", dest="settings", action="append", default=[],
+                   metavar="SECTION.KEY=VALUE", help=SET_HELP)
+
+
+def recipe_from_args(args, base=None, *, steps_key: str = "train.steps",
+                     with_config: bool = True):
+    """The recipe of the options: ``base`` (default: ``--recipe``), then ``--config``
+    (``with_config``: a single configuration), ``--steps`` into ``steps_key``, then each
+    ``--set`` in order."""
+    from ..train.recipe import Recipe, build
+    base = base if base is not None else Recipe.load(args.recipe)
+    config = getattr(args, "config", None) if with_config else None
+    settings = list(args.settings)
+    if args.steps is not None:
+        settings.insert(0, f"{steps_key}={args.steps}")
+    return build(base, config=config, settings=settings)
+
+
+def config_list(text: str | None) -> list:
+    """``--config 1,2,sin`` as a list (numbers as ints); None: ``[]``."""
+    if text is None:
+        return []
+    out = [c.strip() for c in text.split(",") if c.strip()]
+    if not out:
+        raise ValueError("--config must name at least one configuration")
+    from ..model import poster_config
+    for c in out:
+        poster_config(c)                        # a clear error for a bad entry
+    return [int(c) if c.isdigit() else c for c in out]

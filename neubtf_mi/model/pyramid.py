@@ -121,8 +121,8 @@ def _gather_texels(buffer, texels: list, offset, channels: int, active) -> list:
 
     A texel of 4 channels is one aligned 16-byte packet: one packet load per
     texel and, in the backward, one packet scatter-add instead of four scalar
-    ones. That took the two scatter kernels of a config-4 training step from
-    65 + 56 ms to 20 + 7 ms (65,536 queries, 2 threads, measured).
+    ones: the step's scatter kernels are measurably faster
+    (experiments/training-step-layout).
     """
     if channels == 4 and PACKET_TEXELS:
         base = offset // 4 if isinstance(offset, int) else mi.Int32(offset) // 4

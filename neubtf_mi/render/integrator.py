@@ -339,11 +339,8 @@ class NeuBTFPath(_ADIntegrator):
         # wavefront mode. Every variable assigned in the body is loop state.
         # No loop-state compression (dr.hint's compress=True, which drops finished
         # paths after every bounce): on LLVM, gathering the whole state of the
-        # live paths costs more than the masked lanes it saves. Measured at one
-        # thread, CPU s of a warm render, wavefront, against stock path:
-        # scenes/far_plane.xml 0.462 compressed / 0.265 not (path 0.260);
-        # preview 128², 16 spp 0.957 / 0.746 (path 0.770 / 0.812); gallery
-        # 192 x 64, 16 spp 0.810 / 0.674 (path 0.703 / 0.723).
+        # live paths costs more than the masked lanes it saves (measured:
+        # experiments/integrator-speed).
         while dr.hint(active, label="neubtf_path"):
             active_next = mi.Bool(active)
             si = pi.compute_surface_interaction(ray, ray_flags=mi.RayFlags.All)

@@ -29,9 +29,8 @@ import drjit as dr
 from ..seeds import SEED_STRIDE
 
 MODES = ("wavefront", "symbolic")
-#: Paths (pixels × spp) per wavefront pass. Measured on the preview scene at
-#: 256² × 16 spp (2 cores): 2^20 paths/pass 3.8 s, 660 MB peak RSS; 2^18: 2.4 s,
-#: 265 MB; 2^16: 3.6 s, 190 MB. Passes that fit the CPU caches better win.
+#: Paths (pixels × spp) per wavefront pass: passes that fit the CPU caches better
+#: win, in time and in peak memory (measured: experiments/pass-size).
 DEFAULT_MAX_PATHS = 1 << 18
 
 

@@ -13,8 +13,8 @@ as the dataset's texels are.
 So the oracle against the reference is what the network would score if it matched its
 data exactly at this pair: the part of the error the data itself carries (its texel
 resolution, the texel-centre lookup, the footprint) and the renders' noise. The network's
-own error is the rest. Measured on the fidelity suite (docs/fidelity.md): the oracle is
-at 0.01-0.04 relative RMSE after the box filter where the networks are at 0.05-0.3.
+own error is the rest. Its numbers on the fidelity suite: docs/fidelity.md, "The
+oracle: the data's ceiling".
 
 Only the plane has one pair per render; the sphere shows every pair at once.
 """

@@ -16,8 +16,8 @@ about 53 degrees from its normal, lit by
   it by next-event estimation too). A lamp as bright as the whole sky is a poor
   test: then the error of both strategies is dominated by what no BSDF sampler
   changes (``path``'s choice between the two emitters, the lamp's highlight inside
-  a pixel), and every sampler measures below 1 by its time alone (measured: the
-  grooves sampler, 3.3x under the sky alone, at 0.93x).
+  a pixel), and every sampler measures below 1 by its time alone, even one that
+  gains well under the sky alone.
 
 Each is rendered by the stock ``path`` integrator in wavefront mode
 (:func:`neubtf_mi.render.driver.render`), with ``sampling="learned"`` and with
@@ -66,8 +66,8 @@ SAMPLINGS = ("learned", "cosine")
 
 @dataclass(frozen=True)
 class GainSettings:
-    """How large the measurement is. The defaults take about 10-30 s per material on
-    one thread."""
+    """How large the measurement is (the defaults: tens of seconds per material on
+    one thread; docs/training.md)."""
     resolution: int = 64          # the film is resolution x resolution pixels
     spp: int = 16                 # samples per pixel of each timed render
     reference_spp: int = 512      # of the reference (cosine sampling)

@@ -62,10 +62,9 @@ def lit_plane(material: dict, integrator, res: int = 64, max_depth: int = 2,
     turn away in azimuth), aims at the centre. Near-normal view and grazing
     light: long cast shadows and little parallax one way round, no shadows and
     strong parallax the other, so a mode mix-up changes the image a lot
-    (measured on ``bumps``: relative block difference 0.36 against 0.03).
-    A spot rather than an isotropic point light: the light tracer's paths
-    then mostly land in view (about 8× more than from a point light at
-    ``cutoff_deg`` = 50°), which is what keeps its noise low; ``light="point"``
+    (docs/rendering.md, "Light tracing"). A spot rather than an isotropic point
+    light: the light tracer's paths then mostly land in view (many more than from
+    a point light), which is what keeps its noise low; ``light="point"``
     is the isotropic point light at the same place.
     """
     if res < 8:

@@ -2,10 +2,10 @@
 
 Why: Dr.Jit's cooperative-vector backward on the LLVM backend accumulates the
 weight gradients query by query, with atomics (``dW += delta x^T`` for every
-query of the batch: ~4,700 scatter-adds per query for a 40-32-32-3 MLP). That
-made a training step cost 14-19x its forward pass. Over a whole batch the same
-sums are one small matrix product per layer, which BLAS does in milliseconds.
-docs/training.md ("Training speed") has the numbers.
+query of the batch: ~4,700 scatter-adds per query for a 40-32-32-3 MLP), which
+made a training step cost many times its forward pass. Over a whole batch the
+same sums are one small matrix product per layer. docs/training.md ("Training
+speed") has the numbers.
 
 What stays the same: the *forward* is the MLP's own ``drjit.nn`` layers,
 evaluated by Dr.Jit (this module calls the packed module's layers one after
@@ -17,8 +17,8 @@ differently, and only where that can be:
   inside its loop; there Dr.Jit's own backward serves, unchanged;
 * on the LLVM backend: the arrays live in host memory, so numpy reads them
   without a copy. On CUDA the cooperative-vector backward is Dr.Jit's tuned
-  one and stays (``dr.matmul`` would run there, but is untested and 2x slower
-  than numpy's BLAS on the CPU at these shapes, measured);
+  one and stays (``dr.matmul`` would run there, but is untested, and slower
+  than numpy's BLAS on the CPU at these shapes: experiments/training-step-layout);
 * when the caller asks for it with :func:`enabled` (the training step does).
 
 The math, for layer ``k`` with input activations ``a_{k-1}`` (``n_in x B``),
@@ -122,9 +122,8 @@ def _one_blas_thread():
     """numpy's BLAS on one thread.
 
     OpenBLAS's worker threads spin for a while after each call, and starve the
-    Dr.Jit kernels that follow: a config-1 step took 792 ms instead of 316 ms
-    (same run, 2 threads, machine shared). One BLAS thread is as fast at these
-    thin shapes (65,536 x 32 by 65,536 x 33: 3.6 ms on one thread, 3.8 on two).
+    Dr.Jit kernels that follow, and one BLAS thread is as fast at these thin
+    shapes (experiments/training-step-layout).
     """
     global _BLAS
     if _BLAS is None:                 # inspecting the loaded libraries takes ~ms
@@ -154,7 +153,8 @@ def weight_gradient(deltas: list, acts: list) -> np.ndarray:
     this runs; numpy releases the GIL), each with one BLAS thread, and the
     per-block products are summed in block order, so the result does not
     depend on the scheduling. Why not one big stack and one GEMM: at 2^20
-    queries the copy alone took 370 ms of a 1.8 s step.
+    queries the copy alone is a large share of the step
+    (experiments/training-step-layout).
     """
     d_rows = [d.numpy() for d in deltas]
     a_rows = [a.numpy() for a in acts]

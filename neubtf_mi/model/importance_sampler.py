@@ -20,10 +20,9 @@ direction ``wi`` whose square point lands in bin ``b`` is::
   <= pi rho / c`` (:func:`cos_over_pdf`), the plain cosine's weight ``pi rho``
   divided by the bins' *relative* density: nothing divides by a cosine near 0.
 - Why the concentric square, not polar bins (rings of ``1 - cos^2`` by sectors
-  of ``phi``)? Measured with the best histogram each can hold (the bin masses
-  of the BTF itself, 128 random queries, 8 x 8 bins, variance of ``f / p``
-  against the cosine's): concentric 14.3x / 17.4x / 25.6x on bumps / bricks /
-  grooves, polar 11.2x / 12.3x / 12.6x.
+  of ``phi``)? With the best histogram each can hold (the bin masses of the BTF
+  itself), the concentric square's bins lower the variance of ``f / p`` more on
+  every shipped material measured (experiments/sampler-family).
 
 **Separable bins with bands.** ``P_(ix, iy) = R_iy C_g,ix``: a softmax ``R`` over
 the ``N`` rows times, for the row's band ``g = iy // (N / B)``, a softmax ``C_g``

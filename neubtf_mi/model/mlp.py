@@ -193,19 +193,17 @@ def unpack_layers(packed: nn.Sequential) -> list[tuple[np.ndarray, np.ndarray]]:
 # ``llvm.masked.gather`` per weight: a callable reads its buffers through
 # per-lane pointers (drjit-core ``src/llvm_coop_vec.cpp``, the ``callable_depth
 # > 0`` branches), where a kernel outside a call loads each weight once and
-# broadcasts it. Measured without neubtf (``benchmarks/bench_symbolic.py
-# --minimal``: a 40-32-32-3 ReLU MLP on 65,536 queries, one thread): straight
-# code 0.012 s, in a symbolic loop 0.017 s, in a symbolic ``dr.switch`` 0.23 s,
-# the same switch evaluated 0.016 s.
+# broadcasts it: a matvec in a symbolic ``dr.switch`` costs many times what it
+# costs in straight code, a loop or an evaluated switch
+# (``benchmarks/bench_symbolic.py --minimal``; experiments/symbolic-mode).
 #
 # What. Where a call is being recorded on LLVM and a network's weights need no
 # gradient, :func:`evaluate` traces the network with its weights as literal
 # constants instead (:func:`_literal_forward`): the same layers, the same
 # activations and the same order of fused multiply-adds as the matvec (bias
-# first, then the inputs in order), so the same values. In that same switch it
-# takes 0.010 s. The price: the kernel's code holds the weights, so it is
-# compiled once per weight set (a few seconds per material, then Dr.Jit's
-# kernel cache), and it is not differentiable in the weights, which is why a
+# first, then the inputs in order), so the same values, at the cost of straight
+# code. The price: the kernel's code holds the weights, so it is compiled once
+# per weight set (then Dr.Jit's kernel cache serves it), and it is not differentiable in the weights, which is why a
 # buffer with gradients enabled always takes the matvec. Code that changes
 # weights without gradients and renders after each change (a sweep) compiles
 # each time: set ``LITERALS_IN_CALLS = False`` there.
@@ -247,8 +245,8 @@ def literal_layers(layers: list) -> list:
     render traces each network again (Mitsuba's ``path`` even records its loop
     twice: drjit-core's ``jit_var_loop`` records it again after dropping its
     loop-invariant state; ``bench_symbolic.py --minimal``), and creating a literal
-    per weight per trace was half of the trace's time (2,600 multiply-adds: 3.6 ms
-    per trace, 2.0 ms with these).
+    per weight per trace was a large share of the trace's time
+    (experiments/symbolic-mode).
     """
     return [([[mi.Float(float(v)) for v in row] for row in w], [mi.Float(float(v)) for v in b])
             for w, b in layers]

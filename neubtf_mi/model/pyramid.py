@@ -50,9 +50,9 @@ def expanded_scatters(pyramids):
     pyramid's gradient. On the CPU, Dr.Jit's default for a buffer above
     ``dr.expand_threshold()`` (2^20 floats) is one atomic add per value, and
     x86 has no atomic float add (a compare-and-swap loop). ``Expand`` gives each
-    worker thread its own copy and adds non-atomically: the scatter kernel of a
-    config-1 step went from 36 ms to 14 ms (65,536 queries, 2 threads). Memory:
-    one copy of the buffer per thread, during the backward pass only.
+    worker thread its own copy and adds non-atomically: the step's scatter kernel
+    is measurably faster (experiments/training-step-layout). Memory: one copy of
+    the buffer per thread, during the backward pass only.
     Only Dr.Jit's LLVM backend reads the threshold: on CUDA (hardware atomics)
     this changes nothing.
     """

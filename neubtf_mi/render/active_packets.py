@@ -7,13 +7,14 @@ direct ``call`` of the callable under the packet's mask, with no branch around
 it. Under stock ``path`` the BSDF is called once per loop iteration, so a packet
 whose camera rays all missed the surface, and every packet in the iteration
 where its rays escape to the environment, runs the whole network for nothing.
-On a 128² plane of ``bumps`` that covers 43 % of the view (``benchmarks/
-bench_symbolic.py``), this made a symbolic render cost about 2× the same
-render wavefront, where an evaluated call runs only the lanes that call it.
+On a plane of ``bumps`` that covers part of the view (``benchmarks/
+bench_symbolic.py``; experiments/symbolic-mode), this made a symbolic render
+cost well above the same render wavefront, where an evaluated call runs only the
+lanes that call it.
 
 Measured without neubtf (``python benchmarks/bench_symbolic.py --minimal``): a
-single-target ``dr.switch`` whose callable is 300 FMAs, in a quarter of the
-packets active, costs what it costs with all of them active, and so does the
+single-target ``dr.switch`` with a fraction of its packets active costs what it
+costs with all of them active, and so does the
 same work under a symbolic ``dr.if_stmt`` (no branch either). A symbolic
 ``dr.while_loop`` branches: each packet loops while any of its lanes is
 active. So :func:`where_active` records the work as the body of a loop of at
@@ -24,7 +25,7 @@ to optimise, and Dr.Jit would otherwise trace the body twice, and the networks'
 literal weights are thousands of operations to trace). It is not used where a
 gradient is being recorded (reverse-mode derivatives of symbolic loops are not
 what ``prb`` needs there) nor where Dr.Jit evaluates calls (wavefront: the call
-already runs only its own lanes), nor on CUDA, where this was not measured.
+already runs only its own lanes), nor on CUDA.
 """
 
 from __future__ import annotations

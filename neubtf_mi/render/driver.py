@@ -72,7 +72,7 @@ def render(scene, spp: int | None = None, mode: str = "wavefront", seed: int = 0
         total = None
         # Mitsuba's C++ integrators set the sensor's own sampler to the spp of
         # the call: restore it, or the next render(scene) would read the last
-        # pass's spp as "the scene's" (measured: 4 instead of 16).
+        # pass's spp as "the scene's" (test_repeated_renders_keep_the_scenes_spp).
         sampler = sensor.sampler()
         try:
             with execution_mode(mode):

@@ -11,13 +11,11 @@ sampling density proportional to ``max(0, L(w) - mean L)`` when it is combined
 with BSDF sampling: for a uniform environment that is 0 everywhere, so its light
 is left to BSDF sampling alone, and the emitter samples go to the other emitters.
 
-Measured (docs/rendering.md, "Uniform environments"): on the benchmark plane
-under a constant environment (``benchmarks/bench_sampling.py``, bumps, equal spp)
-the learned BSDF sampler gains 3.39x over the cosine this way, 2.02x under
-``path``'s MIS with the environment's samples, and a scene lit by the environment
-alone needs one BSDF evaluation per bounce, not two, and no shadow ray. On the
-preview (an environment and a sun) the error
-at 16 spp is 8.5x lower: every emitter sample goes to the sun.
+Under a constant environment the learned BSDF sampler gains more over the
+cosine this way than under ``path``'s MIS with the environment's samples, a scene
+lit by the environment alone needs one BSDF evaluation per bounce, not two, and no
+shadow ray, and under an environment and a sun every emitter sample goes to the
+sun (the numbers: docs/rendering.md, "Uniform environments").
 
 A *uniform environment* is an infinite emitter that is neither a delta
 (``directional``) nor spatially varying (``envmap``): Mitsuba's ``constant``.
@@ -108,9 +106,8 @@ def stock_estimator_note(scene) -> str | None:
     so beside a lamp of the same weight half of them go to a constant environment,
     as directions uniform on the sphere, where BSDF sampling alone does better (the
     module doc). ``neubtf_path`` (``uniform_env="bsdf"``), or ``sampling_weight`` 0
-    on the environment, sends them all to the other emitters: on the benchmark plane
-    under an environment and a lamp the error fell 4.9x with cosine sampling and 7.9x
-    with the learned sampler, and 8.5x on the preview (docs/rendering.md).
+    on the environment, sends them all to the other emitters, which lowers the error
+    several-fold (docs/rendering.md, "Uniform environments").
 
     Returns the note, or ``None``: for an integrator not in :data:`MIS_INTEGRATORS`
     (``neubtf_path`` included), without a uniform environment of positive weight, or

@@ -220,8 +220,8 @@ class NeuBTFPath(_ADIntegrator):
             # Each of the pixel's spp samples stands for 1/spp of its area:
             # its cone covers 1/sqrt(spp) of the pixel's width. This is
             # Mitsuba's own rule for ray differentials (SamplingIntegrator::
-            # render scales them by rsqrt(spp)); measured on the far plane
-            # (docs/rendering.md) it is what keeps high-spp renders sharp.
+            # render scales them by rsqrt(spp)); on the far plane it is what
+            # keeps high-spp renders sharp (docs/rendering.md).
             # Opaque: a literal would compile a new kernel for every spp.
             ray.scale_differential(dr.opaque(mi.Float, 1.0 / math.sqrt(spp)))
         if trace:

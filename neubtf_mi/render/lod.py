@@ -76,7 +76,7 @@ def footprint_lod(si, to_uv, resolution: int, axis: str, bias: float, lod_range)
         # of Dr.Jit's modes (seen). The level is then a Python float, which the
         # pyramid resolves at trace time (no per-query level code): the same
         # value as the select below gives every lane. Inside a symbolic call the
-        # per-query lookup cost 1.5x what it costs evaluated (docs/rendering.md).
+        # per-query lookup costs more than evaluated (experiments/symbolic-mode).
         return min(max(float(bias), lo), hi)
     has = dr.any((si.duv_dx != 0) | (si.duv_dy != 0))
     texels = footprint_texels(si.duv_dx, si.duv_dy, to_uv, resolution, axis)

@@ -29,21 +29,16 @@ SPECULAR_CAP_DEG = 30.0
 #: ``directions="auto"`` (the generator's default): pairs per image by base BSDF.
 #: Glossy plastics (GGX alpha <= GLOSSY_ALPHA) need more: with 256 stratified pairs
 #: only ~18 have their half vector within 15 degrees of the normal, and a roughplastic
-#: alpha 0.2 material loses its highlight (24.0 dB at the mirror view); 1,024 pairs
-#: give 36.8 dB there and 45.3 at the default view (41.8 with 256). Not conductors:
-#: on ``grooves`` (roughconductor alpha 0.25) 1,024 pairs gained 5.6 dB at the mirror
-#: view but lost 4.3 at the default one (docs/fidelity.md).
+#: alpha 0.2 material loses its highlight; 1,024 pairs keep it. Not conductors, which
+#: lose at the default view with them and take per-texel data instead
+#: (experiments/glossy-directions).
 DEFAULT_PAIRS, GLOSSY_PAIRS, GLOSSY_ALPHA = 256, 1024, 0.3
 
 
 #: ``per_texel="auto"`` (the generator's default): bases whose data is per texel,
-#: every glossy one. On the fidelity suite (docs/fidelity.md; MSE loss, config 4,
-#: default budget) per-texel data lowers the glossy plastics' worst relative RMSE
-#: from 0.37 to 0.26 and their worst mean bias from -18 % to -10 %, median equal,
-#: held-out PSNR higher on 4 of 4. Conductors: on ``grooves`` per-texel data gave
-#: 33.1 dB at the default view against 29.5 per image. (With the poster's loss,
-#: per texel lost on the plastics: its MAE term hid their highlights.) Diffuse
-#: bases stay per image.
+#: every glossy one: per-texel data fits the glossy bases' renders better on the
+#: fidelity suite under the MSE loss, and the diffuse ones as well per image
+#: (experiments/default-recipe).
 PER_TEXEL_BASES = ("roughplastic", "roughconductor")
 
 

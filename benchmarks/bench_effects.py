@@ -11,7 +11,7 @@ with no parallax and no level-of-detail code at all.
 
 * ``parallax off``: ``NeuralBTF.eval`` of a material trained without parallax;
   the offset network is neither allocated nor traced. Expect ~1.0; what
-  remains above 1 (up to ~15 % for the cheap ``interp`` configurations) is
+  remains above 1 (more for the cheap ``interp`` configurations) is
   ``eval``'s own input sanitation and output clamping, which the hand-wired
   baseline skips, not an effect.
 * ``parallax on``: the same with the offset module, for comparison.

@@ -23,8 +23,7 @@ grazing, ``max_depth`` 2, ``--res``² pixels, rendered by the wavefront driver
   on a shared machine the fastest run is the least disturbed one). ``--clock
   process`` times the CPU seconds of this process instead of the wall clock: with
   other jobs on every core the wall clock measures the other jobs as much as the
-  render (measured: learned/cosine wall ratios from 0.92 to 1.21 in one run), CPU
-  seconds much less. At equal
+  render (experiments/learned-sampler), CPU seconds much less. At equal
   time the learned sampler gets ``t_cosine / t_learned`` times the samples, and
   the MSE of an unbiased estimator falls as 1/spp, so
   ``relMSE_equal_time(learned) = relMSE(learned, spp) * t_learned / t_cosine``.
@@ -45,7 +44,8 @@ of the second term: no unbiased sampler with the same pixel samples goes below i
 and ``cosine / floor`` is the largest gain at equal spp any sampler (or any
 estimator) can reach in this scene. The inner estimates use the learned sampler, so
 the ``1 / k`` remainder is the smaller one. Under ``env`` with ``path`` it agrees
-within 6 % with the directional albedo ``A(uv)`` evaluated directly per pixel sample.
+with the directional albedo ``A(uv)`` evaluated directly per pixel sample
+(experiments/learned-sampler).
 
 Stock baselines (``--stock``): the same plane with Mitsuba's ``roughplastic``
 (alpha 0.2, its own GGX sampling) and ``diffuse``.

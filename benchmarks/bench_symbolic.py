@@ -191,9 +191,9 @@ def five_against_one(cost: dict, modes: tuple) -> None:
 
     Not rendered in turn: a symbolic render traces every ``neubtf`` instance alive in
     the process (docs/rendering.md), so the scenes are loaded one at a time; and
-    loading the five materials a second time compiled their kernel again (24 s at one
-    thread; the one material's kernel came from the cache), so rounds of reloads
-    would time compilation."""
+    loading the five materials a second time compiles their kernel again (the one
+    material's kernel comes from the cache), so rounds of reloads would time
+    compilation."""
     five, one = "strips, five materials", "strips, one material"
     keys = sorted({(n, t) for sc, n, t in cost if sc == five and (one, n, t) in cost},
                   key=lambda k: (k[1], k[0]))

@@ -51,14 +51,13 @@ At more than one thread the peer is measured twice, with OpenMP's default
 wait policy and with ``OMP_WAIT_POLICY=PASSIVE``, and the faster counts
 (marked ``P`` when it is PASSIVE; both are in the JSON), unless the caller's
 environment sets ``OMP_WAIT_POLICY``, which is then used alone. Neither is
-always better on a 2-core VM: idle, PASSIVE doubled a 2-thread
-step (config 4, 16,384 queries: 190 vs 95 ms); with another job on the CPU,
-the default made it 10x slower (3-4 s vs 0.3 s, config 1), the spinning worker
-taking the CPU from the thread that has work. The ratio is taken against the
+always better on a 2-core VM: idle, PASSIVE slows a 2-thread step down; with
+another job on the CPU, the default slows it down many times more, the spinning
+worker taking the CPU from the thread that has work (experiments/training-step-layout). The ratio is taken against the
 peer's better setting, not its pathological one.
 
 After the table, one line per configuration estimates the wall clock of the
-poster's full budget, ``neubtf train --full`` (15,000 steps of 2^20 = 4 x 512^2
+poster's full budget, ``neubtf train --recipe poster`` (15,000 steps of 2^20 = 4 x 512^2
 queries), from the step time at 2^20 and the largest thread count measured
 (linearly extrapolated from the largest batch when 2^20 is not measured).
 

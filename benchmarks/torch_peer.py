@@ -24,7 +24,7 @@ and it is the *same* function as :meth:`neubtf_mi.model.NeuralBTF.query`:
   are two ``grid_sample`` calls into it at per-query atlas coordinates: two
   lookups per query, as in ours. (The simpler alternative, a ``grid_sample``
   of every level blended with per-query hat weights, does ``L`` = 9 lookups
-  per query instead of 2; its config-1 step was ~1.5x slower, 65,536 queries.)
+  per query instead of 2, and a slower step: experiments/training-step-layout.)
 * offset MLP on ``features(uv) + wo.xy`` -> ``d``; parallax
   ``uv' = uv + offset_scale * d * wo.xy / max(wo.z, z_min)``; decoder MLP on
   ``features(uv') + wi.xy + wo.xy`` -> ``rho``; value ``rho * wi.z``;

@@ -30,11 +30,9 @@ over the ``N`` columns (``B`` = :attr:`SamplerConfig.bands`), so ``(1 + B) N``
 network outputs give ``N^2`` bins. ``B = 1``: one column marginal for all rows
 (``2 N`` outputs); ``B = N``: the full histogram (``N^2 + N``). What each can
 hold (the forward-KL optimum: the row marginal of the BTF's own bin masses times
-each band's column marginal; the trained lod range, cosine share 0.05): bumps
-6.49x / 8.47x / 11.4x for B = 1 / 2 / 4 (the full 8 x 8 histogram 14.0x), a
-glossy photographic material 4.85x / 7.34x / 11.2x (16.7x). At 16 outputs,
-separable 8 x 8 bins hold 7.49x / 12.6x / 14.3x on bumps / bricks / grooves
-where a full 4 x 4 histogram holds 5.35x / 6.24x / 8.67x (lod 0).
+each band's column marginal) grows with ``B``, and at equal outputs separable bins
+hold more than a coarser full histogram (docs/training.md, "What to expect";
+experiments/sampler-family).
 
 **The network**: ``features + 3 -> hidden x depth -> (1 + B) N``, ReLU. It reads
 the decoder's pyramid features at the query's parallax-shifted ``uv'`` and level
@@ -85,10 +83,8 @@ class SamplerConfig:
         width and number of hidden layers of the MLP.
     cosine_share
         ``c``: the fixed share of plain cosine sampling, in (0, 1]. Bounds the
-        sample weight by ``pi rho / c``. With 4,000 training steps, 0.05 gained
-        3.43x / 3.74x / 3.46x on bumps / a glossy material / bricks at equal spp
-        under ``neubtf_path`` and an environment, where 2,000 steps and 0.1 gained
-        3.31x / 3.39x / 3.23x.
+        sample weight by ``pi rho / c``. The default 0.05 with 4,000 training
+        steps gains more than 0.1 with 2,000 (experiments/sampler-family).
     bands
         ``B``: the rows fall into ``B`` bands of ``N / B`` consecutive rows, each
         with a column marginal of its own; must divide ``bins``.

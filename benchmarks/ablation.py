@@ -6,7 +6,7 @@ per texel), runs ``neubtf ablate`` on it at ``neubtf train``'s default budget
 (5,000 steps × 16,384 queries, lr 1e-3 for every configuration) and copies its
 table to ``docs/results/ablation.md`` (``--result``):
 
-    python benchmarks/ablation.py                        # ~1 h on one core
+    python benchmarks/ablation.py                        # its time: docs/ablation.md
     python benchmarks/ablation.py --per-image --out out/ablation-img --result -
     python benchmarks/ablation.py --ray                  # the runs as Ray tasks (docs/cluster.md)
     python benchmarks/ablation.py --ray auto --materials bricks,bumps,grooves,leather,weave

@@ -41,9 +41,9 @@ subprocess, so that its peak RSS is its own (``ru_maxrss`` is a high-water
 mark of the whole process), and so that Dr.Jit's and PyTorch's thread pools
 never compete within one process. Both kinds of process import Mitsuba and
 generate the same queries with ``neubtf_mi.timing.random_queries`` (the peer
-gets them as tensors), so both peaks include the imports: ~0.23 GB for ours,
-~0.4 GB with torch's (``rss_base_gb`` in the JSON: the peak before the first
-timed call, model and batch included). A check process per configuration
+gets them as tensors), so both peaks include the imports, torch's the larger
+(``rss_base_gb`` in the JSON: the peak before the first timed call, model and
+batch included). A check process per configuration
 first asserts that the peer has the parameter count of ours
 (``model.float_count``) and computes the same values and loss.
 

@@ -82,7 +82,7 @@ import _common
 
 HERE = Path(__file__).resolve().parent
 
-FULL_STEPS = 15000          # neubtf train --full (TrainOptions.full)
+FULL_STEPS = 15000          # neubtf train --recipe poster (TrainOptions.full)
 FULL_BATCH = 1 << 20        # 4 x 512^2
 LR = 1e-3
 WARMUP_STEPS = 2            # the first step compiles; the second settles Adam's state

@@ -41,9 +41,9 @@ subprocess, so that its peak RSS is its own (``ru_maxrss`` is a high-water
 mark of the whole process), and so that Dr.Jit's and PyTorch's thread pools
 never compete within one process. Both kinds of process import Mitsuba and
 generate the same queries with ``neubtf_mi.timing.random_queries`` (the peer
-gets them as tensors), so both peaks include the imports: ~0.23 GB for ours,
-~0.4 GB with torch's (``rss_base_gb`` in the JSON: the peak before the first
-timed call, model and batch included). A check process per configuration
+gets them as tensors), so both peaks include the imports, torch's the larger
+(``rss_base_gb`` in the JSON: the peak before the first timed call, model and
+batch included). A check process per configuration
 first asserts that the peer has the parameter count of ours
 (``model.float_count``) and computes the same values and loss.
 
@@ -51,10 +51,9 @@ At more than one thread the peer is measured twice, with OpenMP's default
 wait policy and with ``OMP_WAIT_POLICY=PASSIVE``, and the faster counts
 (marked ``P`` when it is PASSIVE; both are in the JSON), unless the caller's
 environment sets ``OMP_WAIT_POLICY``, which is then used alone. Neither is
-always better on a 2-core VM: idle, PASSIVE doubled a 2-thread
-step (config 4, 16,384 queries: 190 vs 95 ms); with another job on the CPU,
-the default made it 10x slower (3-4 s vs 0.3 s, config 1), the spinning worker
-taking the CPU from the thread that has work. The ratio is taken against the
+always better on a 2-core VM: idle, PASSIVE slows a 2-thread step down; with
+another job on the CPU, the default slows it down many times more, the spinning
+worker taking the CPU from the thread that has work (experiments/training-step-layout). The ratio is taken against the
 peer's better setting, not its pathological one.
 
 After the table, one line per configuration estimates the wall clock of the

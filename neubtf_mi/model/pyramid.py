@@ -50,9 +50,9 @@ def expanded_scatters(pyramids):
     pyramid's gradient. On the CPU, Dr.Jit's default for a buffer above
     ``dr.expand_threshold()`` (2^20 floats) is one atomic add per value, and
     x86 has no atomic float add (a compare-and-swap loop). ``Expand`` gives each
-    worker thread its own copy and adds non-atomically: the scatter kernel of a
-    config-1 step went from 36 ms to 14 ms (65,536 queries, 2 threads). Memory:
-    one copy of the buffer per thread, during the backward pass only.
+    worker thread its own copy and adds non-atomically: the step's scatter kernel
+    is measurably faster (experiments/training-step-layout). Memory: one copy of
+    the buffer per thread, during the backward pass only.
     Only Dr.Jit's LLVM backend reads the threshold: on CUDA (hardware atomics)
     this changes nothing.
     """
@@ -121,8 +121,8 @@ def _gather_texels(buffer, texels: list, offset, channels: int, active) -> list:
 
     A texel of 4 channels is one aligned 16-byte packet: one packet load per
     texel and, in the backward, one packet scatter-add instead of four scalar
-    ones. That took the two scatter kernels of a config-4 training step from
-    65 + 56 ms to 20 + 7 ms (65,536 queries, 2 threads, measured).
+    ones: the step's scatter kernels are measurably faster
+    (experiments/training-step-layout).
     """
     if channels == 4 and PACKET_TEXELS:
         base = offset // 4 if isinstance(offset, int) else mi.Int32(offset) // 4

@@ -63,7 +63,7 @@ def add_arguments(parser) -> None:
                    help="poster = MAE + 10 MSE on linear radiance; mse = 10 MSE alone")
     g.add_argument("--integrator", default=d.integrator,
                    help="differentiable integrator the fit renders with: neubtf_path "
-                        "(default: wavefront, footprint level of detail, 3-6x faster), a "
+                        "(default: wavefront, footprint level of detail; faster), a "
                         "Mitsuba AD integrator (prb, prb_projective, direct_projective, ...), "
                         "or 'scene': the scene's own")
     g.add_argument("--max-depth", type=int, default=d.max_depth,

@@ -196,7 +196,7 @@ class ArrayBatches:
                       lod, g(mi.Color3f, self.rgb))
         # Materialise the batch in its own small kernel. Left lazy, the gathers
         # from the (large) sample arrays are fused into the training kernels,
-        # which then cost time proportional to the *source* size (measured:
-        # 1.3 s instead of 0.06 s per step with 2.3 M samples).
+        # which then cost time proportional to the *source* size
+        # (experiments/training-step-layout).
         dr.eval(batch.uv, batch.wi, batch.wo, batch.lod, batch.rgb)
         return batch

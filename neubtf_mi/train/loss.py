@@ -12,9 +12,8 @@ estimates (a few spp per texel), and the minimiser of ``E|pred - target|`` is th
 *median* of the target's noise distribution, that of ``E(pred - target)²`` its mean,
 which is the value a BTF sample stands for. Glossy noise is heavy-tailed (most samples
 miss the highlight, a few hit it hard: median < mean), so the MAE term pulls
-highlights dark. On the fidelity suite (docs/fidelity.md) ``mse`` has the smaller
-worst mean bias in every class and a relative RMSE within ±0.02 of the poster's loss
-(the diffuse worst case 0.19 against 0.26); it is unbiased
+highlights dark. On the fidelity suite ``mse`` has the smaller worst mean bias in
+every class at an equal median (experiments/default-recipe); it is unbiased
 (tests/test_training_options.py).
 ``relative``: ``10 d² / (sg(m) + RELATIVE_EPS)²``, ``m`` the mean of the prediction's
 three channels and ``sg`` a stop-gradient (RawNeRF's loss, Mildenhall et al. 2022,

@@ -32,7 +32,7 @@ def learning_rate(step: int, steps: int, lr: float, lr_final: float,
 
 #: Peak learning rate when ``TrainOptions.lr`` is None, by the configuration's
 #: activation: sine networks fall behind at the ReLU ones' rate with a longer budget
-#: (docs/ablation.md, "The Sin question").
+#: (docs/ablation.md, "Result").
 DEFAULT_LR = {"relu": 3e-3, "sine": 1e-3}
 
 

@@ -12,7 +12,6 @@ as Ray tasks); finished runs are reused (weights under ``--cache``).
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import sys
 from pathlib import Path

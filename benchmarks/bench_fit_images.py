@@ -70,7 +70,8 @@ def main(argv=None) -> int:
     ensure_variant()
     import neubtf_mi  # noqa: F401  (registers the plugins)
     from neubtf_mi.model.weights import load
-    from neubtf_mi.render.fit_images import FitOptions, ImageFit, Target
+    from neubtf_mi.render.fit_images import ImageFit, Target
+    from neubtf_mi.train.options import FitOptions
 
     def cpu(fn) -> float:
         t = time.process_time()

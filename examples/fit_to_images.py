@@ -86,7 +86,8 @@ def main(argv=None):
     from neubtf_mi.jobs.fidelity import MATERIALS, SuiteOptions, generate_material
     from neubtf_mi.train.recipe import DataRecipe
     from neubtf_mi.model.weights import load
-    from neubtf_mi.render.fit_images import FitOptions, Target, fit_images
+    from neubtf_mi.render.fit_images import Target, fit_images
+    from neubtf_mi.train.options import FitOptions
     from neubtf_mi.train.trainer import train
 
     known = {m.name: m for m in MATERIALS}

@@ -17,7 +17,8 @@ from neubtf_mi.cli import main
 from neubtf_mi.model import NeuralBTF, poster_config, weights
 from neubtf_mi.model.importance_sampler import ImportanceSampler, SamplerConfig
 from neubtf_mi.render.bsdf import in_memory
-from neubtf_mi.render.fit_images import FitError, FitOptions, ImageFit, Target, fit_images
+from neubtf_mi.render.fit_images import FitError, ImageFit, Target, fit_images
+from neubtf_mi.train.options import FitOptions
 from neubtf_mi.train.checkpoint import checkpoint_path
 
 from conftest import BIT_EXACT

@@ -56,7 +56,8 @@ def fitted(tmp_path_factory):
     plane, test_fit_images.py), written to a file and loaded from it as any other,
     with its ``path`` render."""
     from test_fit_images import fresh, targets_for
-    from neubtf_mi.render.fit_images import FitOptions, fit_images
+    from neubtf_mi.render.fit_images import fit_images
+    from neubtf_mi.train.options import FitOptions
     model = fresh()
     out = tmp_path_factory.mktemp("fitted") / "fitted.npz"
     fit_images(model, targets_for(model), FitOptions(steps=30, lr=1e-2, spp=2),

@@ -20,7 +20,7 @@ import json
 import sys
 from pathlib import Path
 
-from ..render.fit_images import FIT_CHOICES, IMAGE_LOSSES, FitOptions
+from ..train.options import FIT_CHOICES, IMAGE_LOSSES, FitOptions
 from . import add_loop_arguments, resume_mode, weights_output
 
 

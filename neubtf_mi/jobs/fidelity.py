@@ -39,7 +39,7 @@ import dataclasses
 import json
 import statistics
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 from ..atomic import atomic_write_report, atomic_write_text

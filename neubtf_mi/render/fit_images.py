@@ -53,9 +53,7 @@ the fit: ``neubtf train-sampler`` trains one for the fitted BTF).
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -68,64 +66,17 @@ from ..seeds import SEED_STRIDE
 from ..train.batches import batch_rng
 from ..train.loss import LOSSES
 from ..train.sampler_fit import material_digest
-from ..train.options import learning_rate
+from ..train.options import FIT_CHOICES, FitOptions
 from ..train.trainer import Objective, Run, TrainResult, optimise
 from .integrator import PLUGIN_NAME, NeuBTFPath
 from .passes import film_pixels
 
-#: What ``FitOptions.fit`` may select: the parameter keys' suffixes.
-FIT_CHOICES = {"all": (".pyramid", ".mlp"), "pyramids": (".pyramid",), "mlps": (".mlp",)}
-#: Losses an image fit may use (the log variant compresses radiance; not offered).
-IMAGE_LOSSES = ("poster", "mse")
 #: The evaluation's seed (fixed: the same renders at every evaluation).
 EVAL_SEED = 1_000_003
 
 
 class FitError(ValueError):
     """A scene or image cannot be fitted (one line, naming the file or parameter)."""
-
-
-@dataclass(frozen=True)
-class FitOptions:
-    """How the material is fitted (with the targets and the start, these fix the result)."""
-    steps: int = 300
-    lr: float = 1e-2
-    lr_final: float = 0.1          # cosine decay to lr * lr_final
-    spp: int = 4                   # samples per pixel of each render of a step
-    max_paths: int = 1 << 20       # camera paths per render pass (memory bound)
-    images_per_step: int = 1       # targets rendered per step (at most all of them)
-    loss: str = "poster"
-    fit: str = "all"               # all, pyramids or mlps
-    integrator: str = "neubtf_path"  # the integrator plugin of the renders; "scene": the scene's
-    max_depth: int = 3             # its max_depth (prb: 2 = direct light only; -1: unbounded)
-    hinge_queries: int = 4096      # random queries of the hinge per step (0: off)
-    seed: int = 0
-
-    def __post_init__(self):
-        def bad(name, why):
-            raise ValueError(f"image fit option {name}={getattr(self, name)!r}: {why}")
-        for name in ("steps", "spp", "max_paths", "images_per_step"):
-            v = getattr(self, name)
-            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
-                bad(name, "must be a positive integer")
-        if not isinstance(self.max_depth, int) or self.max_depth == 0 or self.max_depth < -1:
-            bad("max_depth", "must be -1 (unbounded) or a positive integer")
-        if not isinstance(self.hinge_queries, int) or self.hinge_queries < 0:
-            bad("hinge_queries", "must be an integer >= 0")
-        if not (math.isfinite(self.lr) and self.lr > 0):
-            bad("lr", "must be a positive number")
-        if not 0 < self.lr_final <= 1:
-            bad("lr_final", "must be in (0, 1]")
-        if self.loss not in IMAGE_LOSSES:
-            bad("loss", f"must be one of {IMAGE_LOSSES}")
-        if self.fit not in FIT_CHOICES:
-            bad("fit", f"must be one of {tuple(FIT_CHOICES)}")
-
-    def learning_rate(self, step: int) -> float:
-        return learning_rate(step, self.steps, self.lr, self.lr_final, "cosine")
-
-    def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
 
 
 def neubtf_prefixes(scene) -> list[str]:

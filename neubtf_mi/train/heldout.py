@@ -17,7 +17,6 @@ the robust :meth:`NeuralBTF.eval` (clamped >= 0, as the renderer sees it).
 from __future__ import annotations
 
 
-import drjit as dr
 import mitsuba as mi
 import numpy as np
 

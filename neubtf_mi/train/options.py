@@ -1,6 +1,7 @@
-"""The optimisation options of the two objectives: :class:`TrainOptions` (a neural
-BTF, the ``train`` section of a recipe) and :class:`SamplerOptions` (its importance
-sampler), with the one learning-rate schedule, :func:`learning_rate`."""
+"""The optimisation options of the three objectives, checked on construction:
+:class:`TrainOptions` (a neural BTF, the ``train`` section of a recipe),
+:class:`SamplerOptions` (its importance sampler) and :class:`FitOptions` (a material
+fitted to images), with the one learning-rate schedule, :func:`learning_rate`."""
 
 from __future__ import annotations
 
@@ -36,8 +37,49 @@ def learning_rate(step: int, steps: int, lr: float, lr_final: float,
 DEFAULT_LR = {"relu": 3e-3, "sine": 1e-3}
 
 
+#: How a sample's uv is drawn (``TrainOptions.uv_mode``; train/batches.py).
+UV_MODES = ("centre", "jitter")
+#: What ``FitOptions.fit`` may select: the parameter keys' suffixes.
+FIT_CHOICES = {"all": (".pyramid", ".mlp"), "pyramids": (".pyramid",), "mlps": (".mlp",)}
+#: Losses an image fit may use (the log variant compresses radiance; not offered).
+IMAGE_LOSSES = ("poster", "mse")
+
+
+class Checked:
+    """Options checked field by field: each rule raises a ValueError that names the
+    options (``WHAT``), the field and its value."""
+
+    WHAT = "option"
+
+    def bad(self, name: str, why: str):
+        raise ValueError(f"{self.WHAT} {name}={getattr(self, name)!r}: {why}")
+
+    def positive_ints(self, *names):
+        for name in names:
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+                self.bad(name, "must be a positive integer")
+
+    def positive(self, name: str, why: str = "must be a positive number"):
+        v = getattr(self, name)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (
+                math.isfinite(v) and v > 0):
+            self.bad(name, why)
+
+    def fraction(self, name: str):
+        if not 0 < getattr(self, name) <= 1:
+            self.bad(name, "must be in (0, 1]")
+
+    def one_of(self, name: str, choices):
+        if getattr(self, name) not in choices:
+            self.bad(name, f"must be one of {tuple(choices)}")
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
 @dataclass(frozen=True)
-class TrainOptions:
+class TrainOptions(Checked):
     """How to train (everything that, with the dataset and config, fixes the result):
     the ``train`` section of a :class:`~neubtf_mi.train.recipe.Recipe`.
 
@@ -50,25 +92,21 @@ class TrainOptions:
     schedule: str = "cosine"
     lr_final: float = 0.05        # cosine/step: final lr as a fraction of lr
     seed: int = 0
-    uv_mode: str = "centre"
+    uv_mode: str = "centre"       # UV_MODES
     blur_anneal: bool = False     # NeuMIP's texture blur annealing (train/anneal.py)
     loss: str = "mse"             # a name in train/loss.LOSSES (the mean of noisy targets)
 
+    WHAT = "training option"
+
     def __post_init__(self):
-        def bad(name, why):
-            raise ValueError(f"training option {name}={getattr(self, name)!r}: {why}")
-        if not isinstance(self.steps, int) or self.steps < 1:
-            bad("steps", "must be a positive integer")
-        if not isinstance(self.batch_size, int) or self.batch_size < 1:
-            bad("batch_size", "must be a positive integer")
-        if self.lr is not None and not (math.isfinite(self.lr) and self.lr > 0):
-            bad("lr", "must be a positive number (or None: the configuration's default)")
-        if self.schedule not in SCHEDULES:
-            bad("schedule", f"must be one of {SCHEDULES}")
-        if not 0 < self.lr_final <= 1:
-            bad("lr_final", "must be in (0, 1]")
-        if self.loss not in LOSSES:
-            bad("loss", f"must be one of {tuple(LOSSES)}")
+        self.positive_ints("steps", "batch_size")
+        if self.lr is not None:
+            self.positive("lr", "must be a positive number (or None: the configuration's "
+                                "default)")
+        self.one_of("schedule", SCHEDULES)
+        self.fraction("lr_final")
+        self.one_of("uv_mode", UV_MODES)
+        self.one_of("loss", LOSSES)
 
     def for_config(self, cfg) -> "TrainOptions":
         """These options with ``lr`` set: :data:`DEFAULT_LR` of ``cfg`` when it is None."""
@@ -81,12 +119,21 @@ class TrainOptions:
             raise ValueError("TrainOptions.lr is None: resolve it with for_config(cfg) first")
         return learning_rate(step, self.steps, self.lr, self.lr_final, self.schedule)
 
-    def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
+
+class _CosineDecay(Checked):
+    """``steps``, ``lr`` and ``lr_final`` of a cosine decay, checked."""
+
+    def check_schedule(self):
+        self.positive_ints("steps")
+        self.positive("lr")
+        self.fraction("lr_final")
+
+    def learning_rate(self, step: int) -> float:
+        return learning_rate(step, self.steps, self.lr, self.lr_final, "cosine")
 
 
 @dataclass(frozen=True)
-class SamplerOptions:
+class SamplerOptions(_CosineDecay):
     """How the sampler is trained (with the BTF and the seed, these fix the result)."""
     steps: int = 4000
     batch_size: int = 1 << 13      # BTF evaluations per step: batch_size // N^2 queries
@@ -94,20 +141,38 @@ class SamplerOptions:
     lr_final: float = 0.1          # cosine decay to lr * lr_final
     seed: int = 0
 
+    WHAT = "sampler training option"
+
     def __post_init__(self):
-        def bad(name, why):
-            raise ValueError(f"sampler training option {name}={getattr(self, name)!r}: {why}")
-        for name in ("steps", "batch_size"):
-            v = getattr(self, name)
-            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
-                bad(name, "must be a positive integer")
-        if not (math.isfinite(self.lr) and self.lr > 0):
-            bad("lr", "must be a positive number")
-        if not 0 < self.lr_final <= 1:
-            bad("lr_final", "must be in (0, 1]")
+        self.check_schedule()
+        self.positive_ints("batch_size")
 
-    def learning_rate(self, step: int) -> float:
-        return learning_rate(step, self.steps, self.lr, self.lr_final, "cosine")
 
-    def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
+@dataclass(frozen=True)
+class FitOptions(_CosineDecay):
+    """How a material is fitted to images (with the targets and the start, these fix
+    the result; :mod:`neubtf_mi.render.fit_images`)."""
+    steps: int = 300
+    lr: float = 1e-2
+    lr_final: float = 0.1          # cosine decay to lr * lr_final
+    spp: int = 4                   # samples per pixel of each render of a step
+    max_paths: int = 1 << 20       # camera paths per render pass (memory bound)
+    images_per_step: int = 1       # targets rendered per step (at most all of them)
+    loss: str = "poster"
+    fit: str = "all"               # FIT_CHOICES
+    integrator: str = "neubtf_path"  # the integrator plugin of the renders; "scene": the scene's
+    max_depth: int = 3             # its max_depth (prb: 2 = direct light only; -1: unbounded)
+    hinge_queries: int = 4096      # random queries of the hinge per step (0: off)
+    seed: int = 0
+
+    WHAT = "image fit option"
+
+    def __post_init__(self):
+        self.check_schedule()
+        self.positive_ints("spp", "max_paths", "images_per_step")
+        if not isinstance(self.max_depth, int) or self.max_depth == 0 or self.max_depth < -1:
+            self.bad("max_depth", "must be -1 (unbounded) or a positive integer")
+        if not isinstance(self.hinge_queries, int) or self.hinge_queries < 0:
+            self.bad("hinge_queries", "must be an integer >= 0")
+        self.one_of("loss", IMAGE_LOSSES)
+        self.one_of("fit", FIT_CHOICES)

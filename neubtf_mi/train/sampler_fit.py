@@ -31,9 +31,7 @@ a cross-entropy bounded below by the BTF's own entropy, barely moves.
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
-import math
 from dataclasses import dataclass
 from pathlib import Path
 

@@ -126,6 +126,7 @@ def train_sampler_phase(args, model, recipe, resume, info=None, output=None) -> 
     print(f"training the sampler ({scfg.shape}; {opts.steps} steps of {opts.batch_size} BTF "
           "evaluations)", file=sys.stderr)
     return report(fit_sampler(model, opts, scfg, output=output, resume=resume,
-                              checkpoint_every=args.every, progress=not args.no_progress,
+                              eval_every=args.every, checkpoint_every=args.every,
+                              progress=not args.no_progress,
                               info=info, gate=image_gate(recipe.sampler.force)),
                   output, args.json)

@@ -60,10 +60,10 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(pytest.mark.skip(reason=f"LLVM only ({VARIANT}): {reason}"))
 
 
-@pytest.fixture(params=[1, 2, 3, 4, (4, True)],
-                ids=["neumip", "sin", "cat", "sincat", "sincat-shadow"])
+@pytest.fixture(params=[1, 2, 3, 4, 5, (4, True)],
+                ids=["neumip", "sin", "cat", "sincat", "lobe", "sincat-shadow"])
 def any_model(request):
-    """A small, randomly initialised model of each poster configuration, and of the
+    """A small, randomly initialised model of each configuration 1-5, and of the
     poster's model with the visibility module (ModelConfig.visibility)."""
     which, visibility = request.param if isinstance(request.param, tuple) else (request.param, False)
     return NeuralBTF.create(poster_config(which, resolution=16, hidden=16, seed=3,
@@ -94,8 +94,10 @@ def one_thread():
 
 
 @pytest.fixture
-def small_model():
-    return NeuralBTF.create(poster_config(4, resolution=16, hidden=16, seed=5))
+def small_model(request):
+    """A small random model of configuration 4 (``indirect`` parametrisation: another)."""
+    which = getattr(request, "param", 4)
+    return NeuralBTF.create(poster_config(which, resolution=16, hidden=16, seed=5))
 
 
 def random_dirs(n, seed=0, hemisphere=True):

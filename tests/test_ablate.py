@@ -40,7 +40,7 @@ def test_ablation_table_and_reuse(suite, tmp_path):
         assert set(r["psnr"]) == {"alpha", "beta"} and r["it_per_s"] > 0
         assert r["mean_train_steps_per_s"] > 0
     md = markdown_table(res)
-    assert "| 1 | ✗ | ✗ |" in md and "| 4 | ✓ | ✓ |" in md
+    assert "| 1 | ✗ | ✗ | ✗ |" in md and "| 4 | ✓ | ✓ | ✗ |" in md
     again = []
     res2 = run_ablation(find_suite(suite), tmp_path, configs=(1,), recipe=recipe,
                         speed_queries=4096, log=again.append)

@@ -15,6 +15,12 @@ from conftest import pt2, random_dirs, to_np, vec3
 CTX = mi.BSDFContext()
 
 
+#: Configuration 4 and 5 (its analytic lobe) for the BSDF's contract tests.
+CONFIGS_4_5 = pytest.mark.parametrize("small_model", [4, 5], indirect=True,
+                                      ids=["sincat", "lobe"])
+
+
+@CONFIGS_4_5
 def test_eval_swaps_mitsuba_directions_into_the_model(small_model):
     n = 512
     rng = np.random.default_rng(0)
@@ -158,6 +164,7 @@ def _queries(n, seed):
     return rng.random((n, 2)), a, b
 
 
+@CONFIGS_4_5
 def test_importance_eval_is_the_adjoint(small_model):
     """f*(a, b) = f(b, a): Importance eval(si.wi=a, wo=b) / cos b == Radiance eval(b, a) / cos a."""
     n = 512
@@ -177,6 +184,7 @@ def test_importance_eval_is_the_adjoint(small_model):
 
 
 @pytest.mark.parametrize("mode", sorted(MODES))
+@CONFIGS_4_5
 def test_mitsuba_per_bsdf_checks(small_model, mode):
     """Mitsuba's BSDF consistency checks on random queries, grazing ones included."""
     n = 2048
@@ -227,6 +235,7 @@ def _chi2_functors(bsdf, ctx, wi, uv=(0.3, 0.6)):
 
 
 @pytest.mark.parametrize("mode", sorted(MODES))
+@CONFIGS_4_5
 def test_mitsuba_chi2(small_model, mode, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)          # a failing run writes chi2_data.py to the cwd
     from mitsuba.chi2 import ChiSquareTest, SphericalDomain

@@ -71,7 +71,7 @@ def relative_errors(model, batch) -> dict[str, float]:
     return errs
 
 
-@pytest.mark.parametrize("config", [1, 2, 3, 4])
+@pytest.mark.parametrize("config", [1, 2, 3, 4, 5])
 def test_fast_backward_matches_autodiff(config):
     model = NeuralBTF.create(poster_config(config, resolution=32, parallax=True, seed=1))
     errs = relative_errors(model, make_batch())

@@ -20,7 +20,7 @@ from conftest import BIT_EXACT
 from test_train import OPTS, Killed, _assert_same, arrays, make_dataset
 
 
-@pytest.mark.parametrize("config", [1, 4])
+@pytest.mark.parametrize("config", [1, 4, 5])
 def test_half_precision_model_matches_float32(config, monkeypatch):
     cfg = poster_config(config, resolution=16, parallax=True, seed=2)
     uv, wi, wo, rng = random_queries(2048, seed=1)

@@ -16,10 +16,13 @@ from conftest import pt2, random_dirs, to_np, vec3
 @pytest.mark.parametrize("which,act,mode,ch", [
     (1, "relu", "interp", 7), ("neumip", "relu", "interp", 7), (2, "sine", "interp", 7),
     ("sin", "sine", "interp", 7), ("3", "relu", "cat", 4), ("cat", "relu", "cat", 4),
-    (4, "sine", "cat", 4), ("SinCat", "sine", "cat", 4)])
+    (4, "sine", "cat", 4), ("SinCat", "sine", "cat", 4), (5, "sine", "cat", 4),
+    ("lobe", "sine", "cat", 4)])
 def test_poster_configurations_by_number_and_name(which, act, mode, ch):
     cfg = poster_config(which)
     assert (cfg.activation, cfg.pyramid_mode, cfg.channels) == (act, mode, ch)
+    assert cfg.lobe == (which in (5, "lobe")) and config_name(cfg) == (
+        "lobe" if cfg.lobe else config_name(cfg.replace(lobe=False)))
     assert cfg.hidden == 32 and cfg.depth == 2
 
 

@@ -25,7 +25,7 @@ COMMANDS = (
     ("train-sampler", "neubtf_mi.cli.train_sampler",
      "add a learned importance sampler to a trained material (no dataset needed)"),
     ("eval", "neubtf_mi.cli.eval", "PSNR of a trained material on held-out directions"),
-    ("ablate", "neubtf_mi.cli.ablate", "the poster's ablation: configurations 1-4 on a suite"),
+    ("ablate", "neubtf_mi.cli.ablate", "the poster's ablation: configurations 1-4 (and 5) on a suite"),
     ("train-suite", "neubtf_mi.cli.train_suite",
      "train every dataset of a folder (a material library), in-process or on Ray"),
     ("fit-images", "neubtf_mi.cli.fit_images",

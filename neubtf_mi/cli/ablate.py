@@ -22,7 +22,9 @@ def add_arguments(parser) -> None:
                              "<out>/data, generated from the presets if missing")
     parser.add_argument("--materials", default=",".join(DEFAULT_SUITE),
                         help="comma-separated materials (sub-directories / presets)")
-    parser.add_argument("--configs", default="1,2,3,4", help="configurations to compare")
+    parser.add_argument("--configs", default="1,2,3,4,5",
+                        help="configurations to compare: the poster's 1-4, and 5 (4 with "
+                             "an analytic lobe)")
     parser.add_argument("--out", default="out/ablation",
                         help="output directory: ablation.md, ablation.json, weights/")
     add_recipe_arguments(parser, default=None, config="",

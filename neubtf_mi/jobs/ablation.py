@@ -1,4 +1,4 @@
-"""The poster's ablation (Table 1): configurations 1-4 on a suite of materials.
+"""The poster's ablation (Table 1): configurations 1-4 on a suite of materials, and 5 beside them.
 
 For every ``(material, configuration)`` it trains a neural BTF with the same
 :class:`~neubtf_mi.train.recipe.Recipe` (:data:`ABLATION_RECIPE` unless told
@@ -75,7 +75,7 @@ def generate_suite(root, materials=DEFAULT_SUITE, data=ABLATION_RECIPE.data,
     return find_suite(root, materials)
 
 
-def run_ablation(suite: dict, out_dir, *, configs=(1, 2, 3, 4),
+def run_ablation(suite: dict, out_dir, *, configs=(1, 2, 3, 4, 5),
                  recipe: Recipe = ABLATION_RECIPE,
                  speed_queries: int = 512 * 512, progress: bool = False, log=None,
                  ray=None, threads: int | None = None, **ray_options) -> dict:
@@ -104,6 +104,7 @@ def run_ablation(suite: dict, out_dir, *, configs=(1, 2, 3, 4),
         base = poster_config(which)
         row = {"config": _number(which), "name": config_name(base),
                "sin": base.activation == "sine", "cat": base.pyramid_mode == "cat",
+               "lobe": base.lobe,
                "psnr": {}, "psnr_srgb": {}, "train_steps_per_s": {}, "seconds": {}}
         last = None
         for material in materials:
@@ -158,14 +159,15 @@ def _number(which) -> int:
 def markdown_table(results: dict) -> str:
     """The results in the poster's Table 1 shape (plus sRGB PSNR and training speed)."""
     mats = results["materials"]
-    head = ("| # | Sin | Cat | " + " | ".join(mats) + " | mean | MB | MB @512² | it/s "
+    head = ("| # | Sin | Cat | Lobe | " + " | ".join(mats) + " | mean | MB | MB @512² | it/s "
             "| train steps/s |")
-    sep = "|" + "---|" * (len(mats) + 8)
+    sep = "|" + "---|" * (len(mats) + 9)
     lines = ["PSNR (dB) on held-out directions, linear RGB (peak 1):", "", head, sep]
     yes = lambda b: "✓" if b else "✗"
     num = lambda v, fmt=".2f": "failed" if v is None else format(v, fmt)
     for r in results["rows"]:
         lines.append(f"| {r['config']} | {yes(r['sin'])} | {yes(r['cat'])} | "
+                     f"{yes(r.get('lobe', False))} | "
                      + " | ".join(num(r['psnr'].get(m)) for m in mats)
                      + f" | **{num(r['mean_psnr'])}** | {num(r['mb'], '.3f')} | "
                        f"{r['mb_at_512']:.1f} | {num(r['it_per_s'])} | "

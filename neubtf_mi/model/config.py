@@ -2,16 +2,21 @@
 
 A :class:`ModelConfig` says *what* network to build (sizes, pyramid mode,
 activation, which effects are modelled); :mod:`neubtf_mi.model.neural_btf`
-allocates it. The four configurations of the poster's Table 1 are presets:
+allocates it. The four configurations of the poster's Table 1 are presets, and a
+fifth beyond the poster:
 
-=====  ==========  =========  =======================================
- no.   name        sine act.  concatenated mip levels (``cat``)
-=====  ==========  =========  =======================================
-  1    ``neumip``      no         no   (NeuMIP baseline, 7 channels)
-  2    ``sin``         yes        no   (7 channels)
-  3    ``cat``         no         yes  (4 channels)
-  4    ``sincat``      yes        yes  (the poster's model, 4 channels)
-=====  ==========  =========  =======================================
+=====  ==========  =========  ===================================  ==============
+ no.   name        sine act.  concatenated mip levels (``cat``)    analytic lobe
+=====  ==========  =========  ===================================  ==============
+  1    ``neumip``      no         no   (NeuMIP baseline, 7 channels)     no
+  2    ``sin``         yes        no   (7 channels)                      no
+  3    ``cat``         no         yes  (4 channels)                      no
+  4    ``sincat``      yes        yes  (the poster's model, 4 channels)  no
+  5    ``lobe``        yes        yes  (4 channels)                      yes
+=====  ==========  =========  ===================================  ==============
+
+Configuration 5 is configuration 4 whose decoder also outputs a GGX lobe in a learned
+shading frame (``lobe``; :mod:`neubtf_mi.model.lobe`).
 """
 
 from __future__ import annotations
@@ -78,6 +83,10 @@ class ModelConfig:
         looked up where the decoder is (``uv'``). Cast shadows depend on the
         shaded point and the light only; the decoder alone has to build them as
         a function of both directions.
+    lobe
+        the decoder also outputs the parameters of a GGX microfacet lobe in a learned
+        shading frame (tilt, roughness, Fresnel; :mod:`neubtf_mi.model.lobe`), added
+        to its neural ``rho``: configuration 5.
     seed
         seed of the weight initialisation.
     """
@@ -96,6 +105,7 @@ class ModelConfig:
     seed: int = 0
     angular: str = "xy"
     visibility: bool = False
+    lobe: bool = False
 
     def __post_init__(self):
         def bad(name, why):
@@ -169,18 +179,21 @@ def from_fields(cls, d: dict, what: str):
     return cls(**d)
 
 
-# The poster's Table 1. Channel counts are the poster's (Sec. 2).
+# The poster's Table 1 (channel counts are the poster's, Sec. 2), then configuration 5.
 _POSTER = {
     1: ("neumip", dict(activation="relu", pyramid_mode="interp", channels=7)),
     2: ("sin", dict(activation="sine", pyramid_mode="interp", channels=7)),
     3: ("cat", dict(activation="relu", pyramid_mode="cat", channels=4)),
     4: ("sincat", dict(activation="sine", pyramid_mode="cat", channels=4)),
+    5: ("lobe", dict(activation="sine", pyramid_mode="cat", channels=4, lobe=True)),
 }
+#: The fields that tell the configurations apart (config_name).
+_KIND = ("activation", "pyramid_mode", "lobe")
 CONFIG_NAMES = {name: number for number, (name, _) in _POSTER.items()}
 
 
 def poster_config(which: int | str, **overrides) -> ModelConfig:
-    """One of the poster's configurations 1-4, by number or name (see module doc).
+    """One of the configurations 1-5, by number or name (see module doc).
 
     ``overrides`` replace any field, e.g. ``poster_config(4, resolution=400)``.
     """
@@ -189,13 +202,23 @@ def poster_config(which: int | str, **overrides) -> ModelConfig:
         key = int(which) if which.isdigit() else CONFIG_NAMES.get(which.lower())
     if key not in _POSTER:
         raise ValueError(
-            f"unknown configuration {which!r}: use 1-4 or one of {sorted(CONFIG_NAMES)}")
+            f"unknown configuration {which!r}: use 1-5 or one of {sorted(CONFIG_NAMES)}")
     return ModelConfig(**{**_POSTER[key][1], **overrides})
 
 
 def config_name(cfg: ModelConfig) -> str:
-    """The poster's name for a configuration's activation + pyramid mode pair."""
-    for number, (name, fields) in _POSTER.items():
-        if (cfg.activation, cfg.pyramid_mode) == (fields["activation"], fields["pyramid_mode"]):
-            return name
-    return "custom"
+    """The name of the configuration with ``cfg``'s activation, pyramid mode and lobe."""
+    return config_name_of(config_number(cfg))
+
+
+def config_number(cfg: ModelConfig) -> int | None:
+    """The configuration 1-5 with ``cfg``'s activation, pyramid mode and lobe (None:
+    none has them)."""
+    for number, (_, fields) in _POSTER.items():
+        if all(getattr(cfg, k) == fields.get(k, False) for k in _KIND):
+            return number
+    return None
+
+
+def config_name_of(number: int | None) -> str:
+    return _POSTER[number][0] if number in _POSTER else "custom"

@@ -11,6 +11,9 @@ of detail ``lod >= 0``.
    multiplied by ``V = sigmoid(MLP_vis(P_vis(uv', lod), wi.xy))``: a cast shadow
    depends on the shaded point (``uv'``) and the light, not on the view, and a
    factor that cannot see the view need not be rebuilt for every one of them.
+   With the analytic lobe (``ModelConfig.lobe``, configuration 5) the decoder also
+   outputs a GGX lobe's parameters in a learned shading frame, and ``rho`` is the
+   neural term plus that lobe (:mod:`neubtf_mi.model.lobe`).
 3. The BTF value is ``rho * cos(theta_i)``.
 
 Why the explicit ``cos(theta_i)``: the stored BTF (see docs/radiometry.md)
@@ -32,7 +35,7 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
-from . import mlp
+from . import lobe, mlp
 from .config import ANGULAR_INPUTS, ModelConfig
 from .pyramid import NeuralPyramid, wrap_unit
 
@@ -90,7 +93,8 @@ class NeuralBTF:
         self.cfg = cfg
         n_dec, n_off = ANGULAR_INPUTS[cfg.angular]
         self.offset = PyramidMLP(cfg, n_extra=n_off, n_out=1) if cfg.parallax else None
-        self.decoder = PyramidMLP(cfg, n_extra=n_dec, n_out=3)
+        self.decoder = PyramidMLP(cfg, n_extra=n_dec,
+                                  n_out=3 + (lobe.OUTPUTS if cfg.lobe else 0))
         self.visibility = PyramidMLP(cfg, n_extra=2, n_out=1) if cfg.visibility else None
         #: ``(lo, hi)``: the levels of detail the training data covered. Lookups
         #: are clamped to it at render time. Until trained: every pyramid level.
@@ -106,6 +110,11 @@ class NeuralBTF:
         model = cls(cfg)
         rng = np.random.default_rng(cfg.seed)
         model.decoder.alloc(rng)
+        if cfg.lobe:     # the lobe's outputs start at its initial parameters
+            *rest, (w, b) = model.decoder.layers()
+            b = b.copy()
+            b[3:] += np.asarray(lobe.initial_biases(), np.float32)
+            model.decoder.set_layers([*rest, (w, b)])
         if model.offset is not None:
             model.offset.alloc(rng)
         if model.visibility is not None:
@@ -195,6 +204,8 @@ class NeuralBTF:
             features = self.lookup(uv, wo, lod, active, parallax)
         n = self.cfg.features
         rho = mlp.evaluate(self.decoder.net, features[:n] + self._pair_inputs(wi, wo))
+        if self.cfg.lobe:
+            rho = [a + b for a, b in zip(rho[:3], lobe.reflectance(rho[3:], wi, wo))]
         if self.visibility is None:
             return rho
         logit = mlp.evaluate(self.visibility.net, features[n:] + [wi.x, wi.y])[0]
@@ -254,6 +265,7 @@ class NeuralBTF:
                 f"{self.cfg.levels} levels of {self.cfg.channels} ch from {self.cfg.resolution}², "
                 f"MLP {self.cfg.depth}×{self.cfg.hidden}, parallax={self.cfg.parallax}, "
                 f"{'visibility module, ' if self.cfg.visibility else ''}"
+                f"{'analytic lobe, ' if self.cfg.lobe else ''}"
                 f"{self.megabytes:.3f} MB]")
 
 

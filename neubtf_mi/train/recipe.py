@@ -56,7 +56,7 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..model.config import CONFIG_NAMES, ModelConfig, poster_config
+from ..model.config import CONFIG_NAMES, ModelConfig, config_number, poster_config
 from .options import SamplerOptions, TrainOptions
 
 NoneType = type(None)
@@ -107,6 +107,7 @@ class ModelRecipe:
     z_min: float | None = None
     omega0: float | None = None
     offset_scale: float | None = None
+    lobe: bool | None = None
 
     def __post_init__(self):
         poster_config(self.config)              # a clear error for an unknown configuration
@@ -132,13 +133,12 @@ class ModelRecipe:
 
 
 def poster_number(cfg: ModelConfig) -> int:
-    """The poster configuration with ``cfg``'s activation and pyramid mode."""
-    for number in sorted(CONFIG_NAMES.values()):
-        p = poster_config(number)
-        if (p.activation, p.pyramid_mode) == (cfg.activation, cfg.pyramid_mode):
-            return number
-    raise ValueError(f"no poster configuration has activation={cfg.activation!r} and "
-                     f"pyramid_mode={cfg.pyramid_mode!r}")
+    """The configuration 1-5 with ``cfg``'s activation, pyramid mode and lobe."""
+    number = config_number(cfg)
+    if number is None:
+        raise ValueError(f"no configuration has activation={cfg.activation!r}, "
+                         f"pyramid_mode={cfg.pyramid_mode!r} and lobe={cfg.lobe!r}")
+    return number
 
 
 @dataclass(frozen=True)

@@ -367,8 +367,10 @@ def main(argv=None):
     if args.repeats < 1:
         p.error("--repeats must be at least 1")
     for c in args.configs:
-        if c not in (1, 2, 3, 4):
-            p.error(f"--configs: {c} is not a poster configuration (1-4)")
+        if c not in (1, 2, 3, 4, 5):
+            p.error(f"--configs: {c} is not a configuration (1-5)")
+        if c == 5 and not args.no_torch:
+            p.error("--configs: configuration 5 has no PyTorch peer; add --no-torch")
 
     with _common.recorded(args, argv):
         _bench(args, command, variant, batches, threads)

@@ -1,4 +1,5 @@
-"""Shared fixtures: the variant, the ``llvm_only`` marker and small neural BTFs.
+"""Shared fixtures: the variant, the ``llvm_only`` marker, small neural BTFs and a
+small dataset (the plain helpers are in helpers.py).
 
 The suite runs in ``$NEUBTF_VARIANT`` (``llvm_ad_rgb`` when unset):
 ``NEUBTF_VARIANT=cuda_ad_rgb python3 -m pytest -q`` on a GPU. A test that holds
@@ -8,33 +9,15 @@ skipped in CUDA with that reason (list them: ``pytest --co -q -m llvm_only``).
 
 from __future__ import annotations
 
-import os
-
-import numpy as np
 import pytest
 
-import neubtf_mi
+import neubtf_mi       # before Dr.Jit: it points Dr.Jit at a usable libLLVM (neubtf_mi._llvm)
 
-#: The variant of this run; exported so that the CLI processes tests start agree.
-VARIANT = neubtf_mi.set_variant()
-os.environ["NEUBTF_VARIANT"] = VARIANT
+from helpers import VARIANT, make_dataset, make_suite  # noqa: E402
 
 import drjit as dr  # noqa: E402
-import mitsuba as mi  # noqa: E402
 
 from neubtf_mi.model import NeuralBTF, poster_config  # noqa: E402
-
-
-# The LLVM-only tests, one mark per reason (``@BIT_EXACT def test_...``).
-#: Bit-identical reruns (resume, determinism) need one LLVM thread: the backward's
-#: scatter-adds into the pyramids are atomic, and CUDA's land in any order.
-BIT_EXACT = pytest.mark.llvm_only(
-    "bit-identical reruns need one LLVM thread; CUDA's atomic scatter-adds sum in any order")
-#: model/gemm_backward.py replaces the MLP backward on LLVM only (numpy reads host memory).
-GEMM_BACKWARD = pytest.mark.llvm_only(
-    "the GEMM weight-gradient backward (model/gemm_backward.py) is used on LLVM only")
-#: Dr.Jit's LLVM backend and the libLLVM it loads.
-LIBLLVM = pytest.mark.llvm_only("tests the libLLVM that Dr.Jit's LLVM backend loaded")
 
 
 def pytest_configure(config):
@@ -98,49 +81,14 @@ def small_model():
     return NeuralBTF.create(poster_config(4, resolution=16, hidden=16, seed=5))
 
 
-def random_dirs(n, seed=0, hemisphere=True):
-    """Cosine-distributed unit directions (numpy, [n, 3])."""
-    rng = np.random.default_rng(seed)
-    a = rng.random((n, 2))
-    r = np.sqrt(a[:, 0])
-    phi = 2 * np.pi * a[:, 1]
-    z = np.sqrt(np.maximum(0, 1 - a[:, 0]))
-    d = np.stack([r * np.cos(phi), r * np.sin(phi), z if hemisphere else -z], 1)
-    return d.astype(np.float32)
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    """A small synthetic dataset (helpers.make_dataset), one per test module."""
+    return make_dataset(tmp_path_factory.mktemp("data") / "ds")
 
 
-def to_np(x) -> np.ndarray:
-    """Dr.Jit Color3f/Vector3f -> numpy [n, 3]; Float -> [n]."""
-    a = np.asarray(x.numpy() if hasattr(x, "numpy") else x)
-    return a.T if a.ndim == 2 else a
-
-
-def vec3(a):
-    a = np.asarray(a, np.float32)
-    return mi.Vector3f(*a.T)
-
-
-def pt2(a):
-    a = np.asarray(a, np.float32)
-    return mi.Point2f(*a.T)
-
-
-def edit_meta(path, change):
-    """Apply ``change(meta)`` to a dataset's meta.json in place."""
-    import json
-    meta = json.loads((path / "meta.json").read_text())
-    change(meta)
-    (path / "meta.json").write_text(json.dumps(meta))
-
-
-def count_calls(monkeypatch, owner, name: str) -> list:
-    """Replace ``owner.name`` (a module's function or a class's method) for this test by
-    the same function that also appends 1 to the list returned, once per call."""
-    calls = []
-    real = getattr(owner, name)
-
-    def counted(*args, **kwargs):
-        calls.append(1)
-        return real(*args, **kwargs)
-    monkeypatch.setattr(owner, name, counted)
-    return calls
+@pytest.fixture(scope="module")
+def suite(tmp_path_factory):
+    """A small suite of datasets (helpers.make_suite: two and a broken one), one per
+    test module."""
+    return make_suite(tmp_path_factory.mktemp("suite"))

@@ -10,7 +10,7 @@ import neubtf_mi
 
 neubtf_mi.set_variant()
 
-from test_train import make_dataset  # noqa: E402
+from helpers import make_dataset  # noqa: E402
 
 from neubtf_mi.cli import main  # noqa: E402
 from neubtf_mi.jobs.ablation import find_suite, markdown_table, run_ablation  # noqa: E402

@@ -9,8 +9,7 @@ import pytest
 
 from neubtf_mi.model import mlp, weights
 
-from bsdf_utils import interaction, make_bsdf
-from conftest import pt2, random_dirs, to_np, vec3
+from helpers import interaction, make_bsdf, pt2, random_dirs, to_np, vec3
 
 CTX = mi.BSDFContext()
 

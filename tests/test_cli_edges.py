@@ -21,7 +21,7 @@ import neubtf_mi
 
 neubtf_mi.set_variant()
 
-from test_train import make_dataset  # noqa: E402
+from helpers import interrupt_at, make_dataset  # noqa: E402
 
 from neubtf_mi.cli import COMMANDS, main  # noqa: E402
 from neubtf_mi.model import weights  # noqa: E402
@@ -33,11 +33,6 @@ ROOT = Path(__file__).resolve().parents[1]
 PREVIEW = ROOT / "scenes" / "preview.xml"
 TRAIN = ["--steps", "4", "--batch", "256", "--eval-every", "1000", "--checkpoint-every", "1",
          "--no-progress"]
-
-
-@pytest.fixture(scope="module")
-def data(tmp_path_factory):
-    return make_dataset(tmp_path_factory.mktemp("edges") / "ds")
 
 
 @pytest.fixture(scope="module")
@@ -76,13 +71,7 @@ def test_train_continues_its_own_checkpoint_without_overwrite(data, material, tm
     out = tmp_path / "m.npz"
     out.write_bytes(material.read_bytes())
     real = trainer.train
-
-    def interrupted(*args, **kwargs):
-        def stop(step, record):
-            if step == 2:
-                raise KeyboardInterrupt
-        return real(*args, callback=stop, **kwargs)
-    monkeypatch.setattr(trainer, "train", interrupted)
+    interrupt_at(monkeypatch, trainer, "train", 2)
     assert main(["train", str(data), *TRAIN, "-o", str(out), "--overwrite"]) == 130
     monkeypatch.setattr(trainer, "train", real)
     assert checkpoint_path(out).is_file()
@@ -292,13 +281,7 @@ def test_train_sampler_phase_continues_without_overwrite(data, tmp_path, capsys,
     argv = ["train", str(data), *TRAIN, "-o", str(out), "--sampler", "--sampler-steps", "3",
             "--sampler-batch", "256", "--sampler-force"]
     real = sampler_fit.fit_sampler
-
-    def interrupted(*args, **kwargs):
-        def stop(step, record):
-            if step == 1:
-                raise KeyboardInterrupt
-        return real(*args, callback=stop, **kwargs)
-    monkeypatch.setattr(sampler_fit, "fit_sampler", interrupted)
+    interrupt_at(monkeypatch, sampler_fit, "fit_sampler", 1)
     assert main(argv) == 130
     monkeypatch.setattr(sampler_fit, "fit_sampler", real)
     assert out.is_file() and sampler_fit.sampler_checkpoint_path(out).is_file()

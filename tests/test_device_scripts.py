@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import base64
 import hashlib
-import importlib.util
 import re
 import subprocess
 import sys
@@ -16,10 +15,9 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
-spec = importlib.util.spec_from_file_location("slim_wheel", ROOT / "scripts/slim_wheel.py")
-slim_wheel = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(slim_wheel)
+from helpers import ROOT, load_script
+
+slim_wheel = load_script("slim_wheel")
 
 INFO = "toy-1.0.dist-info"
 FILES = {
@@ -121,9 +119,7 @@ def test_the_quick_suite_names_test_files_that_exist():
     assert missing == [], f"scripts/device_check.sh QUICK_TESTS: no such file {missing}"
 
 
-spec = importlib.util.spec_from_file_location("junit_summary", ROOT / "scripts/junit_summary.py")
-junit_summary = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(junit_summary)
+junit_summary = load_script("junit_summary")
 
 OUTCOMES = '''
 import pytest

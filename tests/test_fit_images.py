@@ -20,48 +20,9 @@ from neubtf_mi.render.bsdf import in_memory
 from neubtf_mi.render.fit_images import FitError, FitOptions, ImageFit, Target, fit_images
 from neubtf_mi.train.checkpoint import checkpoint_path
 
-from conftest import BIT_EXACT
-
-ALBEDO = (0.5, 0.3, 0.2)
-RES = 16
-#: (camera position, light's polar angle): two views, two lights
-VIEWS = (((0.4, -0.6, 2.2), 0.6), ((-0.8, 0.3, 2.0), 0.3))
-LAMBERT = {"type": "diffuse", "reflectance": {"type": "rgb", "value": list(ALBEDO)}}
-
-
-def light_direction(theta):
-    return [-math.sin(theta), 0.0, -math.cos(theta)]
-
-
-def scene_dict(bsdf, origin, theta, res=RES):
-    return {"type": "scene", "integrator": {"type": "prb", "max_depth": 2},
-            "sensor": {"type": "perspective", "fov": 30,
-                       "to_world": mi.ScalarTransform4f().look_at(origin=list(origin),
-                                                                  target=[0, 0, 0],
-                                                                  up=[0, 1, 0]),
-                       "film": {"type": "hdrfilm", "width": res, "height": res,
-                                "rfilter": {"type": "box"}, "pixel_format": "rgb"}},
-            "plane": {"type": "rectangle", "bsdf": bsdf},
-            "sun": {"type": "directional", "irradiance": {"type": "rgb", "value": 2.0},
-                    "direction": light_direction(theta)}}
-
-
-def fresh(seed=1):
-    return NeuralBTF.create(poster_config(3, resolution=8, hidden=16, parallax=False,
-                                          seed=seed))
-
-
-def lambert_image(origin, theta, spp=256, seed=0):
-    return np.array(mi.render(mi.load_dict(scene_dict(LAMBERT, origin, theta)), spp=spp,
-                              seed=seed))
-
-
-def targets_for(model):
-    return [Target(mi.load_dict(scene_dict({"type": "neubtf", "weights": in_memory(model)},
-                                           o, t)),
-                   lambert_image(o, t), name=f"view{i}")
-            for i, (o, t) in enumerate(VIEWS)]
-
+from helpers import BIT_EXACT, Killed, stop_at
+from lambert_targets import (ALBEDO, RES, VIEWS, fresh, lambert_image, scene_dict,
+                             targets_for)
 
 def worst_ratio_error(targets):
     """max over the seen pixels of |render / Lambertian - 1|, at 256 spp (another seed)."""
@@ -137,15 +98,8 @@ def test_resume_after_interrupt_gives_the_same_weights(tmp_path, one_thread):
                           checkpoint_every=2, **kw)
     straight, resumed = tmp_path / "straight.npz", tmp_path / "resumed.npz"
     run(straight)
-
-    class Killed(Exception):
-        pass
-
-    def kill(step, record):
-        if step == 3:
-            raise Killed
     with pytest.raises(Killed):
-        run(resumed, callback=kill)
+        run(resumed, callback=stop_at(3))
     assert not resumed.exists() and checkpoint_path(resumed).exists()
     r = run(resumed)
     assert r.info["image_fit"]["resumed_from"] == 2

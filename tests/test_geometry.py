@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import neubtf_mi  # noqa: F401  (first: points Dr.Jit at a working libLLVM)
-from conftest import edit_meta
+from helpers import edit_meta
 from neubtf_mi.data.dataset import load_dataset
 from neubtf_mi.variant import ensure_variant
 from neubtf_mi.data.generate import Effects, PatchRenderer, generate_preset

@@ -13,61 +13,10 @@ import mitsuba as mi
 import numpy as np
 import pytest
 
-from neubtf_mi.model import NeuralBTF, gemm_backward, mlp, poster_config
+from neubtf_mi.model import NeuralBTF, gemm_backward, poster_config
 from neubtf_mi.model import pyramid as pyramid_mod
-from neubtf_mi.train import fit
-from neubtf_mi.train.batches import Batch
-from neubtf_mi.timing import random_queries
-from conftest import GEMM_BACKWARD
-
-TOLERANCE = 1e-4     # of the gradient's norm, per buffer (the issue's bound)
-#: float16 MLP weights (model/mlp.py, on CUDA) get float16 gradients: the same
-#: sums in another order differ by ~1e-3 (up to 3.5e-3 measured with
-#: mlp.FORCE_HALF on the CPU).
-HALF_MLP_TOLERANCE = 1e-2
-
-
-def _half_mlp(key: str) -> bool:
-    return key.endswith(".mlp") and mlp.half_precision()
-
-
-def above_tolerance(errs: dict) -> dict:
-    """The buffers whose relative gradient error exceeds their bound."""
-    return {k: e for k, e in errs.items()
-            if not e <= (HALF_MLP_TOLERANCE if _half_mlp(k) else TOLERANCE)}
-
-
-def make_batch(n=4096, seed=2, lod_max=4.0, lod="per-query"):
-    uv, wi, wo, rng = random_queries(n, seed)
-    lod = rng.next_float32() * lod_max if lod == "per-query" else lod
-    rgb = mi.Color3f(rng.next_float32(), rng.next_float32(), rng.next_float32())
-    dr.eval(lod, rgb)
-    return Batch(uv, wi, wo, lod, rgb)
-
-
-def gradients(model, batch, fast: bool) -> dict[str, np.ndarray]:
-    params = model.params()
-    for value in params.values():
-        dr.enable_grad(value)
-    loss = fit.backpropagate(model, batch, fast=fast)
-    out = {k: np.array(dr.grad(v).numpy(), dtype=np.float64) for k, v in params.items()}
-    out["loss"] = np.array([float(loss[0])])
-    for value in params.values():
-        dr.clear_grad(value)
-        dr.disable_grad(value)
-    return out
-
-
-def relative_errors(model, batch) -> dict[str, float]:
-    ref = gradients(model, batch, fast=False)
-    new = gradients(model, batch, fast=True)
-    assert ref.keys() == new.keys()
-    errs = {}
-    for key in ref:
-        norm = np.linalg.norm(ref[key])
-        assert norm > 0, f"{key}: zero reference gradient (the test would prove nothing)"
-        errs[key] = float(np.linalg.norm(new[key] - ref[key]) / norm)
-    return errs
+from helpers import (GEMM_BACKWARD, HALF_MLP_TOLERANCE, TOLERANCE, above_tolerance, gradients,
+                     half_mlp, make_batch, relative_errors)
 
 
 @pytest.mark.parametrize("config", [1, 2, 3, 4])
@@ -122,7 +71,7 @@ def test_packet_texel_reads_match_scalar_reads(monkeypatch):
     for key in packet:
         # float16 MLP gradients (CUDA) are float16 sums (up to 5e-3 of the largest
         # entry apart, measured with mlp.FORCE_HALF)
-        atol = (HALF_MLP_TOLERANCE if _half_mlp(key) else 1e-6) * np.abs(scalar[key]).max()
+        atol = (HALF_MLP_TOLERANCE if half_mlp(key) else 1e-6) * np.abs(scalar[key]).max()
         np.testing.assert_allclose(packet[key], scalar[key], rtol=1e-5, atol=atol, err_msg=key)
 
 

@@ -16,8 +16,7 @@ from neubtf_mi.model import NeuralBTF, mlp, poster_config
 from neubtf_mi.timing import random_queries
 from neubtf_mi.train.trainer import train
 
-from conftest import BIT_EXACT
-from test_train import OPTS, Killed, _assert_same, arrays, make_dataset
+from helpers import BIT_EXACT, OPTS, Killed, arrays, assert_same, make_dataset, stop_at
 
 
 @pytest.mark.parametrize("config", [1, 4])
@@ -49,13 +48,9 @@ def test_half_precision_trains_and_resumes_exactly(tmp_path, monkeypatch, one_th
     loss = [v for _, v in r.history["loss"]]
     assert loss[-1] < loss[0], loss
     assert all(a.dtype == np.float32 for a in arrays(straight).values())
-
-    def kill(step, record):
-        if step == 6:
-            raise Killed
     with pytest.raises(Killed):
-        train(data, 4, steps=8, output=resumed, checkpoint_every=4, callback=kill, **OPTS)
+        train(data, 4, steps=8, output=resumed, checkpoint_every=4, callback=stop_at(6), **OPTS)
     r = train(data, 4, steps=8, output=resumed, checkpoint_every=4, **OPTS)
     assert r.info["resumed_from"] == 4
     # exact only if the checkpoint kept Adam's float32 master of the float16 weights
-    _assert_same(straight, resumed, 0.0)
+    assert_same(straight, resumed, 0.0)

@@ -7,7 +7,7 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 import pytest
-from conftest import count_calls
+from helpers import count_calls
 
 from neubtf_mi.render.driver import render
 from neubtf_mi.render.integrator import NeuBTFPath

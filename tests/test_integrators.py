@@ -53,9 +53,9 @@ def test_same_transport_agrees_with_path_in_the_mean(name, path_image):
 @pytest.fixture(scope="module")
 def fitted(tmp_path_factory):
     """A material made by ``fit_images`` (a fresh one fitted to renders of a Lambertian
-    plane, test_fit_images.py), written to a file and loaded from it as any other,
+    plane, tests/lambert_targets.py), written to a file and loaded from it as any other,
     with its ``path`` render."""
-    from test_fit_images import fresh, targets_for
+    from lambert_targets import fresh, targets_for
     from neubtf_mi.render.fit_images import FitOptions, fit_images
     model = fresh()
     out = tmp_path_factory.mktemp("fitted") / "fitted.npz"

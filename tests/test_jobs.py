@@ -14,13 +14,6 @@ from neubtf_mi.cli import main  # noqa: E402
 from neubtf_mi.jobs.job import Job  # noqa: E402
 from neubtf_mi.jobs.runner import run_jobs
 
-from ray_helpers import make_suite  # noqa: E402
-
-
-@pytest.fixture(scope="module")
-def suite(tmp_path_factory):
-    return make_suite(tmp_path_factory.mktemp("jobsuite"))
-
 
 def test_failure_is_a_row_and_finished_jobs_are_skipped(suite, tmp_path):
     jobs = [Job.make(suite / "broken", tmp_path / "broken.npz", 1, steps=3, batch_size=256),
@@ -59,7 +52,7 @@ def test_ray_option_without_ray_says_how_to_install(suite, tmp_path, monkeypatch
 
 def test_a_dataset_with_nan_fails_its_job(tmp_path):
     import numpy as np
-    from test_train import make_dataset
+    from helpers import make_dataset
     ds = make_dataset(tmp_path / "nan")
     rgb = np.load(ds / "rgb.npy")
     rgb[0, 0, 0, 0] = np.nan

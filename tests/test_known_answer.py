@@ -20,7 +20,7 @@ from neubtf_mi.train.fit import make_optimizer
 from neubtf_mi.train.batches import ArraySampler
 from neubtf_mi.train.trainer import BTFFit, TrainOptions, run_steps
 
-from conftest import random_dirs
+from helpers import random_dirs
 
 THETA_LIGHT = math.radians(40.0)
 

@@ -5,7 +5,7 @@ import os
 import pytest
 
 from neubtf_mi import _llvm
-from conftest import LIBLLVM
+from helpers import LIBLLVM
 
 
 def test_major_version_from_file_names():

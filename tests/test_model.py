@@ -10,7 +10,7 @@ import pytest
 from neubtf_mi.model import ModelConfig, NeuralBTF, config_name, poster_config
 from neubtf_mi.model.pyramid import NeuralPyramid
 
-from conftest import pt2, random_dirs, to_np, vec3
+from helpers import pt2, random_dirs, to_np, vec3
 
 
 @pytest.mark.parametrize("which,act,mode,ch", [

@@ -17,9 +17,10 @@ from pathlib import Path
 import pytest
 
 from optional import missing_reason, require
-from test_device_scripts import junit_summary
+from helpers import load_script
 
 ROOT = Path(__file__).resolve().parents[1]
+junit_summary = load_script("junit_summary")
 RAY_MODULES = ["tests/test_ray_local.py", "tests/test_ray_cluster.py"]
 
 

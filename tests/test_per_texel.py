@@ -17,7 +17,7 @@ from neubtf_mi.data.dataset import DatasetError, DatasetWriter, load_dataset
 from neubtf_mi.data.directions import direction_pairs, texel_direction_pairs
 from neubtf_mi.data.generate import PatchRenderer, generate
 
-from conftest import edit_meta, random_dirs
+from helpers import edit_meta, random_dirs
 
 ALBEDO = 0.4
 

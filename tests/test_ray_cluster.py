@@ -24,7 +24,8 @@ from neubtf_mi.jobs import ray_backend  # noqa: E402
 from neubtf_mi.jobs.job import Job  # noqa: E402
 from neubtf_mi.jobs.runner import run_jobs  # noqa: E402
 
-from ray_helpers import loopback_violations, make_suite, same_weights  # noqa: E402
+from helpers import same_weights  # noqa: E402
+from ray_sockets import loopback_violations  # noqa: E402
 
 ray = ray_backend.import_ray(loopback=True)
 
@@ -42,11 +43,6 @@ def cluster():
     finally:
         ray.shutdown()
         c.shutdown()
-
-
-@pytest.fixture(scope="module")
-def suite(tmp_path_factory):
-    return make_suite(tmp_path_factory.mktemp("clustersuite"))
 
 
 def test_jobs_land_on_both_nodes(cluster, suite, tmp_path):

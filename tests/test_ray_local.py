@@ -29,7 +29,8 @@ from neubtf_mi.jobs.job import Job, run_job, running_path  # noqa: E402
 from neubtf_mi.jobs.runner import run_jobs  # noqa: E402
 from neubtf_mi.jobs.suite import train_suite  # noqa: E402
 
-from ray_helpers import loopback_violations, make_suite, same_weights  # noqa: E402
+from helpers import make_suite, same_weights  # noqa: E402
+from ray_sockets import loopback_violations  # noqa: E402
 
 STEPS = dict(steps=12, batch_size=512)
 

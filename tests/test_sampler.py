@@ -14,8 +14,7 @@ from neubtf_mi.model.importance_sampler import ImportanceSampler, SamplerConfig
 from neubtf_mi.train.sampler_fit import (SamplerOptions, fit_sampler, relative_variance,
                                          sampler_checkpoint_path)
 
-from bsdf_utils import interaction, make_bsdf
-from conftest import pt2, random_dirs, to_np, vec3
+from helpers import interaction, make_bsdf, pt2, random_dirs, stop_at, to_np, vec3
 
 CTX = mi.BSDFContext()
 GRAZING = [0.999, 0.0, 0.0447]
@@ -349,10 +348,7 @@ def test_interrupted_training_resumes_exactly(small_model, tmp_path):
     out_a, out_b = tmp_path / "a.npz", tmp_path / "b.npz"
     fit_sampler(small_model, opts, output=out_a)
     ref = weights.load(out_a).sampler.layers()
-
-    def stop(step, record):
-        if step == 3:
-            raise KeyboardInterrupt
+    stop = stop_at(3, KeyboardInterrupt)
     with pytest.raises(KeyboardInterrupt):
         fit_sampler(small_model, opts, output=out_b, checkpoint_every=3, callback=stop)
     assert sampler_checkpoint_path(out_b).exists() and not out_b.exists()
@@ -457,7 +453,7 @@ def test_shipped_glossy_materials_carry_a_sampler_and_preview_uses_it():
 
 def test_train_with_sampler_writes_both_phases(tmp_path, tiny_gate, capsys):
     from neubtf_mi.cli import main
-    from test_train import make_dataset
+    from helpers import make_dataset
     data = make_dataset(tmp_path / "ds", n_pairs=4)
     out = tmp_path / "m.npz"
     argv = ["train", str(data), "-o", str(out), "--steps", "3", "--batch", "256",

@@ -14,8 +14,7 @@ import pytest
 
 from neubtf_mi.model.mlp import Sine, sin_two_pi
 
-from bsdf_utils import interaction, make_bsdf
-from conftest import pt2, random_dirs, to_np, vec3
+from helpers import interaction, make_bsdf, pt2, random_dirs, to_np, vec3
 
 CTX = mi.BSDFContext()
 INF, NAN = float("inf"), float("nan")

@@ -24,7 +24,7 @@ ensure_variant()
 LLVM = is_llvm()
 
 import drjit as dr  # noqa: E402
-from conftest import count_calls  # noqa: E402
+from helpers import count_calls  # noqa: E402
 
 import neubtf_mi  # noqa: E402
 from neubtf_mi.model import mlp  # noqa: E402

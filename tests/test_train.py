@@ -17,51 +17,10 @@ import neubtf_mi
 
 neubtf_mi.set_variant()
 
-from neubtf_mi.data import write_dataset  # noqa: E402
 from neubtf_mi.model import weights  # noqa: E402
 from neubtf_mi.train.checkpoint import checkpoint_path  # noqa: E402
 from neubtf_mi.train.trainer import TrainOptions, train  # noqa: E402
-from conftest import BIT_EXACT  # noqa: E402
-
-RES = 16
-
-
-def make_dataset(path, n_pairs=12, lods=(0.0, 1.0), seed=0):
-    """A smooth, direction-dependent synthetic BTF (albedo x cos_i x a view lobe)."""
-    rng = np.random.default_rng(seed)
-    t = (np.arange(RES) + 0.5) / RES
-    u, v = np.meshgrid(t, t)
-    albedo = np.stack([0.5 + 0.3 * np.sin(2 * np.pi * u), 0.4 + 0.3 * np.cos(2 * np.pi * v),
-                       0.3 + 0.2 * np.sin(2 * np.pi * (u + v))], -1)
-
-    def hemi(n):
-        z = rng.uniform(0.3, 1.0, n)
-        phi = rng.uniform(0, 2 * np.pi, n)
-        r = np.sqrt(1 - z * z)
-        return np.stack([r * np.cos(phi), r * np.sin(phi), z], 1).astype(np.float32)
-
-    wi_p, wo_p = hemi(n_pairs), hemi(n_pairs)
-    rgb, wi, wo, lod = [], [], [], []
-    for p in range(n_pairs):
-        lobe = 1 + 0.5 * (wi_p[p] @ wo_p[p])
-        for k in lods:
-            rgb.append(albedo * wi_p[p, 2] * lobe / np.pi * (1 - 0.1 * k))
-            wi.append(wi_p[p]), wo.append(wo_p[p]), lod.append(k)
-    meta = {"material": "synthetic", "effects": {"parallax": False, "prefilter": len(lods) > 1}}
-    return write_dataset(path, np.array(rgb, np.float32), np.array(wi), np.array(wo),
-                         np.array(lod, np.float32), meta=meta, test_fraction=0.25)
-
-
-@pytest.fixture(scope="module")
-def data(tmp_path_factory):
-    return make_dataset(tmp_path_factory.mktemp("train") / "ds")
-
-
-OPTS = dict(batch_size=2048, lr=3e-3, seed=3)
-
-
-def arrays(path):
-    return weights.read(path)[1]
+from helpers import BIT_EXACT, OPTS, RES, Killed, arrays, assert_same, stop_at  # noqa: E402
 
 
 def test_loss_goes_down(data, tmp_path):
@@ -93,34 +52,18 @@ def test_deterministic_for_a_seed(data, tmp_path, one_thread):
     assert not checkpoint_path(a).exists()          # removed once the run completed
 
 
-class Killed(Exception):
-    """Stands for SIGKILL: nothing after the last periodic checkpoint survives."""
-
-
-def _assert_same(a, b, tol):
-    wa, wb = arrays(a), arrays(b)
-    for k in wa:
-        if tol == 0:
-            np.testing.assert_array_equal(wa[k], wb[k], err_msg=k)
-        else:
-            np.testing.assert_allclose(wa[k], wb[k], rtol=0, atol=tol, err_msg=k)
-
-
 @BIT_EXACT
 @pytest.mark.parametrize("config", [4, 1])
 def test_resume_after_kill_matches_straight_run(data, tmp_path, config, one_thread):
     straight, resumed = tmp_path / "straight.npz", tmp_path / "resumed.npz"
     train(data, config, steps=16, output=straight, **OPTS)
-
-    def kill(step, record):
-        if step == 11:
-            raise Killed
     with pytest.raises(Killed):
-        train(data, config, steps=16, output=resumed, checkpoint_every=4, callback=kill, **OPTS)
+        train(data, config, steps=16, output=resumed, checkpoint_every=4, callback=stop_at(11),
+              **OPTS)
     assert not resumed.exists() and checkpoint_path(resumed).exists()   # checkpoint at step 8
     r = train(data, config, steps=16, output=resumed, checkpoint_every=4, **OPTS)
     assert r.info["resumed_from"] == 8
-    _assert_same(straight, resumed, 0.0)
+    assert_same(straight, resumed, 0.0)
 
 
 @BIT_EXACT
@@ -135,7 +78,7 @@ def test_ctrl_c_checkpoints_and_resumes(data, tmp_path, one_thread):
         train(data, 4, steps=12, output=resumed, checkpoint_every=100, callback=ctrl_c, **OPTS)
     r = train(data, 4, steps=12, output=resumed, resume=True, **OPTS)
     assert r.info["resumed_from"] in (5, 6)        # the step the signal landed in completes
-    _assert_same(straight, resumed, 0.0)
+    assert_same(straight, resumed, 0.0)
 
 
 def test_checkpoint_of_another_run_is_refused(data, tmp_path):
@@ -207,7 +150,7 @@ def test_sigkill_then_rerun_resumes_exactly(data, tmp_path, one_thread):
     assert 0 < weights.info(out)["info"]["resumed_from"] < 400
     straight = tmp_path / "straight.npz"
     train(data, 4, steps=400, batch_size=1024, seed=0, output=straight)
-    _assert_same(straight, out, 0.0)
+    assert_same(straight, out, 0.0)
 
 
 def test_host_sampler_path_draws_the_same_batches(data, monkeypatch):

@@ -19,9 +19,8 @@ from neubtf_mi.model.config import ModelConfig  # noqa: E402
 from neubtf_mi.train import anneal  # noqa: E402
 from neubtf_mi.train.trainer import train  # noqa: E402
 
-from test_gradients import above_tolerance, make_batch, relative_errors  # noqa: E402
-from test_train import OPTS, arrays, make_dataset  # noqa: E402
-from conftest import BIT_EXACT  # noqa: E402
+from helpers import (BIT_EXACT, OPTS, Killed, above_tolerance, arrays,  # noqa: E402
+                     make_batch, make_dataset, relative_errors, stop_at)
 
 
 # -- angular inputs -----------------------------------------------------------
@@ -125,11 +124,6 @@ def test_periodic_gaussian_matches_an_fft_reference():
     assert got.std() < 0.5 * a.std()          # it does smooth
 
 
-@pytest.fixture(scope="module")
-def data(tmp_path_factory):
-    return make_dataset(tmp_path_factory.mktemp("anneal") / "ds")
-
-
 @BIT_EXACT
 def test_trainer_applies_the_blur_and_resume_stays_exact(data, tmp_path, monkeypatch,
                                                          one_thread):
@@ -147,15 +141,9 @@ def test_trainer_applies_the_blur_and_resume_stays_exact(data, tmp_path, monkeyp
     assert any(not np.array_equal(wp[k], wb[k]) for k in wp if "pyramid" in k)
     assert weights.info(blurred)["info"]["training"]["blur_anneal"] is True
 
-    class Killed(Exception):
-        pass
-
-    def kill(step, record):
-        if step == 11:
-            raise Killed
     resumed = tmp_path / "resumed.npz"
     with pytest.raises(Killed):
-        train(data, 4, steps=16, output=resumed, checkpoint_every=6, callback=kill,
+        train(data, 4, steps=16, output=resumed, checkpoint_every=6, callback=stop_at(11),
               blur_anneal=True, **OPTS)
     train(data, 4, steps=16, output=resumed, checkpoint_every=6, blur_anneal=True, **OPTS)
     wr = arrays(resumed)

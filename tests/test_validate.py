@@ -22,7 +22,7 @@ import neubtf_mi
 
 neubtf_mi.set_variant()
 
-from conftest import edit_meta  # noqa: E402
+from helpers import edit_meta  # noqa: E402
 from neubtf_mi.cli import main as neubtf  # noqa: E402
 from neubtf_mi.data.generate import Effects, PatchRenderer, generate  # noqa: E402
 from neubtf_mi.data.geometry import MicroGeometry  # noqa: E402

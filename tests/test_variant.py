@@ -9,7 +9,7 @@ import pytest
 import neubtf_mi
 from neubtf_mi import variant as variant_mod
 
-from conftest import VARIANT
+from helpers import VARIANT
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -8,7 +8,7 @@ import pytest
 from neubtf_mi.model import weights
 from neubtf_mi.model.weights import WeightsError
 
-from conftest import pt2, random_dirs, to_np, vec3
+from helpers import pt2, random_dirs, to_np, vec3
 
 
 def test_round_trip_is_exact(any_model, tmp_path):

@@ -1,4 +1,4 @@
-"""What the Ray tests share: a tiny suite and the loopback check of Ray's sockets.
+"""The loopback check of Ray's sockets (the Ray tests' suite is helpers.make_suite).
 
 The tests start Ray on loopback only (``node_ip="127.0.0.1"``, which makes
 ``neubtf_mi.jobs.ray_backend.import_ray`` set ``RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0``
@@ -14,28 +14,7 @@ import ipaddress
 import os
 from pathlib import Path
 
-import numpy as np
-
-from test_train import make_dataset
-
 RAY_NAMES = ("ray::", "raylet", "gcs_server")
-
-
-def make_suite(root: Path, beta: bool = True) -> Path:
-    """Two small datasets (``beta``: the second) and a broken one (meta.json that
-    is not JSON)."""
-    make_dataset(root / "alpha", seed=1)
-    if beta:
-        make_dataset(root / "beta", n_pairs=8, seed=2)
-    (root / "broken").mkdir()
-    (root / "broken" / "meta.json").write_text('{"format": "neubtf-btf"')
-    return root
-
-
-def same_weights(a, b) -> bool:
-    from neubtf_mi.model import weights
-    wa, wb = weights.read(a)[1], weights.read(b)[1]
-    return wa.keys() == wb.keys() and all(np.array_equal(wa[k], wb[k]) for k in wa)
 
 
 def _processes() -> dict[int, tuple[int, str]]:

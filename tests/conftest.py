@@ -4,7 +4,12 @@ small dataset (the plain helpers are in helpers.py).
 The suite runs in ``$NEUBTF_VARIANT`` (``llvm_ad_rgb`` when unset):
 ``NEUBTF_VARIANT=cuda_ad_rgb python3 -m pytest -q`` on a GPU. A test that holds
 on the LLVM backend only is marked ``@pytest.mark.llvm_only("why")`` and is
-skipped in CUDA with that reason (list them: ``pytest --co -q -m llvm_only``).
+skipped in CUDA with that reason (list them: ``pytest --co -q -m llvm_only``);
+the marks are helpers.BIT_EXACT, GEMM_BACKWARD and LIBLLVM.
+
+Tests marked ``slow`` (``@pytest.mark.slow``) are left out of the fast subset,
+``python3 -m pytest -m "not slow" -q``; the full suite, ``python3 -m pytest -q``,
+runs them all.
 """
 
 from __future__ import annotations

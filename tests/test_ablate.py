@@ -25,6 +25,7 @@ def suite(tmp_path_factory):
     return root
 
 
+@pytest.mark.slow
 def test_ablation_table_and_reuse(suite, tmp_path):
     logs = []
     opts = TrainOptions(steps=4, batch_size=512)

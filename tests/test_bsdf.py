@@ -157,6 +157,7 @@ def _queries(n, seed):
     return rng.random((n, 2)), a, b
 
 
+@pytest.mark.slow
 def test_importance_eval_is_the_adjoint(small_model):
     """f*(a, b) = f(b, a): Importance eval(si.wi=a, wo=b) / cos b == Radiance eval(b, a) / cos a."""
     n = 512
@@ -176,6 +177,7 @@ def test_importance_eval_is_the_adjoint(small_model):
 
 
 @pytest.mark.parametrize("mode", sorted(MODES))
+@pytest.mark.slow
 def test_mitsuba_per_bsdf_checks(small_model, mode):
     """Mitsuba's BSDF consistency checks on random queries, grazing ones included."""
     n = 2048

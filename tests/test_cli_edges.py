@@ -97,6 +97,7 @@ def test_threads_must_be_a_positive_integer(threads, capsys):
     assert "argument --threads:" in err and "Traceback" not in err
 
 
+@pytest.mark.slow
 def test_eval_needs_at_least_one_image(data, material, tmp_path, capsys):
     png = tmp_path / "e.png"
     with pytest.raises(SystemExit) as exit_:
@@ -138,6 +139,7 @@ def test_render_names_a_film_of_zero_pixels(tmp_path, capsys):
     assert "jit_var" not in err and not list(tmp_path.iterdir())
 
 
+@pytest.mark.slow
 def test_scalar_variant_is_told_which_variants_the_plugins_need():
     code = ("import mitsuba as mi\nmi.set_variant('scalar_rgb')\nimport neubtf_mi\n"
             f"for call in (lambda: neubtf_mi.load_file({str(PREVIEW)!r}),\n"
@@ -156,6 +158,7 @@ def test_scalar_variant_is_told_which_variants_the_plugins_need():
 
 # -- outputs where the user asked ----------------------------------------------------------
 
+@pytest.mark.slow
 def test_render_writes_jpeg_and_refuses_other_suffixes(tmp_path, capsys):
     jpg = tmp_path / "x.jpg"
     assert main(["render", str(PREVIEW), "-D", "res=8", "--spp", "1", "-o", str(jpg)]) == 0
@@ -245,6 +248,7 @@ def test_package_data_globs_match_files():
                 f"pyproject.toml ships {package}/{pattern}, which matches no file"
 
 
+@pytest.mark.slow
 def test_python_api_example_runs_scaled_down(tmp_path):
     out = tmp_path / "example"
     run = subprocess.run([sys.executable, str(ROOT / "examples" / "python_api.py"),
@@ -258,6 +262,7 @@ def test_python_api_example_runs_scaled_down(tmp_path):
     assert weights.info(out / "weave.npz")["info"]["training"]["steps"] == 3
 
 
+@pytest.mark.slow
 def test_fit_to_images_example_runs_scaled_down(tmp_path):
     out = tmp_path / "fit"
     run = subprocess.run([sys.executable, str(ROOT / "examples" / "fit_to_images.py"),
@@ -272,6 +277,7 @@ def test_fit_to_images_example_runs_scaled_down(tmp_path):
         "image_fit"]["options"]["steps"] == 2
 
 
+@pytest.mark.slow
 def test_train_sampler_phase_continues_without_overwrite(data, tmp_path, capsys, monkeypatch,
                                                          tiny_gate):
     """``train --sampler`` interrupted in its sampler phase has written the BTF: the same

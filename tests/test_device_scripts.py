@@ -134,6 +134,7 @@ def test_xfails(): pytest.xfail("known")
 '''
 
 
+@pytest.mark.slow
 def test_junit_summary_lists_every_skipped_test_under_its_reason(tmp_path):
     (tmp_path / "test_outcomes.py").write_text(OUTCOMES)
     (tmp_path / "test_whole.py").write_text(

@@ -35,6 +35,7 @@ def truth():
 
 
 @pytest.mark.parametrize("spp", [4, 64])
+@pytest.mark.slow
 def test_footprint_lod_against_every_constant_lod(truth, spp):
     ref, (lo, hi) = truth
     assert hi - lo >= 4, "the shipped weave covers levels down to one texel"

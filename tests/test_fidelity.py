@@ -86,6 +86,7 @@ def test_a_recipe_from_several_seeds_gets_a_row_over_all_of_them():
     assert fid.base_recipe("a-seedless") == "a-seedless"
 
 
+@pytest.mark.slow
 def test_tiny_suite_reports_every_case_and_a_rerun_reuses_them(tmp_path):
     materials = (fid.Material("bumps-plastic", "bumps", "roughplastic", 0.2),)
     setups = {k: fid.SETUPS[k] for k in ("default", "mirror")}

@@ -56,6 +56,7 @@ def seen_errors(model, targets) -> float:
     return worst
 
 
+@pytest.mark.slow
 def test_fresh_material_recovers_a_lambertian_plane(one_thread):
     model = fresh()
     targets = targets_for(model)
@@ -77,7 +78,7 @@ def test_fresh_material_recovers_a_lambertian_plane(one_thread):
     assert seen < 0.02, seen
 
 
-@pytest.mark.parametrize("fit", ["pyramids", "mlps"])
+@pytest.mark.parametrize("fit", [pytest.param("pyramids", marks=pytest.mark.slow), "mlps"])
 def test_fit_switches_leave_the_other_parameters(fit):
     model = fresh()
     start = {k: np.array(v.numpy()) for k, v in model.params().items()}
@@ -108,6 +109,7 @@ def test_resume_after_interrupt_gives_the_same_weights(tmp_path, one_thread):
         np.testing.assert_array_equal(a[key], b[key], err_msg=key)
 
 
+@pytest.mark.slow
 def test_gradients_are_finite_at_grazing_views():
     # camera and light 87 degrees from the normal
     g = math.radians(87)
@@ -166,6 +168,7 @@ def files(tmp_path):
     return tmp_path, material, scene, image
 
 
+@pytest.mark.slow
 def test_cli_fits_and_drops_the_sampler(files, capsys):
     tmp, material, scene, image = files
     out = tmp / "fitted.npz"
@@ -249,6 +252,7 @@ def test_bsdf_id_selects_one_of_several(files, capsys):
     assert out.exists()
 
 
+@pytest.mark.slow
 def test_options_and_targets_are_checked():
     with pytest.raises(ValueError, match="fit='decoder'"):
         FitOptions(fit="decoder")
@@ -266,6 +270,7 @@ def test_options_and_targets_are_checked():
         fit_images(other, [t], FitOptions(steps=1))
 
 
+@pytest.mark.slow
 def test_without_the_hinge_a_dead_output_stays_black():
     # The fresh material's green output starts negative: the render clamps it to 0,
     # which has no gradient, so only the hinge (FitOptions.hinge_queries) revives it.
@@ -315,6 +320,7 @@ def test_cli_alpha_mask(files, capsys):
     assert "rgb.exr: --alpha-mask, but the image has no alpha channel" in err
 
 
+@pytest.mark.slow
 def test_the_integrator_must_be_differentiable():
     model = fresh()
     t = targets_for(model)[:1]
@@ -330,7 +336,7 @@ def test_the_integrator_must_be_differentiable():
     ImageFit(model, targets_for(model)[:1], FitOptions(integrator="scene"))   # prb: accepted
 
 
-@pytest.mark.parametrize("integrator", ["prb", "neubtf_path"])
+@pytest.mark.parametrize("integrator", [pytest.param("prb", marks=pytest.mark.slow), "neubtf_path"])
 def test_a_render_of_more_than_max_paths_runs_in_passes(integrator):
     from neubtf_mi.seeds import SEED_STRIDE
     model = fresh()
@@ -351,6 +357,7 @@ def test_a_render_of_more_than_max_paths_runs_in_passes(integrator):
     assert np.all(np.isfinite(moved)) and not np.array_equal(moved, start)
 
 
+@pytest.mark.slow
 def test_a_crossed_step_pairs_each_half_with_the_other():
     """Under neubtf_path a step traces its samples once: the gradient is
     ``(g(I_a) . dI_b + g(I_b) . dI_a) / 2`` (g the loss's derivative), each half's

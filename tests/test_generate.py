@@ -103,6 +103,7 @@ def test_prefiltered_levels_match_box_filtered_level0():
             np.testing.assert_allclose(img[p, level], expected, rtol=2e-3, atol=1e-5)
 
 
+@pytest.mark.slow
 def test_patch_tiles_seamlessly():
     """Shifting the input maps by half a patch must shift the images the same way
     (rays, shadows and bounces wrap around), and opposite edges of every image join
@@ -246,6 +247,7 @@ def test_cli_generate_bad_input(tmp_path, capsys, monkeypatch, argv, needle):
     assert needle in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_cli_generate_all_presets(tmp_path):
     assert _cli("generate", "--preset", "all", "--resolution", "16", "--directions", "2",
                 "--lods", "1", "--spp", "9", "--interreflections", "0", "--no-progress",
@@ -288,6 +290,7 @@ def test_directions_auto_follows_the_base_bsdf(tmp_path, capsys):
     assert "neither 'auto' nor a number" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_per_texel_auto_follows_the_base_bsdf(tmp_path):
     """Glossy bases (conductors, plastics) get per-texel data by default, diffuse ones
     per image; explicit pairs stay per image, and --per-image overrides the choice."""

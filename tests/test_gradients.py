@@ -19,7 +19,8 @@ from helpers import (GEMM_BACKWARD, HALF_MLP_TOLERANCE, TOLERANCE, above_toleran
                      half_mlp, make_batch, relative_errors)
 
 
-@pytest.mark.parametrize("config", [1, 2, 3, 4])
+@pytest.mark.parametrize("config",
+                         [1, *(pytest.param(c, marks=pytest.mark.slow) for c in (2, 3, 4))])
 def test_fast_backward_matches_autodiff(config):
     model = NeuralBTF.create(poster_config(config, resolution=32, parallax=True, seed=1))
     errs = relative_errors(model, make_batch())
@@ -29,6 +30,7 @@ def test_fast_backward_matches_autodiff(config):
 
 
 @pytest.mark.parametrize("config,lod", [(4, 1.5), (3, 0.0), (2, 2.25)])
+@pytest.mark.slow
 def test_fast_backward_constant_lod_no_parallax(config, lod):
     # A constant lod feeds literal zeros (cat) or a fixed level pair (interp)
     # to the MLP; no parallax means no offset module.
@@ -40,6 +42,7 @@ def test_fast_backward_constant_lod_no_parallax(config, lod):
 
 
 @GEMM_BACKWARD
+@pytest.mark.slow
 def test_fast_backward_is_really_used_and_is_deterministic(one_thread, monkeypatch):
     # The custom op is in the graph (not silently the plain path), and two
     # identical backward passes agree bit for bit on one thread.
@@ -60,6 +63,7 @@ def test_fast_backward_is_really_used_and_is_deterministic(one_thread, monkeypat
         np.testing.assert_array_equal(a[key], b[key], err_msg=key)
 
 
+@pytest.mark.slow
 def test_packet_texel_reads_match_scalar_reads(monkeypatch):
     # 4-channel texels are read as one packet; its values and its backward
     # (a packet scatter-add) must equal the per-channel path's.
@@ -87,6 +91,7 @@ def test_rendering_keeps_the_coop_vector_backward():
 
 
 @GEMM_BACKWARD
+@pytest.mark.slow
 def test_blocked_weight_gradients_on_several_threads(monkeypatch):
     # Batches larger than a block are cut into blocks (the last one ragged)
     # that run on Dr.Jit's thread count: same gradients, and the same bits on
@@ -107,6 +112,7 @@ def test_blocked_weight_gradients_on_several_threads(monkeypatch):
 
 
 @pytest.mark.parametrize("config", [4, 1])      # packet (4-channel) and scalar texel reads
+@pytest.mark.slow
 def test_fast_backward_at_real_size(config):
     # Pyramids above Dr.Jit's expand threshold (2^20 floats), as every real
     # material's are: only there does the fast step's scatter (Expand, one

@@ -40,6 +40,7 @@ def test_half_precision_model_matches_float32(config, monkeypatch):
 
 
 @BIT_EXACT
+@pytest.mark.slow
 def test_half_precision_trains_and_resumes_exactly(tmp_path, monkeypatch, one_thread):
     data = make_dataset(tmp_path / "ds")
     monkeypatch.setattr(mlp, "FORCE_HALF", True)

@@ -37,7 +37,8 @@ def _img(xml, spp, seed=0, **kw):
 MIS = '<string name="uniform_env" value="mis"/>'
 
 
-@pytest.mark.parametrize("extra", ["", '<boolean name="hide_emitters" value="true"/>'])
+@pytest.mark.parametrize("extra", [pytest.param("", marks=pytest.mark.slow),
+                                   '<boolean name="hide_emitters" value="true"/>'])
 def test_same_paths_as_stock_path(extra):
     # Same seed, same sampler consumption, and (uniform_env="mis") the
     # constant environment emitter-sampled too: the very same paths as
@@ -115,6 +116,7 @@ def test_emitter_samples_go_to_the_other_emitters():
     assert error("bsdf") < 0.8 * error("mis")
 
 
+@pytest.mark.slow
 def test_neubtf_takes_its_own_eval_pdf_sample(monkeypatch, small_model):
     # Under emitter sampling neubtf_path reaches neubtf's one-call override
     # through dr.dispatch (Mitsuba's vectorised call never does), and the image
@@ -297,6 +299,7 @@ def delta_scene(integrator, hide_emitters=False):
 
 
 @pytest.mark.parametrize("hide_emitters", [False, True])
+@pytest.mark.slow
 def test_delta_bounces_and_area_lights_same_paths_as_prb(hide_emitters):
     # neubtf_path's loop is Mitsuba's prb (primal) line by line: with delta
     # bounces (glass: refraction, eta^2 in the roulette; mirror), an area light

@@ -43,6 +43,7 @@ def path_image():
 
 
 @pytest.mark.parametrize("name", sorted(SAME_TRANSPORT))
+@pytest.mark.slow
 def test_same_transport_agrees_with_path_in_the_mean(name, path_image):
     image = _render(BUMPS, {"type": name, **SAME_TRANSPORT[name]})
     assert image.shape == path_image.shape
@@ -74,6 +75,7 @@ def test_a_fitted_material_agrees_with_path_under_every_integrator(name, fitted)
     assert np.all(np.abs(ratio - 1) < 0.03), f"{name}: mean / path's = {ratio}"
 
 
+@pytest.mark.slow
 def test_aov_moment_and_depth(path_image):
     # Plain mi.render of Mitsuba's aov integrator with symbolic loops and calls
     # off aborts Dr.Jit ("jit_assemble(): dirty variable") even on a stock
@@ -103,6 +105,7 @@ def bare():
     return {"neubtf": _render(BUMPS, "path"), "diffuse": _render(DIFFUSE, "path")}
 
 
+@pytest.mark.slow
 def test_twosided_and_blendbsdf_are_exact_on_the_front(bare):
     # Same seed, same sampler use: the front side of twosided is the material itself,
     # and blendbsdf under direct (point-light) lighting the blend of the two images.
@@ -112,6 +115,7 @@ def test_twosided_and_blendbsdf_are_exact_on_the_front(bare):
     np.testing.assert_allclose(blend, 0.75 * bare["neubtf"] + 0.25 * bare["diffuse"], atol=1e-5)
 
 
+@pytest.mark.slow
 def test_mask_scales_like_the_diffuse_control(bare):
     # mask's own behaviour under path (a quarter of the light at opacity 0.5,
     # measured) is the same for neubtf as for diffuse.
@@ -121,6 +125,7 @@ def test_mask_scales_like_the_diffuse_control(bare):
     assert ratios[0] == pytest.approx(ratios[1], abs=0.03)
 
 
+@pytest.mark.slow
 def test_normalmap_and_bumpmap_reach_the_material(bare):
     flat = np.full((8, 8, 3), [0.5, 0.5, 1.0], np.float32)     # the unperturbed normal
     same = _render({"type": "normalmap", "normalmap": _bitmap(flat), "bsdf": BUMPS}, "path")
@@ -134,6 +139,7 @@ def test_normalmap_and_bumpmap_reach_the_material(bare):
 
 
 @pytest.mark.parametrize("mode", ["wavefront", "symbolic"])
+@pytest.mark.slow
 def test_path_reuses_eval_pdfs_lookup_in_sample(monkeypatch, small_model, mode, one_thread):
     """Under Mitsuba's ``path``, in either of Dr.Jit's modes, ``sample`` takes the
     features ``eval_pdf`` computed for the same query (render/last_query.py): every

@@ -65,10 +65,11 @@ GRAD_SEED = int(mi.sample_tea_32(SEED, 1)[0])
 
 
 @pytest.mark.parametrize("setup,buffer", [
-    *((("prb", b) for b in ("decoder.mlp", "decoder.pyramid", "offset.mlp",
-                             "offset.pyramid"))),
-    ("neubtf_path", "decoder.mlp"), ("neubtf_path", "offset.pyramid"),
-    ("neubtf_path-passes", "decoder.mlp"), ("neubtf_path-passes", "decoder.pyramid")])
+    *(pytest.param(*case, marks=pytest.mark.slow) for case in (
+        *(("prb", b) for b in ("decoder.mlp", "decoder.pyramid", "offset.mlp", "offset.pyramid")),
+        ("neubtf_path", "decoder.mlp"), ("neubtf_path", "offset.pyramid"),
+        ("neubtf_path-passes", "decoder.mlp"))),
+    ("neubtf_path-passes", "decoder.pyramid")])
 def test_gradient_matches_central_differences(setup, buffer, monkeypatch):
     # Every differentiable buffer the BSDF exposes. The offset (parallax)
     # network reaches the image only through the uv it shifts the decoder's

@@ -22,6 +22,9 @@ from neubtf_mi.train.trainer import BTFFit, TrainOptions, run_steps
 
 from helpers import random_dirs
 
+#: Every test reads the ``fitted`` fixture, a fit of many steps.
+pytestmark = pytest.mark.slow
+
 THETA_LIGHT = math.radians(40.0)
 
 

@@ -157,6 +157,7 @@ def _computed_zeros(si):
     return si
 
 
+@pytest.mark.slow
 def test_zero_partials_give_the_fixed_lod(model):
     for si in (_si_with((0, 0), (0, 0)), _computed_zeros(_si_with((0, 0), (0, 0)))):
         for lod in (0.0, 1.3):

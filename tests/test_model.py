@@ -110,6 +110,7 @@ def test_cat_features_are_continuous_in_lod():
     assert jumps < 0.01, "features pop when the level of detail changes"
 
 
+@pytest.mark.slow
 def test_the_model_is_differentiable_end_to_end(any_model):
     model = any_model
     params = model.params()

@@ -52,6 +52,7 @@ def test_without_ray_the_ray_tests_are_collected_as_skipped(tmp_path):
         "tests.test_ray_cluster (whole module)", "tests.test_ray_local (whole module)"]
 
 
+@pytest.mark.slow
 def test_a_broken_ray_fails_instead_of_skipping(tmp_path):
     # An installed Ray whose own import fails (a dependency of it missing).
     (tmp_path / "ray").mkdir()

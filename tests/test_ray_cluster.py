@@ -27,6 +27,9 @@ from neubtf_mi.jobs.runner import run_jobs  # noqa: E402
 from helpers import same_weights  # noqa: E402
 from ray_sockets import loopback_violations  # noqa: E402
 
+#: Every test needs a two-node Ray cluster, started once for the module.
+pytestmark = pytest.mark.slow
+
 ray = ray_backend.import_ray(loopback=True)
 
 

@@ -32,6 +32,9 @@ from neubtf_mi.jobs.suite import train_suite  # noqa: E402
 from helpers import make_suite, same_weights  # noqa: E402
 from ray_sockets import loopback_violations  # noqa: E402
 
+#: Every test needs a Ray instance, started once for the module.
+pytestmark = pytest.mark.slow
+
 STEPS = dict(steps=12, batch_size=512)
 
 

@@ -26,6 +26,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 REFERENCE = ROOT / "tests" / "data" / "reference_renders.npz"
 
+#: The cases left out of the fast subset (``-m "not slow"``): the largest renders.
+SLOW_CASES = {"gallery", "preview_path_symbolic"}
 #: name -> (scene, defines, integrator override or None, mode, spp)
 CASES = {
     # The README's first command, scaled down: neubtf_path, footprint lod, learned sampler.
@@ -68,7 +70,8 @@ def references():
         return {k: f[k] for k in f.files}
 
 
-@pytest.mark.parametrize("name", sorted(CASES))
+@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.slow) if n in SLOW_CASES else n
+                                  for n in sorted(CASES)])
 def test_shipped_scene_renders_as_its_reference(name, references):
     image, ref = render_case(name), references[name]
     assert image.shape == ref.shape, f"{name}: shape {image.shape}, reference {ref.shape}"

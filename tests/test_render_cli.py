@@ -28,6 +28,7 @@ def test_render_writes_png_and_exr(tmp_path, capsys):
     assert "rendered" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_wavefront_passes_and_symbolic_agree():
     scene = mi.load_file(str(PREVIEW), res="16")
     a, _ = render(scene, spp=64, mode="wavefront", max_paths=16 * 16 * 8)   # 8 passes
@@ -38,7 +39,8 @@ def test_wavefront_passes_and_symbolic_agree():
     assert abs(a.mean() - b.mean()) < 0.05 * b.mean()
 
 
-@pytest.mark.parametrize("integrator", ["path", "neubtf_path"])
+@pytest.mark.parametrize("integrator",
+                         [pytest.param("path", marks=pytest.mark.slow), "neubtf_path"])
 def test_repeated_renders_keep_the_scenes_spp(integrator):
     # Mitsuba's C++ integrators overwrite the sensor's sample count with the spp
     # of each pass: render(scene) must still render the scene's spp every time.
@@ -53,6 +55,7 @@ def test_repeated_renders_keep_the_scenes_spp(integrator):
     np.testing.assert_allclose(first, second, rtol=1e-5, atol=1e-6)   # 16 spp, not 2
 
 
+@pytest.mark.slow
 def test_render_notes_what_a_stock_integrator_gives_the_environment(tmp_path, capsys):
     """The preview (a constant environment beside a sun) under stock ``path`` gets a note
     naming the share and the two remedies; under ``neubtf_path``, or with the
@@ -100,6 +103,7 @@ def test_diffuse_substitute_scene_has_no_neural_bsdf():
                for s in load_scene(PREVIEW, res="8").shapes())
 
 
+@pytest.mark.slow
 def test_bench_reports_ratios():
     r = bench_render(PREVIEW, spp=1, repeats=1, modes=("wavefront",), res="8")
     m = r["modes"]["wavefront"]

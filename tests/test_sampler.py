@@ -38,7 +38,8 @@ def fresh_model(shadow=False):
     return NeuralBTF.create(poster_config(4, resolution=16, hidden=16, seed=5, shadow=shadow))
 
 
-@pytest.fixture(params=["one band", "two bands", "visibility module"])
+@pytest.fixture(params=["one band", pytest.param("two bands", marks=pytest.mark.slow),
+                        pytest.param("visibility module", marks=pytest.mark.slow)])
 def sampled_model(request):
     """A small material with a sampler of one band of rows, or of two; or of one band
     on a material with the visibility module (the sampler reads both pyramids' features)."""
@@ -77,7 +78,9 @@ def _chi2(bsdf, view, uv=(0.3, 0.6), sample_count=400_000, ires=32):
     return test.run(significance_level=0.01, quiet=True), test
 
 
-@pytest.mark.parametrize("view", [[0, 0, 1.0], [0.6, -0.3, 0.7416198], GRAZING],
+@pytest.mark.parametrize("view", [[0, 0, 1.0],
+                                  pytest.param([0.6, -0.3, 0.7416198], marks=pytest.mark.slow),
+                                  pytest.param(GRAZING, marks=pytest.mark.slow)],
                          ids=["normal", "oblique", "grazing"])
 def test_chi2_passes_on_the_learned_density(sampled_model, view):
     ok, test = _chi2(make_bsdf(sampled_model), np.float32(view))
@@ -87,6 +90,7 @@ def test_chi2_passes_on_the_learned_density(sampled_model, view):
 
 
 @pytest.mark.parametrize("bins,bands", [(1, 1), (3, 1), (4, 4)])
+@pytest.mark.slow
 def test_chi2_passes_on_other_bin_counts(bins, bands):
     """One bin is the cosine itself; an odd count puts bin edges off the square's centre;
     as many bands as rows is the full histogram."""
@@ -96,6 +100,7 @@ def test_chi2_passes_on_other_bin_counts(bins, bands):
 
 
 @pytest.mark.parametrize("bands", [1, 2], ids=["one band", "two bands"])
+@pytest.mark.slow
 def test_chi2_rejects_bin_masses_off_by_20_percent(monkeypatch, bands):
     """The test has power: the bins' density scaled by 1.2 in ``pdf`` (sampling
     unchanged; both the row and the column factor scaled) is rejected."""
@@ -107,6 +112,7 @@ def test_chi2_rejects_bin_masses_off_by_20_percent(monkeypatch, bands):
 
 
 @pytest.mark.parametrize("bands", [1, 2], ids=["one band", "two bands"])
+@pytest.mark.slow
 def test_pdf_is_the_bin_mass_relative_to_the_cosine(bands):
     """At a bin's centre the density is cos/pi (c + (1 - c) N^2 P_b), P_b a row's softmax
     of the logits times the column softmax of the row's band, recomputed here with numpy."""
@@ -166,6 +172,7 @@ def _queries(n, seed):
             mi.Float(rng.random(n).astype(np.float32)), pt2(rng.random((n, 2))))
 
 
+@pytest.mark.slow
 def test_weight_times_pdf_is_eval_and_pdf_is_consistent(sampled_model):
     bsdf = make_bsdf(sampled_model)
     si, s1, s2 = _queries(8192, 7)
@@ -184,6 +191,7 @@ def test_weight_times_pdf_is_eval_and_pdf_is_consistent(sampled_model):
 
 
 @pytest.mark.parametrize("sampling", ["learned", "cosine"])
+@pytest.mark.slow
 def test_eval_pdf_sample_is_eval_pdf_then_sample(sampled_model, sampling):
     """The one-call override ``neubtf_path`` dispatches to (one lookup, one sampler
     evaluation) gives what the two calls give, emitter directions below the horizon
@@ -224,6 +232,7 @@ def test_importance_mode_samples_the_cosine_consistently(sampled_model):
     np.testing.assert_allclose(to_np(bsdf.pdf(ctx, si, bs.wo)), to_np(bs.pdf), rtol=1e-6)
 
 
+@pytest.mark.slow
 def test_hostile_inputs_give_no_nan_and_bounded_weights(sampled_model):
     bsdf = make_bsdf(sampled_model)
     views = np.float32([[0, 0, 1], [1, 0, 1e-7], [1, 0, 0], [0.3, 0.2, -0.9], [np.nan, 0, 1],
@@ -320,6 +329,7 @@ def directional_model():
     return model
 
 
+@pytest.mark.slow
 def test_training_beats_the_cosine_on_a_directional_btf(capsys):
     """The trained sampler needs fewer samples than the cosine, and more steps need
     fewer still; the progress bar shows the variance gain, which the loop measures on
@@ -342,6 +352,7 @@ def test_training_beats_the_cosine_on_a_directional_btf(capsys):
     assert result.info["sampler"]["variance_gain"] == gains[-1][1]
 
 
+@pytest.mark.slow
 def test_interrupted_training_resumes_exactly(small_model, tmp_path):
     """Interrupted after its checkpoint at step 3 and resumed: the weights of a straight run."""
     opts = SamplerOptions(steps=6, batch_size=1024, seed=2)
@@ -364,6 +375,7 @@ def test_interrupted_training_resumes_exactly(small_model, tmp_path):
         fit_sampler(small_model, SamplerOptions(steps=6, batch_size=1024, seed=3), output=out_b)
 
 
+@pytest.mark.slow
 def test_cli_adds_a_sampler_without_data_and_never_clobbers(small_model, tmp_path, capsys,
                                                             tiny_gate):
     """(--force: whether a sampler pays is tests/test_sampler_gain.py's.)"""
@@ -407,6 +419,7 @@ def test_cli_adds_a_sampler_without_data_and_never_clobbers(small_model, tmp_pat
     assert not (tmp_path / "z.npz").exists()
 
 
+@pytest.mark.slow
 def test_renders_with_the_learned_sampler(sampled_model):
     """path, prb and neubtf_path render it, unbiased w.r.t. the cosine."""
     from neubtf_mi.render.bsdf import in_memory
@@ -451,6 +464,7 @@ def test_shipped_glossy_materials_carry_a_sampler_and_preview_uses_it():
     assert any("sampling = learned" in str(s.bsdf()) for s in scene.shapes())
 
 
+@pytest.mark.slow
 def test_train_with_sampler_writes_both_phases(tmp_path, tiny_gate, capsys):
     from neubtf_mi.cli import main
     from helpers import make_dataset

@@ -93,6 +93,7 @@ def test_the_renders_are_timed(small_model):
         assert m["seconds"]["learned"] > 0 and m["seconds"]["cosine"] > 0
 
 
+@pytest.mark.slow
 def test_a_sampler_that_helps_wins(one_second_each):
     """grooves, a conductor with narrow glints: its shipped sampler halves the error
     or better at equal spp in both scenes."""
@@ -121,6 +122,7 @@ def fixed_measurement(gains):
     return fake
 
 
+@pytest.mark.slow
 def test_cli_keeps_the_sampler_only_where_it_pays(small_model, tmp_path, capsys, monkeypatch):
     from neubtf_mi.cli import main
     src = weights.save(small_model, tmp_path / "m.npz")
@@ -163,6 +165,7 @@ def test_cli_keeps_the_sampler_only_where_it_pays(small_model, tmp_path, capsys,
     assert rec["scenes"]["sky"]["rel_mse"]["cosine"] == 0.0456
 
 
+@pytest.mark.slow
 def test_cli_measures_and_refuses_for_real(small_model, tmp_path, capsys, monkeypatch):
     """Through the real measurement (tiny): a sampler trained 3 steps on a random BTF,
     then scrambled into the wrong bins, does not pay; the message's numbers are the

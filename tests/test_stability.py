@@ -48,6 +48,7 @@ def test_grazing_directions(any_model, side):
         assert np.all(value[-2] <= 1e-6 * (value[0].max() + 1))
 
 
+@pytest.mark.slow
 def test_sample_weight_is_eval_over_pdf_and_bounded_near_grazing(any_model):
     bsdf = make_bsdf(any_model)
     # sample2 with x -> 1 pushes the cosine-hemisphere sample to the horizon
@@ -66,6 +67,7 @@ def test_sample_weight_is_eval_over_pdf_and_bounded_near_grazing(any_model):
     assert np.all(weight <= 100 * rho_scale)
 
 
+@pytest.mark.slow
 def test_below_horizon_is_zero_not_nan(any_model):
     bsdf = make_bsdf(any_model)
     below = np.array([[0.1, 0.2, -0.97], [0.0, 0.0, -1.0], [1.0, 0.0, -1e-7]], np.float32)
@@ -76,6 +78,7 @@ def test_below_horizon_is_zero_not_nan(any_model):
         assert np.all(to_np(v) == 0) and np.all(to_np(p) == 0)
 
 
+@pytest.mark.slow
 def test_unnormalised_directions_are_normalised(any_model):
     n = 64
     uv = pt2(np.random.default_rng(0).random((n, 2)))
@@ -86,6 +89,7 @@ def test_unnormalised_directions_are_normalised(any_model):
         np.testing.assert_allclose(got, ref, rtol=1e-4, atol=1e-6)
 
 
+@pytest.mark.slow
 def test_nan_and_inf_inputs(any_model):
     good = tilt(0.8)
     cases_dir = [[NAN, 0, 1], [0, 0, NAN], [INF, 0, 1], [0, 0, INF], [0, 0, 0], [-INF, INF, 1]]
@@ -104,6 +108,7 @@ def test_nan_and_inf_inputs(any_model):
                                             mi.Float([lod] * n)))
 
 
+@pytest.mark.slow
 def test_uv_far_outside_the_tile_and_negative(any_model):
     base = np.array([[0.25, 0.625], [0.5, 0.125]], np.float32)
     light, view = vec3(random_dirs(2, 3)), vec3(random_dirs(2, 4))
@@ -114,6 +119,7 @@ def test_uv_far_outside_the_tile_and_negative(any_model):
         np.testing.assert_allclose(got, ref, atol=2e-5, err_msg=f"uv + {k}")
 
 
+@pytest.mark.slow
 def test_lod_below_zero_and_beyond_the_last_level(any_model):
     uv = pt2(np.random.default_rng(5).random((16, 2)))
     wi, wo = vec3(random_dirs(16, 6)), vec3(random_dirs(16, 7))
@@ -155,6 +161,7 @@ def test_extreme_network_weights_stay_finite(small_model):
     assert finite_nonneg(out)
 
 
+@pytest.mark.slow
 def test_gradients_are_finite_at_grazing_angles(any_model):
     params = any_model.params()
     for v in params.values():

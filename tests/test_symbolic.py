@@ -58,7 +58,7 @@ def count_literal(monkeypatch):
     return count_calls(monkeypatch, mlp, "_literal_forward")
 
 
-@pytest.mark.parametrize("integrator", ["path", "prb"])
+@pytest.mark.parametrize("integrator", ["path", pytest.param("prb", marks=pytest.mark.slow)])
 def test_symbolic_takes_literal_weights_and_renders_the_buffer_image(integrator, count_literal,
                                                                      monkeypatch):
     scene = plane()
@@ -73,6 +73,7 @@ def test_symbolic_takes_literal_weights_and_renders_the_buffer_image(integrator,
 
 
 @pytest.mark.parametrize("integrator", ["path", "prb"])
+@pytest.mark.slow
 def test_symbolic_runs_the_bsdf_in_active_packets_only_and_renders_the_same(integrator,
                                                                             monkeypatch):
     """In a symbolic call on LLVM the BSDF's work is the body of a loop of at most one
@@ -92,12 +93,14 @@ def test_symbolic_runs_the_bsdf_in_active_packets_only_and_renders_the_same(inte
     assert np.array_equal(skipping, plain)
 
 
+@pytest.mark.slow
 def test_wavefront_never_takes_literal_weights(count_literal):
     render(plane(), mode="wavefront", seed=5,
            integrator=mi.load_dict({"type": "path", "max_depth": 3}))
     assert not count_literal
 
 
+@pytest.mark.slow
 def test_symbolic_and_wavefront_agree_in_the_mean():
     """Same estimator, other seeds' noise: the means agree (a symbolic path that fell
     back to another function, a constant lod or no parallax, would not)."""
@@ -115,6 +118,7 @@ def test_symbolic_and_wavefront_agree_in_the_mean():
     assert same < 0.5 * other, (same, other)
 
 
+@pytest.mark.slow
 def test_the_visibility_module_renders_the_same_in_either_mode(tmp_path):
     """A material with ModelConfig.shadow (one lookup of two pyramids, a third MLP):
     symbolic with active packets renders what it renders without them, to the bit, and
@@ -155,6 +159,7 @@ def halve_decoder_weights(scene) -> None:
     params.update()
 
 
+@pytest.mark.slow
 def test_a_changed_weight_is_seen_by_the_next_symbolic_render():
     """The literal copy follows parameter updates (mi.traverse + update)."""
     scene = plane()
@@ -168,6 +173,7 @@ def test_a_changed_weight_is_seen_by_the_next_symbolic_render():
 
 
 @pytest.mark.parametrize("integrator", ["path", "prb"])
+@pytest.mark.slow
 def test_a_frozen_render_replays_the_plain_image_and_follows_a_weight_change(
         integrator, one_thread, monkeypatch):
     """``mi.render`` under ``dr.freeze`` (docs/rendering.md, "Rendering a scene again"):
@@ -193,6 +199,7 @@ def test_a_frozen_render_replays_the_plain_image_and_follows_a_weight_change(
     assert frozen.n_recordings == 2
 
 
+@pytest.mark.slow
 def test_weights_with_gradients_take_the_buffer(monkeypatch):
     """Differentiable rendering in the weights keeps the matvec (literals have no
     gradient), in prb's primal pass too, where gradients are suspended: literals there

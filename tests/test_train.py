@@ -23,6 +23,7 @@ from neubtf_mi.train.trainer import TrainOptions, train  # noqa: E402
 from helpers import BIT_EXACT, OPTS, RES, Killed, arrays, assert_same, stop_at  # noqa: E402
 
 
+@pytest.mark.slow
 def test_loss_goes_down(data, tmp_path):
     r = train(data, 3, steps=40, eval_every=5, **{**OPTS, "lr": 1e-2})
     loss = [v for _, v in r.history["loss"]]
@@ -35,6 +36,7 @@ def test_loss_goes_down(data, tmp_path):
 
 
 @BIT_EXACT
+@pytest.mark.slow
 def test_deterministic_for_a_seed(data, tmp_path, one_thread):
     a, b, c = tmp_path / "a.npz", tmp_path / "b.npz", tmp_path / "c.npz"
     train(data, 4, steps=8, output=a, **OPTS)
@@ -53,7 +55,7 @@ def test_deterministic_for_a_seed(data, tmp_path, one_thread):
 
 
 @BIT_EXACT
-@pytest.mark.parametrize("config", [4, 1])
+@pytest.mark.parametrize("config", [4, pytest.param(1, marks=pytest.mark.slow)])
 def test_resume_after_kill_matches_straight_run(data, tmp_path, config, one_thread):
     straight, resumed = tmp_path / "straight.npz", tmp_path / "resumed.npz"
     train(data, config, steps=16, output=straight, **OPTS)
@@ -128,6 +130,7 @@ def test_sampler_targets_match_their_queries(data):
 
 
 @BIT_EXACT
+@pytest.mark.slow
 def test_sigkill_then_rerun_resumes_exactly(data, tmp_path, one_thread):
     """A real `neubtf train` process killed with SIGKILL after a checkpoint; the same
     command run again resumes from it and ends bit-identical to a straight run."""

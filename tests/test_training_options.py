@@ -49,6 +49,7 @@ def test_half_vector_inputs_are_the_half_vector():
 
 
 @pytest.mark.parametrize("angular", ["xyz", "half"])
+@pytest.mark.slow
 def test_angular_inputs_keep_the_fast_gradient_exact(angular):
     model = NeuralBTF.create(poster_config(4, resolution=16, parallax=True, seed=1,
                                            angular=angular))
@@ -56,6 +57,7 @@ def test_angular_inputs_keep_the_fast_gradient_exact(angular):
     assert not above_tolerance(errs), errs
 
 
+@pytest.mark.slow
 def test_the_visibility_module_keeps_the_fast_gradient_exact():
     model = NeuralBTF.create(poster_config(4, resolution=16, parallax=True, seed=1,
                                            shadow=True))
@@ -63,6 +65,7 @@ def test_the_visibility_module_keeps_the_fast_gradient_exact():
     assert not above_tolerance(errs), errs
 
 
+@pytest.mark.slow
 def test_train_shadow_on_the_command_line_trains_the_visibility_module(tmp_path):
     """``neubtf train --shadow``: the file holds the module, and training moved it."""
     from neubtf_mi.cli import main
@@ -125,6 +128,7 @@ def test_periodic_gaussian_matches_an_fft_reference():
 
 
 @BIT_EXACT
+@pytest.mark.slow
 def test_trainer_applies_the_blur_and_resume_stays_exact(data, tmp_path, monkeypatch,
                                                          one_thread):
     monkeypatch.setattr(anneal, "APPLICATIONS", 2)        # blurs after steps 4 and 8 of 16
@@ -191,6 +195,7 @@ def _heavy_tailed_target(n=20000, seed=3):
     return (0.02 + (rng.random(n) < 0.1) * rng.exponential(1.5, n)).astype(np.float32)
 
 
+@pytest.mark.slow
 def test_the_default_loss_fits_the_mean_of_a_noisy_target_not_its_median():
     from neubtf_mi.train.loss import LOSSES
     from neubtf_mi.train.trainer import TrainOptions
@@ -226,6 +231,7 @@ def test_unknown_loss_is_named():
         TrainOptions(loss="l2")
 
 
+@pytest.mark.slow
 def test_training_with_the_log_loss_learns(data):
     r = train(data, 3, steps=40, eval_every=40, loss="log", **{**OPTS, "lr": 1e-2})
     loss = [v for _, v in r.history["loss"]]
@@ -233,6 +239,7 @@ def test_training_with_the_log_loss_learns(data):
 
 
 # -- default learning rate ----------------------------------------------------
+@pytest.mark.slow
 def test_default_learning_rate_follows_the_activation(data, tmp_path):
     from neubtf_mi.train.trainer import DEFAULT_LR, TrainOptions
     assert TrainOptions().lr is None

@@ -32,6 +32,7 @@ def test_ptracer_agrees_with_path_as_closely_as_diffuse(control):
         f"bumps: {result}; control: {control}; bound {transport.block_bound(control):.3f}"
 
 
+@pytest.mark.slow
 def test_the_check_catches_a_material_that_ignores_the_mode(control, monkeypatch):
     # The behaviour before issue 14: every call treated as Radiance. If the scene
     # stopped telling the two apart, the test above would prove nothing.

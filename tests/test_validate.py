@@ -75,6 +75,7 @@ def test_a_wrong_albedo_fails_the_comparison(flat, change):
     assert p["psnr_linear"] < 40, p
 
 
+@pytest.mark.slow
 def test_reference_reproduces_the_generators_btf_image(tmp_path):
     height, albedo = PRESETS["bumps"](RES, seed=1)
     g = _dataset(tmp_path / "bumps", height, albedo, height_scale=0.1)
@@ -98,6 +99,7 @@ def test_reference_reproduces_the_generators_btf_image(tmp_path):
     assert compare(ref, btf[::-1], setup)["psnr_linear"] < p["psnr_linear"] - 10
 
 
+@pytest.mark.slow
 def test_the_oracle_scores_what_a_perfect_fit_of_the_data_would(tmp_path):
     """The oracle plane (the generator's BTF of the render's one pair) matches the
     micro-geometry in the mean (without the 1 / cos(theta_i) of its reflectance the
@@ -134,6 +136,7 @@ def _model_mean(model, u, v, light_phi):
                    np.tile([0.0, 0.0, 1.0], (n, 1)), np.zeros(n))
 
 
+@pytest.mark.slow
 def test_neural_surface_is_the_model_at_its_uv_and_light(small_model, tmp_path):
     """The neural plane (and sphere) query the model at the right uv and in the right
     local frame: an azimuth error of the light or a texel shift shows."""
@@ -189,6 +192,7 @@ def material(tmp_path_factory):
     return data, weights
 
 
+@pytest.mark.slow
 def test_cli_validate_writes_the_image_and_reports(material, tmp_path, capsys):
     data, weights = material
     out = tmp_path / "cmp.png"
@@ -282,6 +286,7 @@ def test_flip_is_called_on_the_filtered_images_reference_first(monkeypatch):
     assert not val.flip_available() and "flip" not in compare(a, b, setup)
 
 
+@pytest.mark.slow
 def test_training_fit_renders_the_images_own_pairs(material, tmp_path):
     """oracle.training_fit compares the stored targets with the exact BTF of the same
     pairs: the targets' noise falls as 1 / sqrt(spp) (4x the samples: half the error;

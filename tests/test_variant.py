@@ -67,6 +67,7 @@ def _cli(*args, env=None):
                           text=True, timeout=120, cwd=ROOT, env=env)
 
 
+@pytest.mark.slow
 def test_cli_variant_option():
     import drjit as dr
     from neubtf_mi.cli import build_parser
@@ -94,6 +95,7 @@ def test_cli_variant_option():
     assert out.returncode == 2 and "invalid choice: 'scalar_rgb'" in out.stderr
 
 
+@pytest.mark.slow
 def test_llvm_only_tests_skip_with_their_reason_elsewhere(tmp_path):
     # Outside LLVM (here faked: is_llvm() answers False) the marked test is
     # skipped with its reason, and the others in the file still run.

@@ -196,7 +196,7 @@ def test_no_dispatch_when_no_lane_is_active(monkeypatch):
     assert np.asarray(pdf)[0] > 0 and np.all(np.asarray(pdf)[1:] == 0)
 
 
-def test_a_dr_jit_seed_renders_what_the_same_int_renders():
+def test_a_dr_jit_seed_renders_what_the_same_int_renders(one_thread):
     """``mi.render`` takes a ``UInt32`` seed (what a render under ``dr.freeze`` passes,
     docs/rendering.md); ``neubtf_path`` seeds its passes with it as with the int."""
     scene = plane_under({**ENV, **LAMP}, {"type": "neubtf_path", "max_depth": 3,

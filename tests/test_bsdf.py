@@ -9,8 +9,7 @@ import pytest
 
 from neubtf_mi.model import mlp, weights
 
-from bsdf_utils import interaction, make_bsdf
-from conftest import pt2, random_dirs, to_np, vec3
+from helpers import interaction, make_bsdf, pt2, random_dirs, to_np, vec3
 
 CTX = mi.BSDFContext()
 
@@ -165,6 +164,7 @@ def _queries(n, seed):
 
 
 @CONFIGS_4_5
+@pytest.mark.slow
 def test_importance_eval_is_the_adjoint(small_model):
     """f*(a, b) = f(b, a): Importance eval(si.wi=a, wo=b) / cos b == Radiance eval(b, a) / cos a."""
     n = 512
@@ -185,6 +185,7 @@ def test_importance_eval_is_the_adjoint(small_model):
 
 @pytest.mark.parametrize("mode", sorted(MODES))
 @CONFIGS_4_5
+@pytest.mark.slow
 def test_mitsuba_per_bsdf_checks(small_model, mode):
     """Mitsuba's BSDF consistency checks on random queries, grazing ones included."""
     n = 2048

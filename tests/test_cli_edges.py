@@ -21,7 +21,7 @@ import neubtf_mi
 
 neubtf_mi.set_variant()
 
-from test_train import make_dataset  # noqa: E402
+from helpers import interrupt_at, make_dataset  # noqa: E402
 
 from neubtf_mi.cli import COMMANDS, main  # noqa: E402
 from neubtf_mi.model import weights  # noqa: E402
@@ -32,11 +32,6 @@ from neubtf_mi.train.checkpoint import (  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 PREVIEW = ROOT / "scenes" / "preview.xml"
 TRAIN = ["--steps", "4", "--set", "train.batch_size=256", "--every", "1", "--no-progress"]
-
-
-@pytest.fixture(scope="module")
-def data(tmp_path_factory):
-    return make_dataset(tmp_path_factory.mktemp("edges") / "ds")
 
 
 @pytest.fixture(scope="module")
@@ -75,13 +70,7 @@ def test_train_continues_its_own_checkpoint_without_overwrite(data, material, tm
     out = tmp_path / "m.npz"
     out.write_bytes(material.read_bytes())
     real = trainer.train
-
-    def interrupted(*args, **kwargs):
-        def stop(step, record):
-            if step == 2:
-                raise KeyboardInterrupt
-        return real(*args, callback=stop, **kwargs)
-    monkeypatch.setattr(trainer, "train", interrupted)
+    interrupt_at(monkeypatch, trainer, "train", 2)
     assert main(["train", str(data), *TRAIN, "-o", str(out), "--overwrite"]) == 130
     monkeypatch.setattr(trainer, "train", real)
     assert checkpoint_path(out).is_file()
@@ -107,6 +96,7 @@ def test_threads_must_be_a_positive_integer(threads, capsys):
     assert "argument --threads:" in err and "Traceback" not in err
 
 
+@pytest.mark.slow
 def test_eval_needs_at_least_one_image(data, material, tmp_path, capsys):
     png = tmp_path / "e.png"
     with pytest.raises(SystemExit) as exit_:
@@ -148,6 +138,7 @@ def test_render_names_a_film_of_zero_pixels(tmp_path, capsys):
     assert "jit_var" not in err and not list(tmp_path.iterdir())
 
 
+@pytest.mark.slow
 def test_scalar_variant_is_told_which_variants_the_plugins_need():
     code = ("import mitsuba as mi\nmi.set_variant('scalar_rgb')\nimport neubtf_mi\n"
             f"for call in (lambda: neubtf_mi.load_file({str(PREVIEW)!r}),\n"
@@ -166,6 +157,7 @@ def test_scalar_variant_is_told_which_variants_the_plugins_need():
 
 # -- outputs where the user asked ----------------------------------------------------------
 
+@pytest.mark.slow
 def test_render_writes_jpeg_and_refuses_other_suffixes(tmp_path, capsys):
     jpg = tmp_path / "x.jpg"
     assert main(["render", str(PREVIEW), "-D", "res=8", "--spp", "1", "-o", str(jpg)]) == 0
@@ -255,6 +247,7 @@ def test_package_data_globs_match_files():
                 f"pyproject.toml ships {package}/{pattern}, which matches no file"
 
 
+@pytest.mark.slow
 def test_python_api_example_runs_scaled_down(tmp_path):
     out = tmp_path / "example"
     run = subprocess.run([sys.executable, str(ROOT / "examples" / "python_api.py"),
@@ -268,6 +261,7 @@ def test_python_api_example_runs_scaled_down(tmp_path):
     assert weights.info(out / "weave.npz")["info"]["training"]["steps"] == 3
 
 
+@pytest.mark.slow
 def test_fit_to_images_example_runs_scaled_down(tmp_path):
     out = tmp_path / "fit"
     run = subprocess.run([sys.executable, str(ROOT / "examples" / "fit_to_images.py"),
@@ -282,6 +276,7 @@ def test_fit_to_images_example_runs_scaled_down(tmp_path):
         "image_fit"]["options"]["steps"] == 2
 
 
+@pytest.mark.slow
 def test_train_sampler_phase_continues_without_overwrite(data, tmp_path, capsys, monkeypatch,
                                                          tiny_gate):
     """``train --sampler`` interrupted in its sampler phase has written the BTF: the same
@@ -291,13 +286,7 @@ def test_train_sampler_phase_continues_without_overwrite(data, tmp_path, capsys,
     argv = ["train", str(data), *TRAIN, "-o", str(out), "--sampler", "--set", "sampler.steps=3",
             "--set", "sampler.batch_size=256", "--set", "sampler.force=true"]
     real = sampler_fit.fit_sampler
-
-    def interrupted(*args, **kwargs):
-        def stop(step, record):
-            if step == 1:
-                raise KeyboardInterrupt
-        return real(*args, callback=stop, **kwargs)
-    monkeypatch.setattr(sampler_fit, "fit_sampler", interrupted)
+    interrupt_at(monkeypatch, sampler_fit, "fit_sampler", 1)
     assert main(argv) == 130
     monkeypatch.setattr(sampler_fit, "fit_sampler", real)
     assert out.is_file() and sampler_fit.sampler_checkpoint_path(out).is_file()

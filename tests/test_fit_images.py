@@ -21,48 +21,9 @@ from neubtf_mi.render.fit_images import FitError, ImageFit, Target, fit_images
 from neubtf_mi.train.options import FitOptions
 from neubtf_mi.train.checkpoint import checkpoint_path
 
-from conftest import BIT_EXACT
-
-ALBEDO = (0.5, 0.3, 0.2)
-RES = 16
-#: (camera position, light's polar angle): two views, two lights
-VIEWS = (((0.4, -0.6, 2.2), 0.6), ((-0.8, 0.3, 2.0), 0.3))
-LAMBERT = {"type": "diffuse", "reflectance": {"type": "rgb", "value": list(ALBEDO)}}
-
-
-def light_direction(theta):
-    return [-math.sin(theta), 0.0, -math.cos(theta)]
-
-
-def scene_dict(bsdf, origin, theta, res=RES):
-    return {"type": "scene", "integrator": {"type": "prb", "max_depth": 2},
-            "sensor": {"type": "perspective", "fov": 30,
-                       "to_world": mi.ScalarTransform4f().look_at(origin=list(origin),
-                                                                  target=[0, 0, 0],
-                                                                  up=[0, 1, 0]),
-                       "film": {"type": "hdrfilm", "width": res, "height": res,
-                                "rfilter": {"type": "box"}, "pixel_format": "rgb"}},
-            "plane": {"type": "rectangle", "bsdf": bsdf},
-            "sun": {"type": "directional", "irradiance": {"type": "rgb", "value": 2.0},
-                    "direction": light_direction(theta)}}
-
-
-def fresh(seed=1):
-    return NeuralBTF.create(poster_config(3, resolution=8, hidden=16, parallax=False,
-                                          seed=seed))
-
-
-def lambert_image(origin, theta, spp=256, seed=0):
-    return np.array(mi.render(mi.load_dict(scene_dict(LAMBERT, origin, theta)), spp=spp,
-                              seed=seed))
-
-
-def targets_for(model):
-    return [Target(mi.load_dict(scene_dict({"type": "neubtf", "weights": in_memory(model)},
-                                           o, t)),
-                   lambert_image(o, t), name=f"view{i}")
-            for i, (o, t) in enumerate(VIEWS)]
-
+from helpers import BIT_EXACT, Killed, stop_at
+from lambert_targets import (ALBEDO, RES, VIEWS, fresh, lambert_image, scene_dict,
+                             targets_for)
 
 def worst_ratio_error(targets):
     """max over the seen pixels of |render / Lambertian - 1|, at 256 spp (another seed)."""
@@ -96,6 +57,7 @@ def seen_errors(model, targets) -> float:
     return worst
 
 
+@pytest.mark.slow
 def test_fresh_material_recovers_a_lambertian_plane(one_thread):
     model = fresh()
     targets = targets_for(model)
@@ -117,7 +79,7 @@ def test_fresh_material_recovers_a_lambertian_plane(one_thread):
     assert seen < 0.02, seen
 
 
-@pytest.mark.parametrize("fit", ["pyramids", "mlps"])
+@pytest.mark.parametrize("fit", [pytest.param("pyramids", marks=pytest.mark.slow), "mlps"])
 def test_fit_switches_leave_the_other_parameters(fit):
     model = fresh()
     start = {k: np.array(v.numpy()) for k, v in model.params().items()}
@@ -138,15 +100,8 @@ def test_resume_after_interrupt_gives_the_same_weights(tmp_path, one_thread):
                           checkpoint_every=2, **kw)
     straight, resumed = tmp_path / "straight.npz", tmp_path / "resumed.npz"
     run(straight)
-
-    class Killed(Exception):
-        pass
-
-    def kill(step, record):
-        if step == 3:
-            raise Killed
     with pytest.raises(Killed):
-        run(resumed, callback=kill)
+        run(resumed, callback=stop_at(3))
     assert not resumed.exists() and checkpoint_path(resumed).exists()
     r = run(resumed)
     assert r.info["image_fit"]["resumed_from"] == 2
@@ -155,6 +110,7 @@ def test_resume_after_interrupt_gives_the_same_weights(tmp_path, one_thread):
         np.testing.assert_array_equal(a[key], b[key], err_msg=key)
 
 
+@pytest.mark.slow
 def test_gradients_are_finite_at_grazing_views():
     # camera and light 87 degrees from the normal
     g = math.radians(87)
@@ -213,6 +169,7 @@ def files(tmp_path):
     return tmp_path, material, scene, image
 
 
+@pytest.mark.slow
 def test_cli_fits_and_drops_the_sampler(files, capsys):
     tmp, material, scene, image = files
     out = tmp / "fitted.npz"
@@ -296,6 +253,7 @@ def test_bsdf_id_selects_one_of_several(files, capsys):
     assert out.exists()
 
 
+@pytest.mark.slow
 def test_options_and_targets_are_checked():
     with pytest.raises(ValueError, match="fit='decoder'"):
         FitOptions(fit="decoder")
@@ -313,6 +271,7 @@ def test_options_and_targets_are_checked():
         fit_images(other, [t], FitOptions(steps=1))
 
 
+@pytest.mark.slow
 def test_without_the_hinge_a_dead_output_stays_black():
     # The fresh material's green output starts negative: the render clamps it to 0,
     # which has no gradient, so only the hinge (FitOptions.hinge_queries) revives it.
@@ -362,6 +321,7 @@ def test_cli_alpha_mask(files, capsys):
     assert "rgb.exr: --alpha-mask, but the image has no alpha channel" in err
 
 
+@pytest.mark.slow
 def test_the_integrator_must_be_differentiable():
     model = fresh()
     t = targets_for(model)[:1]
@@ -377,7 +337,7 @@ def test_the_integrator_must_be_differentiable():
     ImageFit(model, targets_for(model)[:1], FitOptions(integrator="scene"))   # prb: accepted
 
 
-@pytest.mark.parametrize("integrator", ["prb", "neubtf_path"])
+@pytest.mark.parametrize("integrator", [pytest.param("prb", marks=pytest.mark.slow), "neubtf_path"])
 def test_a_render_of_more_than_max_paths_runs_in_passes(integrator):
     from neubtf_mi.seeds import SEED_STRIDE
     model = fresh()
@@ -398,6 +358,7 @@ def test_a_render_of_more_than_max_paths_runs_in_passes(integrator):
     assert np.all(np.isfinite(moved)) and not np.array_equal(moved, start)
 
 
+@pytest.mark.slow
 def test_a_crossed_step_pairs_each_half_with_the_other():
     """Under neubtf_path a step traces its samples once: the gradient is
     ``(g(I_a) . dI_b + g(I_b) . dI_a) / 2`` (g the loss's derivative), each half's

@@ -13,65 +13,14 @@ import mitsuba as mi
 import numpy as np
 import pytest
 
-from neubtf_mi.model import NeuralBTF, gemm_backward, mlp, poster_config
+from neubtf_mi.model import NeuralBTF, gemm_backward, poster_config
 from neubtf_mi.model import pyramid as pyramid_mod
-from neubtf_mi.train import fit
-from neubtf_mi.train.batches import Batch
-from neubtf_mi.train.loss import poster_loss
-from neubtf_mi.timing import random_queries
-from conftest import GEMM_BACKWARD
-
-TOLERANCE = 1e-4     # of the gradient's norm, per buffer (the issue's bound)
-#: float16 MLP weights (model/mlp.py, on CUDA) get float16 gradients: the same
-#: sums in another order differ by ~1e-3 (up to 3.5e-3 measured with
-#: mlp.FORCE_HALF on the CPU).
-HALF_MLP_TOLERANCE = 1e-2
+from helpers import (GEMM_BACKWARD, HALF_MLP_TOLERANCE, TOLERANCE, above_tolerance, gradients,
+                     half_mlp, make_batch, relative_errors)
 
 
-def _half_mlp(key: str) -> bool:
-    return key.endswith(".mlp") and mlp.half_precision()
-
-
-def above_tolerance(errs: dict) -> dict:
-    """The buffers whose relative gradient error exceeds their bound."""
-    return {k: e for k, e in errs.items()
-            if not e <= (HALF_MLP_TOLERANCE if _half_mlp(k) else TOLERANCE)}
-
-
-def make_batch(n=4096, seed=2, lod_max=4.0, lod="per-query"):
-    uv, wi, wo, rng = random_queries(n, seed)
-    lod = rng.next_float32() * lod_max if lod == "per-query" else lod
-    rgb = mi.Color3f(rng.next_float32(), rng.next_float32(), rng.next_float32())
-    dr.eval(lod, rgb)
-    return Batch(uv, wi, wo, lod, rgb)
-
-
-def gradients(model, batch, fast: bool) -> dict[str, np.ndarray]:
-    params = model.params()
-    for value in params.values():
-        dr.enable_grad(value)
-    loss = fit.backpropagate(model, batch, poster_loss, fast=fast)
-    out = {k: np.array(dr.grad(v).numpy(), dtype=np.float64) for k, v in params.items()}
-    out["loss"] = np.array([float(loss[0])])
-    for value in params.values():
-        dr.clear_grad(value)
-        dr.disable_grad(value)
-    return out
-
-
-def relative_errors(model, batch) -> dict[str, float]:
-    ref = gradients(model, batch, fast=False)
-    new = gradients(model, batch, fast=True)
-    assert ref.keys() == new.keys()
-    errs = {}
-    for key in ref:
-        norm = np.linalg.norm(ref[key])
-        assert norm > 0, f"{key}: zero reference gradient (the test would prove nothing)"
-        errs[key] = float(np.linalg.norm(new[key] - ref[key]) / norm)
-    return errs
-
-
-@pytest.mark.parametrize("config", [1, 2, 3, 4, 5])
+@pytest.mark.parametrize("config",
+                         [1, 5, *(pytest.param(c, marks=pytest.mark.slow) for c in (2, 3, 4))])
 def test_fast_backward_matches_autodiff(config):
     model = NeuralBTF.create(poster_config(config, resolution=32, parallax=True, seed=1))
     errs = relative_errors(model, make_batch())
@@ -81,6 +30,7 @@ def test_fast_backward_matches_autodiff(config):
 
 
 @pytest.mark.parametrize("config,lod", [(4, 1.5), (3, 0.0), (2, 2.25)])
+@pytest.mark.slow
 def test_fast_backward_constant_lod_no_parallax(config, lod):
     # A constant lod feeds literal zeros (cat) or a fixed level pair (interp)
     # to the MLP; no parallax means no offset module.
@@ -92,6 +42,7 @@ def test_fast_backward_constant_lod_no_parallax(config, lod):
 
 
 @GEMM_BACKWARD
+@pytest.mark.slow
 def test_fast_backward_is_really_used_and_is_deterministic(one_thread, monkeypatch):
     # The custom op is in the graph (not silently the plain path), and two
     # identical backward passes agree bit for bit on one thread.
@@ -112,6 +63,7 @@ def test_fast_backward_is_really_used_and_is_deterministic(one_thread, monkeypat
         np.testing.assert_array_equal(a[key], b[key], err_msg=key)
 
 
+@pytest.mark.slow
 def test_packet_texel_reads_match_scalar_reads(monkeypatch):
     # 4-channel texels are read as one packet; its values and its backward
     # (a packet scatter-add) must equal the per-channel path's.
@@ -123,7 +75,7 @@ def test_packet_texel_reads_match_scalar_reads(monkeypatch):
     for key in packet:
         # float16 MLP gradients (CUDA) are float16 sums (up to 5e-3 of the largest
         # entry apart, measured with mlp.FORCE_HALF)
-        atol = (HALF_MLP_TOLERANCE if _half_mlp(key) else 1e-6) * np.abs(scalar[key]).max()
+        atol = (HALF_MLP_TOLERANCE if half_mlp(key) else 1e-6) * np.abs(scalar[key]).max()
         np.testing.assert_allclose(packet[key], scalar[key], rtol=1e-5, atol=atol, err_msg=key)
 
 
@@ -139,6 +91,7 @@ def test_rendering_keeps_the_coop_vector_backward():
 
 
 @GEMM_BACKWARD
+@pytest.mark.slow
 def test_blocked_weight_gradients_on_several_threads(monkeypatch):
     # Batches larger than a block are cut into blocks (the last one ragged)
     # that run on Dr.Jit's thread count: same gradients, and the same bits on
@@ -159,6 +112,7 @@ def test_blocked_weight_gradients_on_several_threads(monkeypatch):
 
 
 @pytest.mark.parametrize("config", [4, 1])      # packet (4-channel) and scalar texel reads
+@pytest.mark.slow
 def test_fast_backward_at_real_size(config):
     # Pyramids above Dr.Jit's expand threshold (2^20 floats), as every real
     # material's are: only there does the fast step's scatter (Expand, one

@@ -7,7 +7,7 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 import pytest
-from conftest import count_calls
+from helpers import count_calls
 
 from neubtf_mi.render.driver import render
 from neubtf_mi.render.integrator import NeuBTFPath
@@ -37,7 +37,8 @@ def _img(xml, spp, seed=0, **kw):
 MIS = '<string name="uniform_env" value="mis"/>'
 
 
-@pytest.mark.parametrize("extra", ["", '<boolean name="hide_emitters" value="true"/>'])
+@pytest.mark.parametrize("extra", [pytest.param("", marks=pytest.mark.slow),
+                                   '<boolean name="hide_emitters" value="true"/>'])
 def test_same_paths_as_stock_path(extra):
     # Same seed, same sampler consumption, and (uniform_env="mis") the
     # constant environment emitter-sampled too: the very same paths as
@@ -115,6 +116,7 @@ def test_emitter_samples_go_to_the_other_emitters():
     assert error("bsdf") < 0.8 * error("mis")
 
 
+@pytest.mark.slow
 def test_neubtf_takes_its_own_eval_pdf_sample(monkeypatch, small_model):
     # Under emitter sampling neubtf_path reaches neubtf's one-call override
     # through dr.dispatch (Mitsuba's vectorised call never does), and the image
@@ -194,7 +196,7 @@ def test_no_dispatch_when_no_lane_is_active(monkeypatch):
     assert np.asarray(pdf)[0] > 0 and np.all(np.asarray(pdf)[1:] == 0)
 
 
-def test_a_dr_jit_seed_renders_what_the_same_int_renders():
+def test_a_dr_jit_seed_renders_what_the_same_int_renders(one_thread):
     """``mi.render`` takes a ``UInt32`` seed (what a render under ``dr.freeze`` passes,
     docs/rendering.md); ``neubtf_path`` seeds its passes with it as with the int."""
     scene = plane_under({**ENV, **LAMP}, {"type": "neubtf_path", "max_depth": 3,
@@ -297,6 +299,7 @@ def delta_scene(integrator, hide_emitters=False):
 
 
 @pytest.mark.parametrize("hide_emitters", [False, True])
+@pytest.mark.slow
 def test_delta_bounces_and_area_lights_same_paths_as_prb(hide_emitters):
     # neubtf_path's loop is Mitsuba's prb (primal) line by line: with delta
     # bounces (glass: refraction, eta^2 in the roulette; mirror), an area light

@@ -20,7 +20,10 @@ from neubtf_mi.train.fit import make_optimizer
 from neubtf_mi.train.batches import ArrayBatches
 from neubtf_mi.train.trainer import BTFFit, TrainOptions, run_steps
 
-from conftest import random_dirs
+from helpers import random_dirs
+
+#: Every test reads the ``fitted`` fixture, a fit of many steps.
+pytestmark = pytest.mark.slow
 
 THETA_LIGHT = math.radians(40.0)
 

@@ -95,6 +95,7 @@ def test_fresnel_is_schlicks_and_the_model_starts_at_a_plastic():
     assert model.decoder.n_out == 3 + lobe.OUTPUTS and model.cfg.lobe
 
 
+@pytest.mark.slow
 def test_configuration_5_renders_alike_in_symbolic_and_wavefront_mode(tmp_path):
     from neubtf_mi.model import weights
     from neubtf_mi.render.driver import render
@@ -120,6 +121,7 @@ def test_configuration_5_renders_alike_in_symbolic_and_wavefront_mode(tmp_path):
     assert abs(sym.mean() / wav.mean() - 1) < 0.02
 
 
+@pytest.mark.slow
 def test_ptracer_agrees_with_path_on_configuration_5(tmp_path):
     from neubtf_mi.evaluate import transport
     from neubtf_mi.model import weights

@@ -10,7 +10,7 @@ import pytest
 from neubtf_mi.model import ModelConfig, NeuralBTF, config_name, poster_config
 from neubtf_mi.model.pyramid import NeuralPyramid
 
-from conftest import pt2, random_dirs, to_np, vec3
+from helpers import pt2, random_dirs, to_np, vec3
 
 
 @pytest.mark.parametrize("which,act,mode,ch", [
@@ -113,6 +113,7 @@ def test_cat_features_are_continuous_in_lod():
     assert jumps < 0.01, "features pop when the level of detail changes"
 
 
+@pytest.mark.slow
 def test_the_model_is_differentiable_end_to_end(any_model):
     model = any_model
     params = model.params()

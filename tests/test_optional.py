@@ -17,9 +17,10 @@ from pathlib import Path
 import pytest
 
 from optional import missing_reason, require
-from test_device_scripts import junit_summary
+from helpers import load_script
 
 ROOT = Path(__file__).resolve().parents[1]
+junit_summary = load_script("junit_summary")
 RAY_MODULES = ["tests/test_ray_local.py", "tests/test_ray_cluster.py"]
 
 
@@ -51,6 +52,7 @@ def test_without_ray_the_ray_tests_are_collected_as_skipped(tmp_path):
         "tests.test_ray_cluster (whole module)", "tests.test_ray_local (whole module)"]
 
 
+@pytest.mark.slow
 def test_a_broken_ray_fails_instead_of_skipping(tmp_path):
     # An installed Ray whose own import fails (a dependency of it missing).
     (tmp_path / "ray").mkdir()

@@ -16,7 +16,7 @@ from neubtf_mi.train.options import SamplerOptions, TrainOptions
 from neubtf_mi.train.recipe import (BUILTIN, DataRecipe, ModelRecipe, Recipe, RecipeError,
                                     SamplerRecipe, valid_keys)
 
-from test_train import make_dataset
+from helpers import make_dataset
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT, POSTER = BUILTIN["default"], BUILTIN["poster"]

@@ -19,9 +19,8 @@ from neubtf_mi.model.config import ModelConfig  # noqa: E402
 from neubtf_mi.train import anneal  # noqa: E402
 from neubtf_mi.train.trainer import train  # noqa: E402
 
-from test_gradients import above_tolerance, make_batch, relative_errors  # noqa: E402
-from test_train import OPTS, arrays, make_dataset  # noqa: E402
-from conftest import BIT_EXACT  # noqa: E402
+from helpers import (BIT_EXACT, OPTS, Killed, above_tolerance, arrays,  # noqa: E402
+                     make_batch, make_dataset, relative_errors, stop_at)
 
 
 # -- angular inputs -----------------------------------------------------------
@@ -50,6 +49,7 @@ def test_half_vector_inputs_are_the_half_vector():
 
 
 @pytest.mark.parametrize("angular", ["xyz", "half"])
+@pytest.mark.slow
 def test_angular_inputs_keep_the_fast_gradient_exact(angular):
     model = NeuralBTF.create(poster_config(4, resolution=16, parallax=True, seed=1,
                                            angular=angular))
@@ -57,6 +57,7 @@ def test_angular_inputs_keep_the_fast_gradient_exact(angular):
     assert not above_tolerance(errs), errs
 
 
+@pytest.mark.slow
 def test_the_visibility_module_keeps_the_fast_gradient_exact():
     model = NeuralBTF.create(poster_config(4, resolution=16, parallax=True, seed=1,
                                            visibility=True))
@@ -64,6 +65,7 @@ def test_the_visibility_module_keeps_the_fast_gradient_exact():
     assert not above_tolerance(errs), errs
 
 
+@pytest.mark.slow
 def test_the_visibility_module_set_on_the_command_line_is_trained(tmp_path):
     """``--set model.visibility=true``: the file holds the module, and training moved it."""
     from neubtf_mi.cli import main
@@ -126,12 +128,8 @@ def test_periodic_gaussian_matches_an_fft_reference():
     assert got.std() < 0.5 * a.std()          # it does smooth
 
 
-@pytest.fixture(scope="module")
-def data(tmp_path_factory):
-    return make_dataset(tmp_path_factory.mktemp("anneal") / "ds")
-
-
 @BIT_EXACT
+@pytest.mark.slow
 def test_trainer_applies_the_blur_and_resume_stays_exact(data, tmp_path, monkeypatch,
                                                          one_thread):
     monkeypatch.setattr(anneal, "APPLICATIONS", 2)        # blurs after steps 4 and 8 of 16
@@ -148,15 +146,9 @@ def test_trainer_applies_the_blur_and_resume_stays_exact(data, tmp_path, monkeyp
     assert any(not np.array_equal(wp[k], wb[k]) for k in wp if "pyramid" in k)
     assert weights.info(blurred)["info"]["training"]["blur_anneal"] is True
 
-    class Killed(Exception):
-        pass
-
-    def kill(step, record):
-        if step == 11:
-            raise Killed
     resumed = tmp_path / "resumed.npz"
     with pytest.raises(Killed):
-        train(data, 4, steps=16, output=resumed, checkpoint_every=6, callback=kill,
+        train(data, 4, steps=16, output=resumed, checkpoint_every=6, callback=stop_at(11),
               blur_anneal=True, **OPTS)
     train(data, 4, steps=16, output=resumed, checkpoint_every=6, blur_anneal=True, **OPTS)
     wr = arrays(resumed)
@@ -204,6 +196,7 @@ def _heavy_tailed_target(n=20000, seed=3):
     return (0.02 + (rng.random(n) < 0.1) * rng.exponential(1.5, n)).astype(np.float32)
 
 
+@pytest.mark.slow
 def test_the_default_loss_fits_the_mean_of_a_noisy_target_not_its_median():
     from neubtf_mi.train.loss import LOSSES
     from neubtf_mi.train.trainer import TrainOptions
@@ -239,6 +232,7 @@ def test_unknown_loss_is_named():
         TrainOptions(loss="l2")
 
 
+@pytest.mark.slow
 def test_training_with_the_log_loss_learns(data):
     r = train(data, 3, steps=40, eval_every=40, loss="log", **{**OPTS, "lr": 1e-2})
     loss = [v for _, v in r.history["loss"]]
@@ -246,6 +240,7 @@ def test_training_with_the_log_loss_learns(data):
 
 
 # -- default learning rate ----------------------------------------------------
+@pytest.mark.slow
 def test_default_learning_rate_follows_the_activation(data, tmp_path):
     from neubtf_mi.train.options import DEFAULT_LR, TrainOptions
     assert TrainOptions().lr is None

@@ -35,6 +35,7 @@ COMMANDS = (
      "a material in a render vs. path-traced micro-geometry (PSNR, side-by-side PNG)"),
     ("bench", "neubtf_mi.cli.bench", "render-speed benchmark: neubtf vs. diffuse"),
     ("info", "neubtf_mi.cli.info", "describe a weights file (configuration, MB)"),
+    ("view", "neubtf_mi.cli.view", "a material in the browser: one HTML page, networks in WebGL2"),
 )
 
 

@@ -33,9 +33,10 @@
     const box = $("message");
     box.textContent = message;
     box.hidden = false;
+    const refuse = () => Promise.reject(new Error(message));
     window.neubtf = {
-      error: message, ready: Promise.reject(new Error(message)),
-      evaluate: () => Promise.reject(new Error(message)),
+      error: message, ready: refuse(), evaluate: refuse, lookupUV: refuse, capture: refuse,
+      toBase64, fromBase64,
     };
     window.neubtf.ready.catch(() => {});
     return null;
@@ -49,6 +50,11 @@
     return;
   }
   const floatTargets = !!gl.getExtension("EXT_color_buffer_float");
+  canvas.addEventListener("webglcontextlost", (e) => {
+    e.preventDefault();
+    fail("The WebGL2 context was lost (the GPU was reset, or a frame took too long for the " +
+         "browser's watchdog). Reload the page; a smaller window draws faster.");
+  });
 
   // ---- programs -------------------------------------------------------------------
   const VERTEX = "#version 300 es\nvoid main() { vec2 p = vec2(gl_VertexID == 1 ? 3.0 : -1.0, " +
@@ -65,13 +71,24 @@
     return s;
   }
 
-  function makeMaterial(m, index) {
+  // Materials of the same configuration have the same code: one program serves them
+  // (a software renderer compiles each program again), with their own data bound.
+  const programs = new Map();
+  function program(m) {
+    const source = PREFIX + m.shader + DATA.view;
+    if (programs.has(source)) return programs.get(source);
     const prog = gl.createProgram();
     gl.attachShader(prog, compile(gl.VERTEX_SHADER, VERTEX, m.name));
-    gl.attachShader(prog, compile(gl.FRAGMENT_SHADER, PREFIX + m.shader + DATA.view, m.name));
+    gl.attachShader(prog, compile(gl.FRAGMENT_SHADER, source, m.name));
     gl.linkProgram(prog);
     if (!gl.getProgramParameter(prog, gl.LINK_STATUS))
       throw new Error(m.name + ": the shader does not link: " + gl.getProgramInfoLog(prog));
+    programs.set(source, prog);
+    return prog;
+  }
+
+  function makeMaterial(m, index) {
+    const prog = program(m);
     const tex = gl.createTexture();
     gl.bindTexture(gl.TEXTURE_2D, tex);
     gl.texImage2D(gl.TEXTURE_2D, 0, gl.RGBA32F, m.texture.width, m.texture.height, 0,
@@ -168,6 +185,7 @@
   const MODES = { display: 0, radiance: 1, query: 2, light: 3, view: 4, offset: 5 };
 
   function draw() {
+    if (gl.isContextLost()) return NaN;
     const t0 = performance.now();
     const mat = materials[state.material];
     gl.bindFramebuffer(gl.FRAMEBUFFER, null);
@@ -417,12 +435,21 @@
     /** uv' (where the decoder is looked up): 2 floats per query. */
     lookupUV: (q, i) => settle(() => runQueries(q, i, 11, 2)),
     capture: (kind, i) => settle(() => capture(kind, i)),
-    set: (changes) => { Object.assign(state, changes); if (changes.light) state.light = normalize(state.light); return draw(); },
+    set: (changes) => {
+      Object.assign(state, changes);
+      if (changes.light) state.light = normalize(state.light);
+      const ms = draw();
+      syncControls();
+      return ms;
+    },
     draw, resize,
     benchmark: (frames) => { draw(); let total = 0; for (let k = 0; k < frames; k++) total += draw(); return total / frames; },
     networksPerPixel: () => networksPerPixel(materials[state.material]),
     /** The held-out image shown (--data): its index, and the network's values there. */
-    heldoutShown: () => (heldout ? heldout.last() : null),
+    heldoutShown: () => {
+      const h = heldout ? heldout.last() : null;
+      return h && { image: h.image, network: toBase64(h.network) };
+    },
     toBase64, fromBase64,
   };
   resize(parseInt(canvas.getAttribute("width"), 10), parseInt(canvas.getAttribute("height"), 10));

@@ -51,10 +51,13 @@ SIZE = (48, 36)          # the view's canvas in the browser tests: software WebG
 
 
 def random_material(path, which, **overrides):
-    """A small random-initialised model (decoder biased to positive values, so most
-    B are not clamped to 0), saved to ``path``."""
+    """A small random-initialised model, saved to ``path``: features ten times the
+    initial ones (so that the value varies with uv and lod, not only with the
+    directions), decoder biased to positive values (so that most B are not 0)."""
     model = NeuralBTF.create(poster_config(which, **{"resolution": 16, "hidden": 16, "seed": 7,
                                                      **overrides}))
+    for module in model.modules().values():
+        module.pyramid.buffer = module.pyramid.buffer * 10.0
     *rest, (w, b) = model.decoder.layers()
     model.decoder.set_layers([*rest, (w, b + 0.5)])
     save(model, path)

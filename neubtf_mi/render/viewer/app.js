@@ -133,7 +133,7 @@
   // ---- state ----------------------------------------------------------------------
   const state = {
     material: 0, shape: "plane", yaw: -90, pitch: 55, distance: 3.2, fov: 40,
-    light: normalize([-0.3, 0.45, 0.84]), exposure: 0, tiling: 1,
+    light: normalize([-0.3, 0.45, 0.84]), exposure: 1, tiling: 1,
     lodMode: "footprint", lod: 0, parallax: true, display: "radiance",
   };
   function normalize(v) {

@@ -170,7 +170,8 @@ def widget_point(page, light):
 def test_the_view_is_the_model_and_the_light_widget_moves_the_highlight(page, material_files):
     index = list(material_files).index("bumps")
     model = load(material_files["bumps"])
-    page.set(material=index, shape="plane", yaw=-90, pitch=40, distance=3.0, exposure=0)
+    page.set(material=index, shape="plane", yaw=-90, pitch=40, distance=3.0, exposure=0,
+             tiling=1, lodMode="footprint", lod=0, parallax=True)
     peaks = []
     for light in ([-0.45, 0.65], [0.45, 0.65]):
         page.page.mouse.click(*widget_point(page, light))
@@ -319,3 +320,37 @@ def test_serve_answers_on_loopback_only():
     finally:
         server.shutdown()
         server.server_close()
+
+
+def test_mouse_orbits_zooms_and_moves_the_light_and_lod_can_be_fixed(page, material_files):
+    page.set(material=list(material_files).index("bumps"), yaw=-90, pitch=40, distance=3.0,
+             light=[0.0, 0.0, 1.0], lodMode="footprint", lod=0)
+    box = page.page.locator("#view").bounding_box()
+    x, y = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+    mouse = page.page.mouse
+    mouse.move(x, y)
+    mouse.down()
+    mouse.move(x + 20, y + 10)
+    mouse.up()
+    s = page.state()
+    assert s["yaw"] == pytest.approx(-98) and s["pitch"] == pytest.approx(44)
+    page.page.keyboard.down("Shift")
+    mouse.down()
+    mouse.move(x + 20, y + 40)
+    mouse.up()
+    page.page.keyboard.up("Shift")
+    light = page.state()["light"]
+    assert np.arccos(light[2]) == pytest.approx(0.3, abs=1e-3)   # tilted by the drag
+    mouse.move(x, y)
+    mouse.wheel(0, 200)
+    page.page.wait_for_function("() => neubtf.state.distance > 3.5", timeout=5000)
+    # Footprint level: finer near the camera, coarser far away; a fixed level is that level.
+    q, hit = page.view_queries()
+    lod = q[..., 8][hit]
+    assert lod.max() > lod.min() + 0.5
+    page.set(lodMode="fixed", lod=2.5)
+    try:
+        q, hit = page.view_queries()
+        assert np.all(q[..., 8][hit] == 2.5)
+    finally:
+        page.set(lodMode="footprint", lod=0)

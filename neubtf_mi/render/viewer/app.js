@@ -298,7 +298,11 @@
     redraw();
   }
   let widgetDrag = false;
-  widget.addEventListener("pointerdown", (e) => { widgetDrag = true; lightFromWidget(e); });
+  widget.addEventListener("pointerdown", (e) => {
+    widgetDrag = true;
+    widget.setPointerCapture(e.pointerId);      // the drag goes on outside the widget
+    lightFromWidget(e);
+  });
   window.addEventListener("pointerup", () => { widgetDrag = false; drag = null; });
   widget.addEventListener("pointermove", (e) => { if (widgetDrag) lightFromWidget(e); });
 
@@ -306,6 +310,7 @@
   let drag = null;
   canvas.addEventListener("contextmenu", (e) => e.preventDefault());
   canvas.addEventListener("pointerdown", (e) => {
+    canvas.setPointerCapture(e.pointerId);
     drag = { x: e.clientX, y: e.clientY, light: e.shiftKey || e.button === 2 };
   });
   canvas.addEventListener("pointermove", (e) => {

@@ -67,8 +67,11 @@ def random_material(path, which, **overrides):
 @pytest.fixture(scope="module")
 def material_files(tmp_path_factory):
     out = tmp_path_factory.mktemp("viewer")
-    files = {name: random_material(out / f"{name}.npz", **kw) for name, kw in CONFIGS.items()}
-    files.update({p.stem: p for p in SHIPPED})
+    # The shipped ones first: the page draws its first material when it opens, and
+    # the view's tests use one of the same configuration (compiled once).
+    files = {p.stem: p for p in SHIPPED}
+    files.update({name: random_material(out / f"{name}.npz", **kw)
+                  for name, kw in CONFIGS.items()})
     return files
 
 
@@ -125,7 +128,7 @@ def rel_rmse(a, b):
 
 # -- the page against the model ---------------------------------------------------------
 
-@pytest.mark.parametrize("name", list(CONFIGS) + [p.stem for p in SHIPPED])
+@pytest.mark.parametrize("name", [p.stem for p in SHIPPED] + list(CONFIGS))
 def test_evaluate_is_the_model(page, material_files, name):
     index = list(material_files).index(name)
     model = load(material_files[name])

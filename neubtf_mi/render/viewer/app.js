@@ -118,11 +118,9 @@
   }
 
   let materials;
-  const compileStart = performance.now();
   try {
     materials = DATA.materials.map(makeMaterial);
-    materials.forEach((m) => gl.getProgramParameter(m.prog, gl.LINK_STATUS));
-    window.__compile_ms = performance.now() - compileStart;
+
   } catch (e) {
     fail(String(e.message || e));
     return;
@@ -362,7 +360,9 @@
     $("expvalue").textContent = state.exposure.toFixed(1);
     $("tilevalue").textContent = state.tiling.toFixed(0);
     $("summary").textContent = info.summary;
-    if (heldout) heldout.update();
+    if (heldout) {
+      try { heldout.update(); } catch (e) { $("data-caption").textContent = String(e.message || e); }
+    }
   }
 
   function resize(width, height) {

@@ -304,6 +304,15 @@ def test_a_material_beyond_webgl2s_limits_is_refused(tmp_path):
         build_page([path])
 
 
+def test_a_configuration_the_generator_does_not_mirror_is_refused():
+    config = poster_config(4, resolution=8).to_dict()
+    shader.Layout(config)
+    with pytest.raises(shader.ShaderError, match=r"fields \['dropout'\] are unknown"):
+        shader.Layout({**config, "dropout": 0.1})
+    with pytest.raises(shader.ShaderError, match="angular inputs 'polar'"):
+        shader.Layout({**config, "angular": "polar"})
+
+
 def test_pyramid_mode_reads_either_name():
     assert pyramid_mode({"sampling": "cat"}) == "cat"
     assert pyramid_mode({"pyramid_mode": "interp"}) == "interp"

@@ -58,8 +58,18 @@ MAT4_PER_BLOCK = UBO_BYTES // 64
 VEC4_PER_BLOCK = UBO_BYTES // 16
 
 
+#: The configuration fields this generator mirrors (``ModelConfig``'s). A weights
+#: file with another field is refused: a switch the shader does not know would be
+#: silently ignored, and the page would draw another function than the model's.
+KNOWN_FIELDS = frozenset({"resolution", "levels", "channels", "sampling", "pyramid_mode",
+                          "activation", "hidden", "depth", "parallax", "omega0", "z_min",
+                          "offset_scale", "seed", "angular", "shadow"})
+ANGULAR = ("xy", "xyz", "half")
+
+
 class ShaderError(ValueError):
-    """A material the viewer cannot hold in WebGL2's guaranteed limits."""
+    """A material the viewer cannot draw: beyond WebGL2's guaranteed limits, or of a
+    configuration this generator does not mirror."""
 
 
 def pyramid_mode(config: dict) -> str:
@@ -105,6 +115,13 @@ class Layout:
 
     def __init__(self, config: dict):
         self.config = config
+        unknown = sorted(set(config) - KNOWN_FIELDS)
+        if unknown:
+            raise ShaderError(f"configuration fields {unknown} are unknown to the viewer's "
+                              "shader generator")
+        if config["angular"] not in ANGULAR:
+            raise ShaderError(f"angular inputs {config['angular']!r} are unknown to the "
+                              f"viewer's shader generator (it knows {ANGULAR})")
         self.mode = pyramid_mode(config)
         if self.mode not in ("interp", "cat"):
             raise ShaderError(f"unknown pyramid mode {self.mode!r}")

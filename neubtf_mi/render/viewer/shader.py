@@ -382,7 +382,7 @@ def _mlp_glsl(layout: Layout, name: str) -> str:
         bo = layout.bias_offsets[name][j]
         # one loop per uniform block holding rows of this layer (at most
         # UBO_BYTES each): loops, not unrolled code, which a software renderer
-        # (SwiftShader) compiles several times slower.
+        # (SwiftShader) compiles and runs slower.
         for block, r0, n, off in layout.placement[name][j]:
             lines.append(
                 f"    for (int r = {r0}; r < {r0 + n}; r++) {{\n"

@@ -313,9 +313,12 @@ def test_a_configuration_the_generator_does_not_mirror_is_refused():
         shader.Layout({**config, "angular": "polar"})
 
 
-def test_pyramid_mode_reads_either_name():
+def test_the_renamed_fields_read_either_name():
     assert pyramid_mode({"sampling": "cat"}) == "cat"
     assert pyramid_mode({"pyramid_mode": "interp"}) == "interp"
+    assert shader.visibility_module({"shadow": True}) == "shadow"
+    assert shader.visibility_module({"visibility": True}) == "visibility"
+    assert shader.visibility_module({"visibility": False}) is None
 
 
 def test_serve_answers_on_loopback_only():

@@ -201,7 +201,7 @@
   }
   function networksPerPixel(mat) {
     const c = mat.info.config;
-    return 1 + (c.parallax && state.parallax ? 1 : 0) + (c.shadow ? 1 : 0);
+    return 1 + (c.parallax && state.parallax ? 1 : 0) + (c.visibility ? 1 : 0);
   }
   let pending = false;
   function redraw() {

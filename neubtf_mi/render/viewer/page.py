@@ -33,7 +33,8 @@ def _b64(a: np.ndarray, dtype=np.float32) -> str:
 def _summary(name: str, config: dict, floats: int) -> str:
     mode = shader.pyramid_mode(config)
     effects = [e for e, on in (("parallax", config["parallax"]),
-                               ("visibility module", config["shadow"])) if on]
+                               ("visibility module", shader.visibility_module(config)),
+                               ("analytic lobe", config.get("lobe"))) if on]
     return (f"{name}: {config['activation']} + {mode}, {config['levels']} levels of "
             f"{config['channels']} channels from {config['resolution']}², MLPs "
             f"{config['depth']} × {config['hidden']}, angular {config['angular']}"
@@ -59,7 +60,9 @@ def material_record(path) -> dict:
     btf_floats = sum(a.size for k, a in arrays.items() if not k.startswith("sampler."))
     return {
         "name": path.stem,
-        "config": {**config, "pyramid_mode": shader.pyramid_mode(config)},
+        "config": {**config, "pyramid_mode": shader.pyramid_mode(config),
+                   "visibility": bool(shader.visibility_module(config)),
+                   "lobe": bool(config.get("lobe"))},
         "lod_range": [float(x) for x in header["lod_range"]],
         "summary": _summary(path.stem, config, btf_floats),
         "shader": shader.network_glsl(layout),

@@ -63,7 +63,7 @@ VEC4_PER_BLOCK = UBO_BYTES // 16
 #: silently ignored, and the page would draw another function than the model's.
 KNOWN_FIELDS = frozenset({"resolution", "levels", "channels", "sampling", "pyramid_mode",
                           "activation", "hidden", "depth", "parallax", "omega0", "z_min",
-                          "offset_scale", "seed", "angular", "shadow"})
+                          "offset_scale", "seed", "angular", "shadow", "visibility", "lobe"})
 ANGULAR = ("xy", "xyz", "half")
 
 
@@ -79,6 +79,18 @@ def pyramid_mode(config: dict) -> str:
     files and ``pyramid_mode`` after the rename.
     """
     return config.get("pyramid_mode", config.get("sampling"))
+
+
+def visibility_module(config: dict) -> str | None:
+    """The visibility module's name in a configuration record and its arrays
+    (``visibility``; ``shadow`` in files of the field's former name), or None
+    when the material has none."""
+    name = "visibility" if "visibility" in config else "shadow"
+    return name if config.get(name) else None
+
+
+#: Raw decoder outputs of the analytic lobe (``model/lobe.py``'s ``OUTPUTS``).
+LOBE_OUTPUTS = 6
 
 
 def _f(x: float) -> str:
@@ -102,11 +114,12 @@ def modules(config: dict) -> list[tuple[str, int, int]]:
     """``(name, direction inputs, outputs)`` of each pyramid + MLP module, in
     ``NeuralBTF.modules`` order."""
     n_dec, n_off = ANGULAR_INPUTS[config["angular"]]
-    out = [("decoder", n_dec, 3)]
+    out = [("decoder", n_dec, 3 + (LOBE_OUTPUTS if config.get("lobe") else 0))]
     if config["parallax"]:
         out.append(("offset", n_off, 1))
-    if config["shadow"]:
-        out.append(("shadow", 2, 1))
+    visibility = visibility_module(config)
+    if visibility:
+        out.append((visibility, 2, 1))
     return out
 
 
@@ -433,17 +446,24 @@ vec2 nb_lookup_uv(vec2 uv, vec3 wo, float lod, bool parallax) {{
     fill = "\n".join(f"    x[{F + i}] = {e};" for i, e in enumerate(_direction_chunks(pair)))
     half = "    vec3 h = normalize(wi + wo);\n" if angular == "half" else ""
     shadow = ""
-    if "shadow" in names:
-        ns = layout.layers["shadow"][0][0]
+    vis = visibility_module(cfg)
+    if vis:
+        ns = layout.layers[vis][0][0]
         sfill = "\n".join(f"    xs[{F + i}] = {e};"
                           for i, e in enumerate(_direction_chunks(["wi.x", "wi.y"])))
         shadow = f"""    vec4 xs[{ns}];
-    nb_features_shadow(at, lod, xs);
+    nb_features_{vis}(at, lod, xs);
 {sfill}
     vec4 ys[1];
-    nb_mlp_shadow(xs, ys);
+    nb_mlp_{vis}(xs, ys);
     rho *= 1.0 / (1.0 + exp(-ys[0].x));
 """
+    n_out = layout.layers["decoder"][-1][1]
+    lobe = ""
+    if cfg.get("lobe"):
+        # raw outputs 3..8: tilt x, y; roughness logit; Fresnel logits R, G, B
+        lobe = ("    rho += nb_lobe(y[0].w, y[1].x, y[1].y, vec3(y[1].z, y[1].w, y[2].x), "
+                "wi, wo);\n")
     out.append(f"""
 // NeuralBTF._rho: the decoder at uv' (times the visibility module's sigmoid).
 vec3 nb_rho(vec2 uv, vec3 wi, vec3 wo, float lod, bool parallax) {{
@@ -451,10 +471,10 @@ vec3 nb_rho(vec2 uv, vec3 wi, vec3 wo, float lod, bool parallax) {{
     vec4 x[{n}];
     nb_features_decoder(at, lod, x);
 {half}{fill}
-    vec4 y[1];
+    vec4 y[{n_out}];
     nb_mlp_decoder(x, y);
     vec3 rho = y[0].xyz;
-{shadow}    return rho;
+{lobe}{shadow}    return rho;
 }}
 
 // NeuralBTF.eval: unit directions, 0 below the horizon, rho >= 0 and finite, times cos.
@@ -480,10 +500,44 @@ vec2 nb_uv_prime(vec2 uv, vec3 wo, float lod, bool parallax) {{
     return "".join(out)
 
 
+def _lobe_glsl() -> str:
+    """``lobe.reflectance``: configuration 5's GGX lobe in a learned shading frame."""
+    from ...model import lobe
+    if lobe.OUTPUTS != LOBE_OUTPUTS:
+        raise ShaderError(f"the analytic lobe has {lobe.OUTPUTS} outputs; the viewer's "
+                          f"shader reads {LOBE_OUTPUTS}")
+    return f"""
+// lobe.smith_g1, lobe.ggx, lobe.reflectance
+float nb_smith_g1(float c, float alpha2) {{
+    float c2 = max(c * c, {_f(lobe.COS_EPS * lobe.COS_EPS)});
+    return 2.0 / (1.0 + sqrt(1.0 + alpha2 * (1.0 - c2) / c2));
+}}
+vec3 nb_lobe(float tx, float ty, float a, vec3 fresnel, vec3 wi, vec3 wo) {{
+    vec3 n = normalize(vec3(tx, ty, 1.0));
+    float alpha = {_f(lobe.ALPHA_MIN)} + {_f(1.0 - lobe.ALPHA_MIN)} * (1.0 / (1.0 + exp(-a)));
+    float alpha2 = alpha * alpha;
+    vec3 h = normalize(wi + wo);
+    float ci = dot(n, wi), co = dot(n, wo);
+    float g2 = nb_smith_g1(ci, alpha2) * nb_smith_g1(co, alpha2);
+    float ch = dot(n, h);
+    float t = ch * ch * (alpha2 - 1.0) + 1.0;
+    float d = alpha2 / ({_f(math.pi)} * t * t);
+    float m = 1.0 - clamp(dot(h, wi), 0.0, 1.0);
+    float m5 = (m * m) * (m * m) * m;
+    float scale = d * g2 / (4.0 * max(co, {_f(lobe.COS_EPS)}) * max(wi.z, ci));
+    if (!(ci > {_f(lobe.COS_EPS)} && co > {_f(lobe.COS_EPS)})) scale = 0.0;
+    vec3 f0 = 1.0 / (1.0 + exp(-fresnel));
+    return ((1.0 - f0) * m5 + f0) * scale;
+}}
+"""
+
+
 def network_glsl(layout: Layout) -> str:
     """The GLSL of one material's networks: ``nb_btf(uv, wi, wo, lod, parallax)`` and
     the functions it calls (module doc)."""
     parts = [_common_glsl(layout)]
+    if layout.config.get("lobe"):
+        parts.append(_lobe_glsl())
     for name, _, _ in layout.modules:
         parts.append(_features_glsl(layout, name))
         parts.append(_mlp_glsl(layout, name))

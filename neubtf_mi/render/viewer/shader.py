@@ -3,8 +3,8 @@ the float arrays that code reads, laid out for WebGL2.
 
 One definition of the networks: :func:`network_glsl` writes the GLSL of a
 material from its configuration (sizes, activation, pyramid mode, parallax,
-visibility module, angular inputs), and :func:`network_arrays` lays the file's
-arrays out where that code reads them. Nothing is written per configuration by
+visibility module, analytic lobe, angular inputs), and :func:`network_arrays`
+lays the file's arrays out where that code reads them. Nothing is written per configuration by
 hand. Each GLSL function mirrors one Dr.Jit function of the model:
 
 ==========================  ===============================================
@@ -17,7 +17,8 @@ GLSL                        Dr.Jit (``neubtf_mi.model``)
                             ``mlp._sin_two_pi_reduced``'s polynomial)
 ``nb_mlp_<module>``         ``mlp.evaluate`` (Linear, activation, ..., Linear)
 ``nb_lookup_uv``            ``NeuralBTF.lookup_uv`` (the parallax shift)
-``nb_rho``                  ``NeuralBTF._rho`` (decoder, visibility module)
+``nb_lobe``                 ``lobe.reflectance`` (configuration 5's GGX lobe)
+``nb_rho``                  ``NeuralBTF._rho`` (decoder, lobe, visibility module)
 ``nb_btf``                  ``NeuralBTF.eval`` (``reflectance`` times cos)
 ==========================  ===============================================
 

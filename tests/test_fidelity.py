@@ -123,6 +123,8 @@ def test_tiny_suite_reports_every_case_and_a_rerun_reuses_them(tmp_path):
         == {c["setup"]: c["oracle"]["rel_rmse"] for c in cases if c["recipe"] == "mse16"}
     assert json.loads((tmp_path / "fidelity.json").read_text())["cases"] == r["cases"]
     assert (tmp_path / "fidelity.png").stat().st_size > 10000
+    page = (tmp_path / "weights" / "viewer.html").read_text()    # the trained ones, to look at
+    assert "bumps-plastic-mse16" in page and "bumps-plastic-bad" not in page
     # One dataset for the three recipes, one reference pair per setup for the two trained.
     assert len(list((tmp_path / "data").iterdir())) == 1
     assert len(list((tmp_path / "references").glob("reference-*.npz"))) == 2

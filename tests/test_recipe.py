@@ -152,7 +152,7 @@ def test_recipe_sources_that_cannot_be_read_are_named(tmp_path, small_model):
         assert text in str(exc.value) and str(source) in str(exc.value)
 
 
-def test_a_weights_file_trains_its_recipe_again_bit_for_bit(tmp_path, one_thread):
+def test_a_weights_file_trains_its_recipe_again_bit_for_bit(tmp_path, one_thread, capsys):
     """``neubtf --threads 1 train DATA --recipe A.npz -o B.npz`` gives A's arrays."""
     data = make_dataset(tmp_path / "ds")
     a, b, c = (tmp_path / f"{n}.npz" for n in "abc")
@@ -160,6 +160,7 @@ def test_a_weights_file_trains_its_recipe_again_bit_for_bit(tmp_path, one_thread
                  "--steps", "6", "--set", "train.batch_size=512", "--set", "model.channels=3",
                  "--set", "train.loss=relative", "--set", "train.seed=2",
                  "--no-progress"]) == 0
+    assert f"neubtf view {a} -o {a.with_suffix('.html')}" in capsys.readouterr().err
     recorded = Recipe.load(a)
     assert (recorded.model.config, recorded.model.channels, recorded.train.loss,
             recorded.train.seed) == (3, 3, "relative", 2)

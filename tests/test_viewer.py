@@ -22,7 +22,7 @@ import pytest
 
 import mitsuba as mi
 
-from conftest import random_dirs
+from helpers import random_dirs
 from neubtf_mi.cli import main
 from neubtf_mi.data.dataset import load_dataset, write_dataset
 from neubtf_mi.model import NeuralBTF, poster_config
@@ -44,7 +44,9 @@ CONFIGS = {
     "sin": dict(which=2),
     "cat": dict(which=3),
     "sincat": dict(which=4),
-    "sincat-shadow-half": dict(which=4, shadow=True, angular="half", channels=5),
+    "sincat-visibility-half": dict(which=4, visibility=True, angular="half", channels=5),
+    "lobe": dict(which=5),
+    "lobe-visibility": dict(which=5, visibility=True, parallax=False),
     "cat-xyz-flat": dict(which=3, angular="xyz", parallax=False, hidden=10),
 }
 SIZE = (48, 36)          # the view's canvas in the browser tests: software WebGL
@@ -313,10 +315,8 @@ def test_a_configuration_the_generator_does_not_mirror_is_refused():
         shader.Layout({**config, "angular": "polar"})
 
 
-def test_the_renamed_fields_read_either_name():
-    assert pyramid_mode({"sampling": "cat"}) == "cat"
+def test_the_configuration_fields_are_read_by_their_names():
     assert pyramid_mode({"pyramid_mode": "interp"}) == "interp"
-    assert shader.visibility_module({"shadow": True}) == "shadow"
     assert shader.visibility_module({"visibility": True}) == "visibility"
     assert shader.visibility_module({"visibility": False}) is None
 

@@ -60,9 +60,14 @@ def run(args) -> int:
         print(f"{args.output}: PSNR {info['psnr_linear']:.2f} dB linear, "
               f"{info['psnr_srgb']:.2f} dB sRGB ({info['eval_split']} split), "
               f"{result.model.megabytes:.3f} MB, {info['seconds']:.1f} s")
+    rc = 0
     if recipe.sampler.train:
-        return train_sampler_phase(args, result.model, recipe, resume, info=result.info)
-    return 0
+        rc = train_sampler_phase(args, result.model, recipe, resume, info=result.info)
+    if rc == 0 and not args.json:
+        out = Path(args.output)
+        print(f"look at it in a browser: neubtf view {out} -o {out.with_suffix('.html')}",
+              file=sys.stderr)
+    return rc
 
 
 def _sampler_phase_pending(output) -> bool:

@@ -186,6 +186,7 @@ def run_suite(out_dir, *, materials=MATERIALS, recipes=("default",), setups=None
                      name=f"{m} {r}", material=m, threads=threads)
             for m, r in runs]
     rows = run_jobs(jobs, ray=ray, progress=progress, log=log, **ray_options)   # 2. training
+    write_viewer(out, rows, log)
     cases = []
     for (m, r), row in zip(runs, rows):         # 3. validation
         for setup_name, view_light in setups.items():
@@ -207,6 +208,24 @@ def run_suite(out_dir, *, materials=MATERIALS, recipes=("default",), setups=None
                "cases": cases, "summary": summarise(cases)}
     write_reports(results, out)
     return results
+
+
+def write_viewer(out: Path, rows: list[dict], log=print) -> Path | None:
+    """``<out>/weights/viewer.html``: every trained material of the suite in the browser
+    viewer (:mod:`neubtf_mi.render.viewer`), one switch between them; None if none
+    trained or the page cannot hold them."""
+    from ..render.viewer.page import write_page
+    from ..render.viewer.shader import ShaderError
+    trained = [r["output"] for r in rows if r["status"] != "failed"]
+    if not trained:
+        return None
+    try:
+        path = write_page(out / "weights" / "viewer.html", trained)
+    except ShaderError as exc:           # beyond WebGL2's guaranteed limits: say so
+        log(f"no viewer page: {exc}")
+        return None
+    log(f"wrote {path} (neubtf view: every trained material)")
+    return path
 
 
 def validate_case(weights, data, view_light, options: SuiteOptions, out: Path, name: str,

@@ -62,9 +62,9 @@ VEC4_PER_BLOCK = UBO_BYTES // 16
 #: The configuration fields this generator mirrors (``ModelConfig``'s). A weights
 #: file with another field is refused: a switch the shader does not know would be
 #: silently ignored, and the page would draw another function than the model's.
-KNOWN_FIELDS = frozenset({"resolution", "levels", "channels", "sampling", "pyramid_mode",
+KNOWN_FIELDS = frozenset({"resolution", "levels", "channels", "pyramid_mode",
                           "activation", "hidden", "depth", "parallax", "omega0", "z_min",
-                          "offset_scale", "seed", "angular", "shadow", "visibility", "lobe"})
+                          "offset_scale", "seed", "angular", "visibility", "lobe"})
 ANGULAR = ("xy", "xyz", "half")
 
 
@@ -74,20 +74,14 @@ class ShaderError(ValueError):
 
 
 def pyramid_mode(config: dict) -> str:
-    """The pyramid mode (``interp`` / ``cat``) of a configuration record (a dict).
-
-    The one place that reads it: the field is ``sampling`` in today's weights
-    files and ``pyramid_mode`` after the rename.
-    """
-    return config.get("pyramid_mode", config.get("sampling"))
+    """The pyramid mode (``interp`` / ``cat``) of a configuration record (a dict)."""
+    return config["pyramid_mode"]
 
 
 def visibility_module(config: dict) -> str | None:
-    """The visibility module's name in a configuration record and its arrays
-    (``visibility``; ``shadow`` in files of the field's former name), or None
-    when the material has none."""
-    name = "visibility" if "visibility" in config else "shadow"
-    return name if config.get(name) else None
+    """``"visibility"`` (the module's name in a configuration record and its arrays), or
+    None when the material has none."""
+    return "visibility" if config.get("visibility") else None
 
 
 #: Raw decoder outputs of the analytic lobe (``model/lobe.py``'s ``OUTPUTS``).

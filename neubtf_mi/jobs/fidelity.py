@@ -212,15 +212,16 @@ def run_suite(out_dir, *, materials=MATERIALS, recipes=("default",), setups=None
 
 def write_viewer(out: Path, rows: list[dict], log=print) -> Path | None:
     """``<out>/weights/viewer.html``: every trained material of the suite in the browser
-    viewer (:mod:`neubtf_mi.render.viewer`), one switch between them; None if none
-    trained or the page cannot hold them."""
+    viewer (:mod:`neubtf_mi.render.viewer`), one switch between them, written again when
+    a material was trained; None if none is or the page cannot hold them."""
     from ..render.viewer.page import write_page
     from ..render.viewer.shader import ShaderError
     trained = [r["output"] for r in rows if r["status"] != "failed"]
-    if not trained:
+    page = out / "weights" / "viewer.html"
+    if not trained or (page.is_file() and all(r["status"] == "done" for r in rows)):
         return None
     try:
-        path = write_page(out / "weights" / "viewer.html", trained)
+        path = write_page(page, trained)
     except ShaderError as exc:           # beyond WebGL2's guaranteed limits: say so
         log(f"no viewer page: {exc}")
         return None

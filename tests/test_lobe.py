@@ -55,7 +55,7 @@ def test_the_untilted_lobe_is_mitsubas_ggx(alpha):
 
 def test_a_tilted_lobe_is_the_lobe_in_its_frame_and_stays_bounded():
     """With the shading normal tilted, B is the facet's (f cos to the facet normal) where the
-    patch's cosine is at least the facet's, and below it elsewhere (module doc)."""
+    patch's cosine is at least KAPPA times the facet's, and below it elsewhere (module doc)."""
     n = 8192
     tilt = (0.35, -0.2)
     normal = np.array([*tilt, 1.0]) / np.linalg.norm([*tilt, 1.0])
@@ -64,14 +64,14 @@ def test_a_tilted_lobe_is_the_lobe_in_its_frame_and_stays_bounded():
     ours = np.asarray(rho[0].numpy()) * wi[:, 2]
     ref = _mitsuba_conductor(0.25, normal, wi, wo)
     c_i, c_o = wi @ normal, wo @ normal
-    exact = (wi[:, 2] >= c_i) & (c_i > 1e-3) & (c_o > 1e-3)
-    assert exact.sum() > n // 4 and (~exact & (c_i > 0)).sum() > n // 10
+    exact = (wi[:, 2] >= lobe.KAPPA * c_i) & (c_i > 1e-3) & (c_o > 1e-3)
+    assert exact.sum() > n // 4 and (~exact & (c_i > 0)).sum() > n // 100
     np.testing.assert_allclose(ours[exact], ref[exact], rtol=2e-4, atol=1e-6)
     assert np.all(ours[~exact] <= ref[~exact] + 1e-6)
     assert np.all(ours[(c_i <= 0) | (c_o <= 0)] == 0)
-    # rho stays below the in-frame BRDF however grazing the patch's light is
+    # rho stays below 1 / KAPPA the in-frame BRDF however grazing the patch's light is
     brdf = ref / np.maximum(c_i, 1e-4)
-    assert np.all(np.asarray(rho[0].numpy()) <= brdf + 1e-4)
+    assert np.all(np.asarray(rho[0].numpy()) <= brdf / lobe.KAPPA + 1e-4)
 
 
 def test_fresnel_is_schlicks_and_the_model_starts_at_a_plastic():

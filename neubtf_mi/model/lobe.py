@@ -22,10 +22,12 @@ vector of ``wi`` and ``wo``, ``c_i = n . wi``, ``c_o = n . wo``:
 A BTF value is ``rho * cos(theta_i)`` with the patch's ``cos(theta_i) = wi.z``
 (docs/radiometry.md). A lobe in a tilted frame has the foreshortening ``c_i`` of its
 facet: ``B = F D G2 / (4 c_o)``, i.e. ``rho = F D G2 / (4 c_o wi.z)``. That is unbounded
-where the patch is grazed but the facet is not (``wi.z -> 0 < c_i``); the lobe uses
-``max(wi.z, c_i)`` there instead, which is exact wherever ``wi.z >= c_i`` and keeps
-``rho`` below the in-frame BRDF ``F D G2 / (4 c_i c_o)`` (and so the BSDF's sample
-weight bounded). Below the facet's horizon (``c_i`` or ``c_o <= 0``) the lobe is 0.
+where the patch is grazed but the facet is not (``wi.z -> 0 < c_i``); the lobe divides by
+``max(wi.z, KAPPA c_i)`` instead, which is exact wherever ``wi.z >= KAPPA c_i`` (every
+light of the data, cut at 80 degrees, for tilts up to about 35 degrees) and keeps ``rho``
+below ``1 / KAPPA`` times the in-frame BRDF ``F D G2 / (4 c_i c_o)`` (and so the BSDF's
+sample weight bounded). Below the facet's horizon (``c_i`` or ``c_o <= 0``) the lobe is
+0.
 """
 
 from __future__ import annotations
@@ -45,6 +47,8 @@ ALPHA_INIT = 0.3
 F0_INIT = 0.04
 #: Cosines below which a direction counts as below the facet's horizon.
 COS_EPS = 1e-4
+#: ``rho`` is at most ``1 / KAPPA`` times the lobe's in-frame BRDF (module doc).
+KAPPA = 0.25
 
 
 def _logit(p: float) -> float:
@@ -88,7 +92,7 @@ def reflectance(raw: list, wi, wo) -> list:
     d = ggx(dr.dot(n, h), alpha2)
     m = 1.0 - dr.clip(dr.dot(h, wi), 0.0, 1.0)
     m5 = dr.square(dr.square(m)) * m
-    scale = d * g2 / (4.0 * dr.maximum(c_o, COS_EPS) * dr.maximum(wi.z, c_i))
+    scale = d * g2 / (4.0 * dr.maximum(c_o, COS_EPS) * dr.maximum(wi.z, KAPPA * c_i))
     scale = dr.select(visible, scale, 0.0)
     out = []
     for logit in raw[3:6]:

@@ -66,14 +66,16 @@ def load_string(string, *args, **kwargs):
 
 
 def register() -> None:
-    """Register the ``neubtf`` BSDF and ``neubtf_path`` integrator for the active variant.
+    """Register the ``neubtf`` and ``btftable`` BSDFs and the ``neubtf_path`` integrator for
+    the active variant.
 
     Raises :class:`VariantError` (saying how to set one) when no JIT RGB variant
     is active.
     """
     require_variant()
-    from .render import bsdf, integrator
+    from .render import bsdf, btftable, integrator
     bsdf.register_plugin()
+    btftable.register_plugin()
     integrator.register_plugin()
 
 

@@ -21,6 +21,7 @@ COMMANDS = (
     ("generate", "neubtf_mi.cli.generate", "render a synthetic BTF dataset with Mitsuba 3"),
     ("preview", "neubtf_mi.cli.preview", "write a contact sheet (PNG) of a dataset"),
     ("convert-ubo", "neubtf_mi.cli.convert_ubo", "convert a UBO2014 .btf file into our dataset format"),
+    ("factorise", "neubtf_mi.cli.factorise", "a full-table dataset as a factorised table file (SVD)"),
     ("train", "neubtf_mi.cli.train", "train a neural BTF on a dataset"),
     ("train-sampler", "neubtf_mi.cli.train_sampler",
      "add a learned importance sampler to a trained material (no dataset needed)"),

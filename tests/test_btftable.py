@@ -392,3 +392,43 @@ def test_bad_files_are_one_line_errors(tables, tmp_path):
             _bsdf(path)
     with pytest.raises(Exception, match="'filename' parameter"):
         mi.load_dict({"type": "btftable"})
+
+
+def test_a_converted_ubo_file_is_a_full_table(tmp_path):
+    """A UBO2014-layout DFMF file (tests/ubo_writer.py; views and lights on rings, YUV
+    colour model) -> convert-ubo with every pair -> factorise: the table is the file's
+    ABRDF, and the plugin returns the converted data at its pairs."""
+    import ubo_writer
+    from neubtf_mi.data import ubo_convert
+
+    def ring_angles(offset):
+        rings = ((0.0, 1), (25.0, 6), (55.0, 8))
+        return np.array([(np.radians(t), np.radians(offset) + 2 * np.pi * i / n if n > 1 else 0.0)
+                         for t, n in rings for i in range(n)])
+    views, lights = ring_angles(10.0), ring_angles(-20.0)
+    nv, nl, h, w = len(views), len(lights), 3, 4
+    rng = np.random.default_rng(7)
+    abrdf = rng.uniform(0.05, 0.8, (nv, nl, h, w, 3))
+    enc = ubo_writer.decorrelate(abrdf, 1)
+    factors = [ubo_writer.factorize(enc[..., c].reshape(nv * nl, h * w)) for c in range(3)]
+    ubo_writer.write_btf(tmp_path / "m.btf", fmt="DFMF", view_angles=views, light_angles=lights,
+                         width=w, height=h, factors=factors, color_model=1, scalar_size=4)
+    data = tmp_path / "data"
+    ubo_convert.convert(tmp_path / "m.btf", data, dtype="float32")
+    table = btf_table.full_table(data)
+    assert (len(table.lights), len(table.views), table.rank_bound) == (nl, nv, h * w)
+    lv = [int(np.argmin(np.abs(table.lights - l).sum(1))) for l in
+          np.asarray(spherical(lights[:, 0], lights[:, 1]))]
+    vv = [int(np.argmin(np.abs(table.views - v).sum(1))) for v in
+          np.asarray(spherical(views[:, 0], views[:, 1]))]
+    rows = np.array(lv)[None, :] * nv + np.array(vv)[:, None]          # [view, light]
+    np.testing.assert_allclose(table.rho[rows.ravel()], abrdf.reshape(nv * nl, h * w, 3),
+                               rtol=1e-4, atol=1e-5)
+    path = btf_table.save(btf_table.factorise(table, h * w), tmp_path / "t.npz")
+    ds = load_dataset(data)
+    texels = np.arange(h * w)
+    for n in (0, 17, len(ds) - 1):
+        got = _eval(_bsdf(path), _texel_centres(texels, h, w),
+                    np.repeat(ds.wo[n:n + 1], h * w, 0), np.repeat(ds.wi[n:n + 1], h * w, 0))
+        np.testing.assert_allclose(got, np.asarray(ds.rgb[n]).reshape(-1, 3), rtol=1e-4,
+                                   atol=1e-6)

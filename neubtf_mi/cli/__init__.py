@@ -23,6 +23,8 @@ COMMANDS = (
     ("convert-ubo", "neubtf_mi.cli.convert_ubo", "convert a UBO2014 .btf file into our dataset format"),
     ("factorise", "neubtf_mi.cli.factorise", "a full-table dataset as a factorised table file (SVD)"),
     ("train", "neubtf_mi.cli.train", "train a neural BTF on a dataset"),
+    ("fit-pbr", "neubtf_mi.cli.fit_pbr",
+     "fit normal-mapped PBR maps (stock roughplastic/principled) to a dataset"),
     ("train-sampler", "neubtf_mi.cli.train_sampler",
      "add a learned importance sampler to a trained material (no dataset needed)"),
     ("eval", "neubtf_mi.cli.eval", "PSNR of a trained material on held-out directions"),

@@ -1,0 +1,131 @@
+"""``neubtf fit-pbr``: PBR maps fitted through stock Mitsuba BSDFs, exported as XML that
+plain Mitsuba renders."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+import pytest
+
+from neubtf_mi.cli import main
+from neubtf_mi.data import load_dataset
+from neubtf_mi.data.generate import generate
+from neubtf_mi.train.pbr_fit import MAPS, PBRFitError, PBROptions, fit_pbr
+
+ALBEDO = (0.6, 0.35, 0.15)
+ALPHA = 0.2
+
+
+def _flat_plastic(out, albedo):
+    """A flat patch (no height) of stock roughplastic, GGX alpha 0.2: every texel the
+    same BRDF up to ``albedo`` [8, 8, 3]; glossy directions per texel."""
+    return generate(np.zeros(albedo.shape[:2], np.float32), albedo.astype(np.float32), out,
+                    height_scale=0.0, bsdf="roughplastic", roughness=ALPHA, directions=256,
+                    distribution="specular", lods=1, spp=4, progress=False, per_texel=True)
+
+
+@pytest.fixture(scope="module")
+def uniform(tmp_path_factory):
+    return _flat_plastic(tmp_path_factory.mktemp("pbr") / "flat",
+                         np.broadcast_to(np.float32(ALBEDO), (8, 8, 3)))
+
+
+@pytest.fixture(scope="module")
+def fitted(uniform, tmp_path_factory):
+    out = tmp_path_factory.mktemp("fit") / "material"
+    result = fit_pbr(load_dataset(uniform), PBROptions(steps=300, batch_size=1 << 13),
+                     output=out)
+    return out, result
+
+
+def test_the_fit_of_a_flat_rough_plastic_recovers_alpha_and_albedo(fitted):
+    out, result = fitted
+    maps = result.model.numpy_maps()
+    assert maps["alpha"][0] == pytest.approx(ALPHA, rel=0.05)
+    albedo = maps["albedo"].reshape(-1, 3)
+    np.testing.assert_allclose(albedo, np.broadcast_to(ALBEDO, albedo.shape), rtol=0.02)
+    # the normals stay up, the specular at roughplastic's 1
+    assert np.abs(maps["normal"].reshape(-1, 3) - [0.5, 0.5, 1.0]).max() < 0.01
+    assert result.info["heldout_rel_rmse"] < 0.01
+    assert json.loads((out / "fit.json").read_text())["alpha"] == pytest.approx(ALPHA, rel=0.05)
+    assert sorted(p.name for p in out.iterdir()) == sorted(
+        ["albedo.exr", "normal.exr", "specular.exr", "material.xml", "scene.xml", "fit.json"])
+
+
+STOCK = r"""
+import sys
+import mitsuba as mi
+import numpy as np
+mi.set_variant("scalar_rgb")
+bsdf = mi.load_file(sys.argv[1] + "/material.xml")
+scene = mi.load_file(sys.argv[1] + "/scene.xml", spp=4, res=24)
+image = np.array(mi.render(scene))
+assert "neubtf_mi" not in sys.modules
+print(type(bsdf).__name__, float(image.mean()), bool(np.isfinite(image).all()))
+"""
+
+
+def test_the_exported_xml_renders_in_a_process_without_neubtf_mi(fitted):
+    out, _ = fitted
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    done = subprocess.run([sys.executable, "-c", STOCK, str(out)], capture_output=True,
+                          text=True, env=env, cwd=str(out.parent), timeout=300)
+    assert done.returncode == 0, done.stderr
+    name, mean, finite = done.stdout.split()
+    assert finite == "True" and float(mean) > 0.01, done.stdout
+
+
+def test_the_exported_maps_are_the_fitted_material(tmp_path):
+    """A two-colour patch: the file's material (EXR maps by relative path) evaluates
+    as the fitted one, texel by texel, and each half keeps its own albedo (so neither
+    the maps nor the data are flipped)."""
+    albedo = np.empty((8, 8, 3), np.float32)
+    albedo[:4] = (0.7, 0.2, 0.1)         # rows 0-3: v < 0.5
+    albedo[4:] = (0.1, 0.3, 0.6)
+    data = _flat_plastic(tmp_path / "two", albedo)
+    out = tmp_path / "fit"
+    result = fit_pbr(load_dataset(data), PBROptions(steps=200, batch_size=1 << 13), output=out)
+    got = result.model.numpy_maps()["albedo"].reshape(8, 8, 3)
+    np.testing.assert_allclose(got, albedo, rtol=0.03, atol=0.005)
+    stock = mi.load_file(str(out / "material.xml"))
+    rng = np.random.default_rng(0)
+    n = 256
+    uv = mi.Point2f(*rng.random((n, 2)).T.astype(np.float32))
+    light = mi.Vector3f(*np.float32([0.3, 0.2, 0.93]).repeat(n).reshape(3, n))
+    view = mi.Vector3f(*np.float32([-0.28, -0.2, 0.94]).repeat(n).reshape(3, n))
+    ours = np.array(result.model.eval(uv, light, view))
+    si = dr.zeros(mi.SurfaceInteraction3f, n)
+    si.uv, si.wi = uv, view
+    si.n = mi.Normal3f(0, 0, 1)
+    si.sh_frame = mi.Frame3f(mi.Vector3f(1, 0, 0), mi.Vector3f(0, 1, 0), mi.Normal3f(0, 0, 1))
+    si.dp_du, si.dp_dv = mi.Vector3f(1, 0, 0), mi.Vector3f(0, 1, 0)
+    theirs = np.array(stock.eval(mi.BSDFContext(), si, light))
+    np.testing.assert_allclose(theirs, ours, rtol=1e-4, atol=1e-6)
+
+
+def test_cli_principled_writes_a_roughness_map_and_refuses_to_clobber(uniform, tmp_path, capsys):
+    out = tmp_path / "principled"
+    assert main(["fit-pbr", str(uniform), "-o", str(out), "--bsdf", "principled", "--steps",
+                 "20", "--no-progress"]) == 0
+    assert "principled maps fitted" in capsys.readouterr().out
+    assert (out / MAPS["roughness"]).is_file() and "roughness" in MAPS["roughness"]
+    assert not (out / MAPS["specular"]).exists()
+    xml = (out / "material.xml").read_text()
+    assert 'type="principled"' in xml and MAPS["roughness"] in xml
+    assert mi.load_file(str(out / "scene.xml")) is not None
+    assert main(["fit-pbr", str(uniform), "-o", str(out), "--steps", "20",
+                 "--no-progress"]) == 1
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "already exists" in err
+    assert main(["fit-pbr", str(uniform), "-o", str(tmp_path / "x"), "--loss", "nope",
+                 "--no-progress"]) == 1
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "loss" in err
+    with pytest.raises(PBRFitError, match="bsdf"):
+        PBROptions(bsdf="diffuse")

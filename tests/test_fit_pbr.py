@@ -129,3 +129,16 @@ def test_cli_principled_writes_a_roughness_map_and_refuses_to_clobber(uniform, t
     assert len(err.splitlines()) == 1 and "loss" in err
     with pytest.raises(PBRFitError, match="bsdf"):
         PBROptions(bsdf="diffuse")
+
+
+def test_one_thread_writes_and_reads_the_maps(uniform, tmp_path):
+    """``neubtf --threads 1 fit-pbr``: mi.Bitmap's file I/O waits on Dr.Jit's pool,
+    which a pool of one deadlocks; the maps are written (and read) with two."""
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    code = ("import sys; from neubtf_mi.cli import main; sys.exit(main(sys.argv[1:]))")
+    done = subprocess.run([sys.executable, "-c", code, "--threads", "1", "fit-pbr", str(uniform),
+                           "-o", str(tmp_path / "one"), "--steps", "5", "--no-progress"],
+                          capture_output=True, text=True, timeout=240,
+                          env={**os.environ, "PYTHONPATH": root})
+    assert done.returncode == 0, done.stderr
+    assert (tmp_path / "one" / "albedo.exr").is_file()

@@ -39,6 +39,7 @@ Mitsuba renders without this package.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
@@ -366,6 +367,21 @@ SCENE = """<scene version="3.0.0">
 """
 
 
+@contextlib.contextmanager
+def bitmap_threads():
+    """Dr.Jit's pool at two threads or more while ``mi.Bitmap`` reads or writes a file:
+    it hands work to the pool and waits, which deadlocks a pool of one (``neubtf
+    --threads 1``; as ``neubtf_mi.render.driver`` writes its images)."""
+    threads = dr.thread_count()
+    if threads < 2:
+        dr.set_thread_count(2)
+    try:
+        yield
+    finally:
+        if threads < 2:
+            dr.set_thread_count(threads)
+
+
 def write_material(material: PBRMaterial, out_dir, info: dict | None = None) -> Path:
     """``out_dir`` with the maps (EXR), ``material.xml``, ``scene.xml`` and
     ``fit.json`` (``info``), atomically (a temporary folder moved into place)."""
@@ -379,7 +395,8 @@ def write_material(material: PBRMaterial, out_dir, info: dict | None = None) -> 
             bitmap = mi.Bitmap(np.ascontiguousarray(array.reshape(h, w, channels), np.float32),
                                mi.Bitmap.PixelFormat.RGB if channels == 3 else
                                mi.Bitmap.PixelFormat.Y)
-            bitmap.write(str(tmp / MAPS[name]))
+            with bitmap_threads():
+                bitmap.write(str(tmp / MAPS[name]))
         exr("albedo", maps["albedo"], 3)
         if material.normals:
             exr("normal", maps["normal"], 3)
@@ -404,6 +421,8 @@ def fit_pbr(dataset, options: PBROptions | None = None, *, output=None, resume="
     """Fit a :class:`PBRMaterial` to ``dataset``: :class:`PBRFit` run by
     :func:`~neubtf_mi.train.trainer.optimise`; ``output`` the folder
     :func:`write_material` writes (its checkpoint ``<output>.pbr.ckpt.npz``)."""
+    from ..variant import ensure_variant
+    ensure_variant()
     return optimise(PBRFit(dataset, options or PBROptions()), output=output, resume=resume,
                     eval_every=eval_every, checkpoint_every=checkpoint_every,
                     progress=progress, callback=callback)

@@ -1,0 +1,100 @@
+"""When a neural BTF pays: the neural model against a factorised table and a PBR fit.
+
+For materials of the fidelity suite (neubtf_mi/jobs/fidelity.py), the suite's
+``default`` recipe (data, neural model, validation against the micro-geometry) and,
+on the same configurations, renders and reference, the baselines of
+neubtf_mi/jobs/baselines.py: the material's 81 x 81 full table factorised to the
+neural model's bytes, 4x and 16x them (``btftable``), the full table, and the
+``fit-pbr`` maps under stock ``normalmap`` + ``roughplastic``. Writes
+``<out>/baselines.md`` / ``.json`` / ``.png`` and the table and plot to
+docs/results/baselines.md / ``.png`` (``--result``). Every stage reuses what an
+earlier run (of this or of ``benchmarks/fidelity_suite.py`` on the same ``--out``)
+finished:
+
+    python benchmarks/baselines.py --materials bricks-diffuse,weave-plastic-0.3
+    python benchmarks/baselines.py --quick --out out/baselines-quick --result -   # minutes
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import _common
+
+
+def main(argv=None) -> int:
+    ap = _common.parser(__doc__, "baselines.md", threads=2)
+    ap.add_argument("--out", default="out/fidelity", help="the suite's folder: data, weights, "
+                                                          "tables, renders")
+    ap.add_argument("--materials", default="bricks-diffuse,weave-plastic-0.3",
+                    help="comma-separated suite material names")
+    ap.add_argument("--setups", default=None,
+                    help="comma-separated configuration names (default: all four)")
+    ap.add_argument("--steps", type=int, default=None, help="neural training steps "
+                                                            "(default: the suite's)")
+    ap.add_argument("--spp", type=int, default=None, help="validation spp (default: the "
+                                                          "suite's)")
+    ap.add_argument("--quick", action="store_true",
+                    help="a smoke run: 16² data, 200 steps, 64 spp at 64²")
+    args = ap.parse_args(argv)
+
+    import dataclasses
+
+    import drjit as dr
+
+    import neubtf_mi  # noqa: F401  (libLLVM first)
+    from neubtf_mi.atomic import atomic_write_text
+    from neubtf_mi.jobs import baselines as bl
+    from neubtf_mi.jobs import fidelity as fid
+    dr.set_thread_count(args.threads)
+    known = {m.name: m for m in fid.MATERIALS}
+    materials = []
+    for name in args.materials.split(","):
+        if name not in known:
+            raise SystemExit(f"--materials: unknown material {name!r} (known: {', '.join(known)})")
+        materials.append(known[name])
+    setups = dict(fid.SETUPS)
+    if args.setups is not None:
+        for n in args.setups.split(","):
+            if n not in fid.SETUPS:
+                raise SystemExit(f"--setups: unknown setup {n!r} (known: {', '.join(fid.SETUPS)})")
+        setups = {n: fid.SETUPS[n] for n in args.setups.split(",")}
+    options = fid.SuiteOptions()
+    if args.quick:
+        options = dataclasses.replace(options, resolution=16, render=64, spp=64,
+                                      train=dataclasses.replace(options.train, steps=200))
+    if args.steps is not None:
+        options = dataclasses.replace(options, train=dataclasses.replace(options.train,
+                                                                         steps=args.steps))
+    if args.spp is not None:
+        options = dataclasses.replace(options, spp=args.spp)
+    fid.run_suite(args.out, materials=materials, recipes=["default"], setups=setups,
+                            options=options)
+    from pathlib import Path
+    out = Path(args.out)
+    rows = []
+    for m in materials:
+        rows += bl.baseline_cases(m, out / "data" / f"{m.name}-default",
+                                  out / "weights" / f"{m.name}-default.npz", options, out, setups)
+    order = {f: i for i, f in enumerate(bl.MARKERS)}
+    rows.sort(key=lambda r: (r["material"], order[r["family"]], r["setup"]))
+    head = (f"Materials {', '.join(m.name for m in materials)}; data {options.resolution}², "
+            f"neural: the suite's default recipe (configuration {options.config}, "
+            f"{options.train.steps} steps); validation {options.render}², {options.spp} spp, "
+            f"{options.tiles} × {options.tiles} tiles, {options.downsample}× box.")
+    text = head + "\n\n" + bl.markdown(rows)
+    print(text)
+    atomic_write_text(out / "baselines.md", text + "\n")
+    atomic_write_text(out / "baselines.json", json.dumps(rows, indent=1))
+    bl.plot(rows, out / "baselines.png")
+    target = _common.result_path(args)
+    if target is not None:
+        atomic_write_text(target, f"$ {_common.command_line(argv)}\n\n{text}\n\n"
+                                  f"![relative RMSE against bytes]({target.with_suffix('.png').name})\n")
+        bl.plot(rows, target.with_suffix(".png"))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

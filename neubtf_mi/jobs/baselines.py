@@ -1,0 +1,149 @@
+"""The fidelity suite's baselines: what a user would pick instead, at equal bytes.
+
+For a suite material (:data:`neubtf_mi.jobs.fidelity.MATERIALS`) with its default
+dataset and trained neural weights (what :func:`~neubtf_mi.jobs.fidelity.run_suite`
+leaves under ``<out>/data`` and ``<out>/weights``), :func:`baseline_cases` makes and
+validates, on the suite's configurations and with its render settings and shared
+reference renders (the neural plane too, as the suite renders it: the same numbers,
+and a render time beside the others'):
+
+* ``table-1x``, ``table-4x``, ``table-16x``: the material's full table (the
+  generator's 81 x 81 UBO2003 pairs at the suite's resolution, ``<out>/data/<material>
+  -table81``; :data:`TABLE_DATA`) factorised (``neubtf factorise``) to the neural
+  model's bytes in memory, 4x and 16x them, rendered by the ``btftable`` BSDF;
+* ``table-full``: the table itself (the interpolation's own error);
+* ``pbr``: ``neubtf fit-pbr`` on the default dataset (``normalmap`` around
+  ``roughplastic``), rendered from its exported ``material.xml``.
+
+Each row carries the bytes counted alike for every family
+(:func:`neubtf_mi.evaluate.baselines.storage`). ``benchmarks/baselines.py`` is the
+command; docs/baselines.md the results.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from ..atomic import atomic_write_text
+
+#: Generator options of a material's full table (with the suite's resolution and lods).
+TABLE_DATA = {"distribution": "ubo2003", "directions": 6561, "per_texel": False,
+              "test_fraction": 0.0}
+#: Factors on the neural model's bytes of the factorised tables.
+FACTORS = (1, 4, 16)
+#: The PBR fit's budget.
+PBR_STEPS = 1500
+
+
+def table_dataset(material, out, options, log=print) -> Path:
+    """``<out>/data/<material>-table81``: the material's full table (generated once)."""
+    from ..data.dataset import load_dataset
+    from .fidelity import generate_material
+    path = Path(out) / "data" / f"{material.name}-table81"
+    if (path / "meta.json").is_file():
+        load_dataset(path, check_values=False)
+        return path
+    log(f"generating {path}")
+    return generate_material(material, path, options, TABLE_DATA)
+
+
+def pbr_material(material, data, out, log=print) -> Path:
+    """``<out>/pbr/<material>``: ``fit-pbr`` of the default dataset (fitted once)."""
+    from ..data.dataset import load_dataset
+    from ..train.pbr_fit import PBROptions, fit_pbr
+    path = Path(out) / "pbr" / material.name
+    if (path / "material.xml").is_file():
+        return path
+    log(f"fitting {path}")
+    result = fit_pbr(load_dataset(data), PBROptions(steps=PBR_STEPS), output=path)
+    log(f"  held-out rel. RMSE {result.info['heldout_rel_rmse']:.4f}, "
+        f"{result.info['seconds']:.0f} s")
+    return path
+
+
+def baseline_cases(material, data, weights, options, out, setups: dict, log=print) -> list[dict]:
+    """The baseline rows of ``material`` (module doc); ``data``/``weights``: its default
+    dataset and neural weights file; ``options``: the suite's ``SuiteOptions``;
+    ``setups``: ``{name: (view, light)}``. Rows are kept in ``<out>/cases/baselines-
+    <material>.json`` and reused while the families' files are unchanged."""
+    from ..evaluate.baselines import baseline_rows, make_tables, storage
+    from ..variant import ensure_variant
+    ensure_variant()
+    out = Path(out)
+    neural = storage("neural", weights)
+    tables = make_tables(table_dataset(material, out, options, log), neural["memory"],
+                         out / "tables" / material.name, FACTORS)
+    families = {"neural": ("neural", Path(weights))}
+    families |= {f"table-{k}x": ("table", tables[f"table-{k}x"]) for k in FACTORS}
+    families["table-full"] = ("table", tables["table-full"])
+    families["pbr"] = ("pbr", pbr_material(material, data, out, log))
+    stamp = {"files": {f: [str(p), Path(p).stat().st_mtime_ns] for f, (_, p) in families.items()},
+             "setups": {k: list(map(list, v)) for k, v in setups.items()},
+             "options": json.loads(json.dumps(options.to_dict()))}
+    cached = out / "cases" / f"baselines-{material.name}.json"
+    if cached.is_file():
+        kept = json.loads(cached.read_text())
+        if kept.get("stamp") == stamp:
+            return kept["rows"]
+    rows = baseline_rows(material.name, data, families, setups, out, suite_options=options,
+                         log=log)
+    for r in rows:
+        r["kind"] = material.kind
+    atomic_write_text(cached, json.dumps({"stamp": stamp, "rows": rows}, indent=1))
+    return rows
+
+
+def markdown(rows: list[dict]) -> str:
+    """The equal-bytes table (per material and family: bytes, worst and median relative
+    RMSE over the configurations), then every case."""
+    from ..evaluate.baselines import rmse_at_equal_bytes
+    lines = ["| material | family | bytes in memory | file bytes | rel. RMSE worst (setup) "
+             "| median | plane render s |", "|---|---|---|---|---|---|---|"]
+    for s in rmse_at_equal_bytes(rows):
+        lines.append(f"| {s['material']} | {s['family']} | {s['memory_bytes']:,} | "
+                     f"{s['file_bytes']:,} | **{s['worst']:.3f}** ({s['worst_setup']}) | "
+                     f"{s['median']:.3f} | {s['render_seconds']:.1f} |")
+    lines += ["", "| material | family | setup | rel. RMSE | per pixel | ratio | floor |",
+              "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['material']} | {r['family']} | {r['setup']} | {r['rel_rmse']:.4f} | "
+                     f"{r['rel_rmse_pixel']:.4f} | {r['ratio']:.3f} | {r['floor']:.4f} |")
+    return "\n".join(lines)
+
+
+MARKERS = {"neural": "o", "table-1x": "v", "table-4x": "^", "table-16x": "s",
+           "table-full": "D", "pbr": "P"}
+
+
+def plot(rows: list[dict], path) -> Path:
+    """One panel per material class: relative RMSE (median over the configurations,
+    bar to the worst) against bytes in memory (log), a marker per family."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ..atomic import atomic_savefig
+    from ..evaluate.baselines import rmse_at_equal_bytes
+    summary = rmse_at_equal_bytes(rows)
+    kind_of = {r["material"]: r.get("kind", "") for r in rows}
+    kinds = list(dict.fromkeys(kind_of[s["material"]] for s in summary))
+    fig, axes = plt.subplots(1, len(kinds), figsize=(5.5 * len(kinds), 4.2), squeeze=False)
+    materials = list(dict.fromkeys(s["material"] for s in summary))
+    colours = {m: f"C{i}" for i, m in enumerate(materials)}
+    for ax, kind in zip(axes[0], kinds):
+        for s in summary:
+            if kind_of[s["material"]] != kind:
+                continue
+            ax.errorbar([s["memory_bytes"]], [s["median"]],
+                        yerr=[[0], [s["worst"] - s["median"]]], fmt=MARKERS[s["family"]],
+                        color=colours[s["material"]], capsize=3,
+                        label=f"{s['material']} {s['family']}")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("bytes in memory")
+        ax.set_ylabel("relative RMSE vs micro-geometry (median, bar: worst)")
+        ax.set_title(kind)
+        ax.legend(fontsize=6, ncol=2)
+        ax.grid(True, which="both", alpha=0.3)
+    return atomic_savefig(fig, path)

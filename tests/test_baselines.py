@@ -1,0 +1,62 @@
+"""The baselines of the equal-bytes table: bytes counted alike, and rows of a tiny run."""
+
+from __future__ import annotations
+
+import os
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from neubtf_mi.data import btf_table
+from neubtf_mi.data.generate import generate_preset
+from neubtf_mi.evaluate import baselines
+from neubtf_mi.train.pbr_fit import PBROptions, fit_pbr
+from neubtf_mi.data import load_dataset
+
+
+@pytest.fixture(scope="module")
+def table_data(tmp_path_factory):
+    return generate_preset("bricks", tmp_path_factory.mktemp("bl") / "bricks", resolution=8,
+                           lods=1, spp=1, progress=False, per_texel=False,
+                           distribution="ubo2003", directions=6561, test_fraction=0)
+
+
+def test_components_for_and_storage_count_the_arrays(table_data, tmp_path):
+    table = btf_table.full_table(table_data)
+    per_k = 4 * 3 * (81 * 81 + 64)
+    fixed = 4 * 3 * (81 + 81)
+    assert baselines.components_for(fixed + 3 * per_k, table) == 3
+    assert baselines.components_for(1, table) == 1
+    assert baselines.components_for(1e12, table) == 64
+    files = baselines.make_tables(table_data, fixed + 2 * per_k, tmp_path / "t", factors=(1, 4))
+    assert sorted(files) == ["table-1x", "table-4x", "table-full"]
+    assert files["table-1x"].name == "k2.npz" and files["table-4x"].name == "k8.npz"
+    size = baselines.storage("table", files["table-1x"])
+    assert size == {"file": os.path.getsize(files["table-1x"]), "memory": fixed + 2 * per_k}
+    assert baselines.storage("table", files["table-full"])["memory"] == \
+        4 * (2 * 81 * 3 + 81 * 81 * 64 * 3)
+    pbr = fit_pbr(load_dataset(table_data), PBROptions(steps=5), output=tmp_path / "pbr")
+    size = baselines.storage("pbr", tmp_path / "pbr")
+    assert size["memory"] == 4 * 64 * (3 + 3 + 1)         # albedo, normal, specular texels
+    assert size["file"] == sum(os.path.getsize(p) for p in (tmp_path / "pbr").glob("*.exr")) \
+        + os.path.getsize(tmp_path / "pbr" / "material.xml")
+    with pytest.raises(ValueError, match="kind"):
+        baselines.storage("jpeg", tmp_path)
+
+
+def test_rows_of_a_tiny_run(table_data, tmp_path):
+    full = btf_table.save(btf_table.full_table(table_data), tmp_path / "full.npz")
+    fit_pbr(load_dataset(table_data), PBROptions(steps=50), output=tmp_path / "pbr")
+    options = SimpleNamespace(tiles=2, render=32, downsample=4, spp=8)
+    rows = baselines.baseline_rows("bricks", table_data,
+                                   {"table-full": ("table", full), "pbr": ("pbr", tmp_path / "pbr")},
+                                   {"default": ((30.0, 60.0), (40.0, 210.0))}, tmp_path,
+                                   suite_options=options, log=lambda *a: None)
+    assert [r["family"] for r in rows] == ["table-full", "pbr"]
+    for r in rows:
+        assert np.isfinite(r["rel_rmse"]) and 0.5 < r["ratio"] < 2, r
+    # the table holds the data the reference is made of: closer than the PBR maps
+    assert rows[0]["rel_rmse"] < rows[1]["rel_rmse"]
+    summary = baselines.rmse_at_equal_bytes(rows)
+    assert summary[0]["worst"] == rows[0]["rel_rmse"] and summary[0]["worst_setup"] == "default"

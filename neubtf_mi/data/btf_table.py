@@ -84,6 +84,7 @@ class Table:
     spatial: np.ndarray | None = None
     energy: dict | None = None      # kept share per channel "Y", "U", "V" and "all"
     info: dict = field(default_factory=dict)
+    _eigen: dict = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def kind(self) -> str:
@@ -178,6 +179,15 @@ def full_table(path, *, info: dict | None = None) -> Table:
 
 # ----------------------------------------------------------------------------- factorising
 
+def _gram_eigen(table: Table, c: int, m: np.ndarray):
+    """Eigenvalues (ascending) and eigenvectors of channel ``c``'s smaller Gram
+    matrix, kept on ``table`` so that several ``k`` of one table cost one eigh."""
+    if c not in table._eigen:
+        gram = m.T @ m if m.shape[1] <= m.shape[0] else m @ m.T
+        table._eigen[c] = np.linalg.eigh(gram)
+    return table._eigen[c]
+
+
 def factorise(table: Table, k: int) -> Table:
     """The ``k``-component DFMF of a full table (module doc), with ``energy`` kept
     per channel (``"Y"``, ``"U"``, ``"V"``) and of the three (``"all"``). ``k`` from 1
@@ -196,12 +206,11 @@ def factorise(table: Table, k: int) -> Table:
     kept, totals = [], []
     for c in range(3):
         m = (table.rho @ RGB_TO_YUV[c].astype(np.float32)).astype(np.float64)  # [LV, HW]
-        if n_xy <= n_lv:
-            vals, vecs = np.linalg.eigh(m.T @ m)                     # texel side
+        vals, vecs = _gram_eigen(table, c, m)
+        if n_xy <= n_lv:                                             # texel side
             t = vecs[:, ::-1][:, :k]
             a = m @ t
-        else:
-            vals, vecs = np.linalg.eigh(m @ m.T)                     # direction side
+        else:                                                        # direction side
             u = vecs[:, ::-1][:, :k]
             t = m.T @ u
             norms = np.linalg.norm(t, axis=0)

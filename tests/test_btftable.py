@@ -342,6 +342,10 @@ def test_renders_from_xml_in_symbolic_and_wavefront_mode_alike(tables, tmp_path)
         wavefront = np.array(mi.render(scene, spp=16, seed=3))
     assert np.all(np.isfinite(symbolic)) and symbolic.mean() > 0.02
     np.testing.assert_allclose(symbolic, wavefront, rtol=1e-3, atol=1e-4)
+    # and under the project's integrator (its eval_pdf_sample dispatch reaches the plugin)
+    ours, _ = render(mi.load_string(xml.replace('"path"', '"neubtf_path"')), spp=64, seed=5)
+    reference = np.array(mi.render(scene, spp=256, seed=6))
+    assert np.array(ours).mean() == pytest.approx(reference.mean(), rel=0.03)
 
 
 # ----------------------------------------------------------------------------- hostile

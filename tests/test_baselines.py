@@ -36,7 +36,7 @@ def test_components_for_and_storage_count_the_arrays(table_data, tmp_path):
     assert size == {"file": os.path.getsize(files["table-1x"]), "memory": fixed + 2 * per_k}
     assert baselines.storage("table", files["table-full"])["memory"] == \
         4 * (2 * 81 * 3 + 81 * 81 * 64 * 3)
-    pbr = fit_pbr(load_dataset(table_data), PBROptions(steps=5), output=tmp_path / "pbr")
+    fit_pbr(load_dataset(table_data), PBROptions(steps=5), output=tmp_path / "pbr")
     size = baselines.storage("pbr", tmp_path / "pbr")
     assert size["memory"] == 4 * 64 * (3 + 3 + 1)         # albedo, normal, specular texels
     assert size["file"] == sum(os.path.getsize(p) for p in (tmp_path / "pbr").glob("*.exr")) \
@@ -49,8 +49,8 @@ def test_rows_of_a_tiny_run(table_data, tmp_path):
     full = btf_table.save(btf_table.full_table(table_data), tmp_path / "full.npz")
     fit_pbr(load_dataset(table_data), PBROptions(steps=50), output=tmp_path / "pbr")
     options = SimpleNamespace(tiles=2, render=32, downsample=4, spp=8)
-    rows = baselines.baseline_rows("bricks", table_data,
-                                   {"table-full": ("table", full), "pbr": ("pbr", tmp_path / "pbr")},
+    families = {"table-full": ("table", full), "pbr": ("pbr", tmp_path / "pbr")}
+    rows = baselines.baseline_rows("bricks", table_data, families,
                                    {"default": ((30.0, 60.0), (40.0, 210.0))}, tmp_path,
                                    suite_options=options, log=lambda *a: None)
     assert [r["family"] for r in rows] == ["table-full", "pbr"]

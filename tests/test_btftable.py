@@ -3,9 +3,7 @@ sampling, both transport modes, hostile inputs)."""
 
 from __future__ import annotations
 
-import math
 import os
-import zipfile
 
 import drjit as dr
 import mitsuba as mi
@@ -13,7 +11,7 @@ import numpy as np
 import pytest
 
 from neubtf_mi.cli import main
-from neubtf_mi.data import btf_table, load_dataset, write_dataset
+from neubtf_mi.data import btf_table, load_dataset
 from neubtf_mi.data.direction_rings import RingError, direction_rings, ring_weights
 from neubtf_mi.data.directions import spherical, ubo_directions
 from neubtf_mi.data.generate import generate_preset

@@ -268,8 +268,9 @@ def load(path) -> Table:
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise TableError(f"{path}: header is not valid JSON ({exc})") from None
     if not isinstance(header, dict) or header.get("format") != FORMAT_NAME:
-        raise TableError(f"{path}: format is {header.get('format') if isinstance(header, dict) else None!r}, "
-                         f"expected {FORMAT_NAME!r} (a file written by neubtf factorise)")
+        found = header.get("format") if isinstance(header, dict) else None
+        raise TableError(f"{path}: format is {found!r}, expected {FORMAT_NAME!r} (a file "
+                         "written by neubtf factorise)")
     if header.get("version") != FORMAT_VERSION:
         raise TableError(f"{path}: {FORMAT_NAME} version {header.get('version')!r} is not "
                          f"supported; this neubtf_mi reads version {FORMAT_VERSION}")

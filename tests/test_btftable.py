@@ -394,6 +394,10 @@ def test_bad_files_are_one_line_errors(tables, tmp_path):
             _bsdf(path)
     with pytest.raises(Exception, match="'filename' parameter"):
         mi.load_dict({"type": "btftable"})
+    # No half-built instance is left registered: a symbolic call over BSDFs traces
+    # every registered instance, so one would break any later render.
+    image = mi.render(transport.lit_plane(transport.DIFFUSE, "path", res=8), spp=2)
+    assert np.all(np.isfinite(np.array(image)))
 
 
 def test_a_converted_ubo_file_is_a_full_table(tmp_path):

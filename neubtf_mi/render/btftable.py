@@ -140,30 +140,39 @@ class BTFTable(mi.BSDF):
     """Mitsuba BSDF backed by a tabulated BTF file (see module doc)."""
 
     def __init__(self, props: mi.Properties):
+        # Everything that can fail runs before the base class registers this instance
+        # with Dr.Jit: a half-built instance left registered would be reached by a
+        # later evaluated-mode dispatch (render/integrator.py, eval_pdf_sample).
+        state = self._load(props)
         super().__init__(props)
-        if "filename" not in props:
-            raise ValueError("btftable: the 'filename' parameter (path of a table file written "
-                             "by neubtf factorise) is required: "
-                             "<string name=\"filename\" value=\"table.npz\"/>")
-        self.path = resolve_filename(str(props.get("filename")))
-        table = btf_table.load(self.path)
-        self.n_lights = len(table.lights)
-        self.kind, self.k = table.kind, table.k
-        self.height, self.width = table.resolution
-        self.n_views = len(table.views)
-        self.lights = _RingLookup(table.lights, f"{self.path}: lights")
-        self.views = _RingLookup(table.views, f"{self.path}: views")
-        if table.kind == "full":
-            self.full = mi.Float(np.ascontiguousarray(table.rho, np.float32).ravel())
-        else:
-            self.angular = mi.Float(np.ascontiguousarray(table.angular, np.float32).ravel())
-            self.spatial = mi.Float(np.ascontiguousarray(table.spatial, np.float32).ravel())
-        self.memory_bytes = table.memory_bytes()
-        self.to_uv = UVTransform.from_properties(props)
+        self.__dict__.update(state)
         flags = (mi.BSDFFlags.DiffuseReflection | mi.BSDFFlags.FrontSide
                  | mi.BSDFFlags.SpatiallyVarying)
         self.m_components = [flags]
         self.m_flags = flags
+
+    @staticmethod
+    def _load(props) -> dict:
+        """The instance's attributes from ``props`` (the table file read and checked)."""
+        if "filename" not in props:
+            raise ValueError("btftable: the 'filename' parameter (path of a table file written "
+                             "by neubtf factorise) is required: "
+                             "<string name=\"filename\" value=\"table.npz\"/>")
+        path = resolve_filename(str(props.get("filename")))
+        table = btf_table.load(path)
+        out = {"path": path, "kind": table.kind, "k": table.k,
+               "height": table.resolution[0], "width": table.resolution[1],
+               "n_lights": len(table.lights), "n_views": len(table.views),
+               "lights": _RingLookup(table.lights, f"{path}: lights"),
+               "views": _RingLookup(table.views, f"{path}: views"),
+               "memory_bytes": table.memory_bytes(),
+               "to_uv": UVTransform.from_properties(props)}
+        if table.kind == "full":
+            out["full"] = mi.Float(np.ascontiguousarray(table.rho, np.float32).ravel())
+        else:
+            out["angular"] = mi.Float(np.ascontiguousarray(table.angular, np.float32).ravel())
+            out["spatial"] = mi.Float(np.ascontiguousarray(table.spatial, np.float32).ravel())
+        return out
 
     # -- the lookup -----------------------------------------------------------
     def _texels(self, uv, active):

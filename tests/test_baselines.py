@@ -60,3 +60,17 @@ def test_rows_of_a_tiny_run(table_data, tmp_path):
     assert rows[0]["rel_rmse"] < rows[1]["rel_rmse"]
     summary = baselines.rmse_at_equal_bytes(rows)
     assert summary[0]["worst"] == rows[0]["rel_rmse"] and summary[0]["worst_setup"] == "default"
+
+
+def test_the_suite_table_and_plot(tmp_path):
+    from neubtf_mi.jobs import baselines as jobs_baselines
+    rows = [{"material": "m", "kind": "glossy", "family": f, "setup": s, "file_bytes": b + 10,
+             "memory_bytes": b, "rel_rmse": e * (2 if s == "mirror" else 1),
+             "rel_rmse_pixel": 2 * e, "ratio": 1.0, "floor": 0.01, "render_seconds": 1.5}
+            for f, b, e in (("neural", 1000, 0.05), ("table-4x", 4000, 0.07), ("pbr", 500, 0.2))
+            for s in ("default", "mirror")]
+    text = jobs_baselines.markdown(rows)
+    assert "| m | neural | 1,000 | 1,010 | **0.100** (mirror) | 0.075 | 1.5 |" in text
+    assert "| m | pbr | mirror | 0.4000 |" in text
+    out = jobs_baselines.plot(rows, tmp_path / "p.png")
+    assert out.stat().st_size > 1000

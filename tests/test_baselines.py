@@ -74,3 +74,23 @@ def test_the_suite_table_and_plot(tmp_path):
     assert "| m | pbr | mirror | 0.4000 |" in text
     out = jobs_baselines.plot(rows, tmp_path / "p.png")
     assert out.stat().st_size > 1000
+
+
+def test_a_suite_material_table_is_the_generators_ubo2003_table(tmp_path):
+    """jobs/baselines.table_dataset: the suite material's maps and base on the 81 x 81
+    UBO2003 pairs, one level, no held-out split (here ``bricks-diffuse`` at 8²: the same
+    images as ``neubtf generate --preset bricks --distribution ubo2003 ...``)."""
+    import dataclasses
+    from neubtf_mi.jobs import baselines as jobs_baselines
+    from neubtf_mi.jobs import fidelity
+    material = {m.name: m for m in fidelity.MATERIALS}["bricks-diffuse"]
+    options = dataclasses.replace(fidelity.SuiteOptions(), resolution=8)
+    path = jobs_baselines.table_dataset(material, tmp_path, options, log=lambda *a: None)
+    assert path == tmp_path / "data" / "bricks-diffuse-table81"
+    cli = generate_preset("bricks", tmp_path / "cli", resolution=8, lods=1, progress=False,
+                          per_texel=False, distribution="ubo2003", directions=6561,
+                          test_fraction=0)
+    ours, theirs = load_dataset(path), load_dataset(cli)
+    assert np.array_equal(np.asarray(ours.rgb), np.asarray(theirs.rgb))
+    assert np.array_equal(ours.wi, theirs.wi) and np.array_equal(ours.wo, theirs.wo)
+    assert btf_table.full_table(path).rank_bound == 64

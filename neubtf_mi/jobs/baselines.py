@@ -39,13 +39,23 @@ PBR_STEPS = 1500
 def table_dataset(material, out, options, log=print) -> Path:
     """``<out>/data/<material>-table81``: the material's full table (generated once)."""
     from ..data.dataset import load_dataset
-    from .fidelity import generate_material
+    from ..data.generate import generate, generate_preset
+    from .fidelity import PHOTO_HEIGHT_SCALE, photo_maps
     path = Path(out) / "data" / f"{material.name}-table81"
     if (path / "meta.json").is_file():
         load_dataset(path, check_values=False)
         return path
     log(f"generating {path}")
-    return generate_material(material, path, options, TABLE_DATA)
+    # The suite's generate_material with this data design, spelled out (the suite's
+    # data designs are its recipes'; this one is not a recipe).
+    common = {"resolution": options.resolution, "lods": 1, "progress": False,
+              "bsdf": material.bsdf, "roughness": material.roughness,
+              "meta": {"material": material.name}, **TABLE_DATA}
+    if material.maps == "photo":
+        height, albedo = photo_maps(options.resolution)
+        return generate(height, albedo, path,
+                        height_scale=material.height_scale or PHOTO_HEIGHT_SCALE, **common)
+    return generate_preset(material.maps, path, height_scale=material.height_scale, **common)
 
 
 def pbr_material(material, data, out, log=print) -> Path:

@@ -50,9 +50,10 @@ class Checked:
     options (``WHAT``), the field and its value."""
 
     WHAT = "option"
+    ERROR = ValueError
 
     def bad(self, name: str, why: str):
-        raise ValueError(f"{self.WHAT} {name}={getattr(self, name)!r}: {why}")
+        raise self.ERROR(f"{self.WHAT} {name}={getattr(self, name)!r}: {why}")
 
     def positive_ints(self, *names):
         for name in names:

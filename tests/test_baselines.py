@@ -1,0 +1,96 @@
+"""The baselines of the equal-bytes table: bytes counted alike, and rows of a tiny run."""
+
+from __future__ import annotations
+
+import os
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from neubtf_mi.data import btf_table
+from neubtf_mi.data.generate import generate_preset
+from neubtf_mi.evaluate import baselines
+from neubtf_mi.train.pbr_fit import PBROptions, fit_pbr
+from neubtf_mi.data import load_dataset
+
+
+@pytest.fixture(scope="module")
+def table_data(tmp_path_factory):
+    return generate_preset("bricks", tmp_path_factory.mktemp("bl") / "bricks", resolution=8,
+                           lods=1, spp=1, progress=False, per_texel=False,
+                           distribution="ubo2003", directions=6561, test_fraction=0)
+
+
+def test_components_for_and_storage_count_the_arrays(table_data, tmp_path):
+    table = btf_table.full_table(table_data)
+    per_k = 4 * 3 * (81 * 81 + 64)
+    fixed = 4 * 3 * (81 + 81)
+    assert baselines.components_for(fixed + 3 * per_k, table) == 3
+    assert baselines.components_for(1, table) == 1
+    assert baselines.components_for(1e12, table) == 64
+    files = baselines.make_tables(table_data, fixed + 2 * per_k, tmp_path / "t", factors=(1, 4))
+    assert sorted(files) == ["table-1x", "table-4x", "table-full"]
+    assert files["table-1x"].name == "k2.npz" and files["table-4x"].name == "k8.npz"
+    size = baselines.storage("table", files["table-1x"])
+    assert size == {"file": os.path.getsize(files["table-1x"]), "memory": fixed + 2 * per_k}
+    assert baselines.storage("table", files["table-full"])["memory"] == \
+        4 * (2 * 81 * 3 + 81 * 81 * 64 * 3)
+    fit_pbr(load_dataset(table_data), PBROptions(steps=5), output=tmp_path / "pbr")
+    size = baselines.storage("pbr", tmp_path / "pbr")
+    assert size["memory"] == 4 * 64 * (3 + 3 + 1)         # albedo, normal, specular texels
+    assert size["file"] == sum(os.path.getsize(p) for p in (tmp_path / "pbr").glob("*.exr")) \
+        + os.path.getsize(tmp_path / "pbr" / "material.xml")
+    with pytest.raises(ValueError, match="kind"):
+        baselines.storage("jpeg", tmp_path)
+
+
+def test_rows_of_a_tiny_run(table_data, tmp_path):
+    full = btf_table.save(btf_table.full_table(table_data), tmp_path / "full.npz")
+    fit_pbr(load_dataset(table_data), PBROptions(steps=50), output=tmp_path / "pbr")
+    options = SimpleNamespace(tiles=2, render=32, downsample=4, spp=8)
+    families = {"table-full": ("table", full), "pbr": ("pbr", tmp_path / "pbr")}
+    rows = baselines.baseline_rows("bricks", table_data, families,
+                                   {"default": ((30.0, 60.0), (40.0, 210.0))}, tmp_path,
+                                   suite_options=options, log=lambda *a: None)
+    assert [r["family"] for r in rows] == ["table-full", "pbr"]
+    for r in rows:
+        assert np.isfinite(r["rel_rmse"]) and 0.5 < r["ratio"] < 2, r
+    # the table holds the data the reference is made of: closer than the PBR maps
+    assert rows[0]["rel_rmse"] < rows[1]["rel_rmse"]
+    summary = baselines.rmse_at_equal_bytes(rows)
+    assert summary[0]["worst"] == rows[0]["rel_rmse"] and summary[0]["worst_setup"] == "default"
+
+
+def test_the_suite_table_and_plot(tmp_path):
+    from neubtf_mi.jobs import baselines as jobs_baselines
+    rows = [{"material": "m", "kind": "glossy", "family": f, "setup": s, "file_bytes": b + 10,
+             "memory_bytes": b, "rel_rmse": e * (2 if s == "mirror" else 1),
+             "rel_rmse_pixel": 2 * e, "ratio": 1.0, "floor": 0.01, "render_seconds": 1.5}
+            for f, b, e in (("neural", 1000, 0.05), ("table-4x", 4000, 0.07), ("pbr", 500, 0.2))
+            for s in ("default", "mirror")]
+    text = jobs_baselines.markdown(rows)
+    assert "| m | neural | 1,000 | 1,010 | **0.100** (mirror) | 0.075 | 1.5 |" in text
+    assert "| m | pbr | mirror | 0.4000 |" in text
+    out = jobs_baselines.plot(rows, tmp_path / "p.png")
+    assert out.stat().st_size > 1000
+
+
+def test_a_suite_material_table_is_the_generators_ubo2003_table(tmp_path):
+    """jobs/baselines.table_dataset: the suite material's maps and base on the 81 x 81
+    UBO2003 pairs, one level, no held-out split (here ``bricks-diffuse`` at 8²: the same
+    images as ``neubtf generate --preset bricks --distribution ubo2003 ...``)."""
+    import dataclasses
+    from neubtf_mi.jobs import baselines as jobs_baselines
+    from neubtf_mi.jobs import fidelity
+    material = {m.name: m for m in fidelity.MATERIALS}["bricks-diffuse"]
+    options = dataclasses.replace(fidelity.SuiteOptions(), resolution=8)
+    path = jobs_baselines.table_dataset(material, tmp_path, options, log=lambda *a: None)
+    assert path == tmp_path / "data" / "bricks-diffuse-table81"
+    cli = generate_preset("bricks", tmp_path / "cli", resolution=8, lods=1, progress=False,
+                          per_texel=False, distribution="ubo2003", directions=6561,
+                          test_fraction=0)
+    ours, theirs = load_dataset(path), load_dataset(cli)
+    assert np.array_equal(np.asarray(ours.rgb), np.asarray(theirs.rgb))
+    assert np.array_equal(ours.wi, theirs.wi) and np.array_equal(ours.wo, theirs.wo)
+    assert btf_table.full_table(path).rank_bound == 64

@@ -23,11 +23,12 @@ A BTF value is ``rho * cos(theta_i)`` with the patch's ``cos(theta_i) = wi.z``
 (docs/radiometry.md). A lobe in a tilted frame has the foreshortening ``c_i`` of its
 facet: ``B = F D G2 / (4 c_o)``, i.e. ``rho = F D G2 / (4 c_o wi.z)``. That is unbounded
 where the patch is grazed but the facet is not (``wi.z -> 0 < c_i``); the lobe divides by
-``max(wi.z, KAPPA c_i)`` instead, which is exact wherever ``wi.z >= KAPPA c_i`` (every
-light of the data, cut at 80 degrees, for tilts up to about 35 degrees) and keeps ``rho``
-below ``1 / KAPPA`` times the in-frame BRDF ``F D G2 / (4 c_i c_o)`` (and so the BSDF's
-sample weight bounded). Below the facet's horizon (``c_i`` or ``c_o <= 0``) the lobe is
-0.
+``max(wi.z, KAPPA c_i)`` instead, which is exact wherever ``wi.z >= KAPPA c_i`` and keeps
+``rho`` below ``1 / KAPPA`` times the in-frame BRDF ``F D G2 / (4 c_i c_o)`` (and so the
+BSDF's sample weight bounded). ``KAPPA = 1``: the lobe never exceeds its in-frame BRDF
+(a smaller one, exact for every light of the data on facets tilted up to 35 degrees,
+fitted the facets' known answer worse: experiments/lobe). Below the facet's horizon
+(``c_i`` or ``c_o <= 0``) the lobe is 0.
 """
 
 from __future__ import annotations
@@ -48,7 +49,7 @@ F0_INIT = 0.04
 #: Cosines below which a direction counts as below the facet's horizon.
 COS_EPS = 1e-4
 #: ``rho`` is at most ``1 / KAPPA`` times the lobe's in-frame BRDF (module doc).
-KAPPA = 0.25
+KAPPA = 1.0
 
 
 def _logit(p: float) -> float:

@@ -134,3 +134,36 @@ def read_npz(path) -> dict:
     except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
         raise ValueError("it holds Python objects" if "pickle" in str(exc) else str(exc)) \
             from None
+
+
+def read_format_npz(path, error, name: str, version: int, what: str, writer: str):
+    """``(header, arrays)`` of one of the project's ``.npz`` formats: an uncompressed
+    archive with a JSON ``header`` (a ``uint8`` array) whose ``format`` is ``name`` and
+    ``version`` is ``version``. Anything else raises ``error`` with one line naming the
+    file: what it is not (``what``, written by ``writer``) and what was found."""
+    import json
+    path = Path(path)
+    if not path.is_file():
+        raise error(f"{path}: no such {what}")
+    try:
+        arrays = read_npz(path)
+    except NotAnArchive:
+        raise error(f"{path}: not a {what} (a {what} is an .npz archive written by "
+                    f"{writer})") from None
+    except (ValueError, OSError) as exc:
+        raise error(f"{path}: not a readable {what} ({exc})") from None
+    if "header" not in arrays:
+        raise error(f"{path}: no 'header' entry; not a {name} file")
+    try:
+        header = json.loads(arrays.pop("header").tobytes().decode())
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise error(f"{path}: header is not valid JSON ({exc})") from None
+    if not isinstance(header, dict):
+        raise error(f"{path}: header is not an object")
+    if header.get("format") != name:
+        raise error(f"{path}: format is {header.get('format')!r}, expected {name!r} (a "
+                    f"file written by {writer})")
+    if header.get("version") != version:
+        raise error(f"{path}: {name} version {header.get('version')!r} is not supported; "
+                    f"this neubtf_mi reads version {version} only")
+    return header, arrays

@@ -49,7 +49,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import NotAnArchive, atomic_savez, read_npz
+from ..atomic import atomic_savez, read_format_npz, read_npz
 from .direction_rings import RingError, direction_rings
 from .ubo2014 import YUV_TO_RGB
 
@@ -252,28 +252,8 @@ def _shape_error(path, name, shape, want) -> None:
 def load(path) -> Table:
     """Read and check a table file; :class:`TableError` naming the file otherwise."""
     path = Path(path)
-    if not path.is_file():
-        raise TableError(f"{path}: no such table file")
-    try:
-        arrays = read_npz(path)
-    except NotAnArchive:
-        raise TableError(f"{path}: not a table file (an .npz archive written by "
-                         "neubtf factorise)") from None
-    except (ValueError, OSError) as exc:
-        raise TableError(f"{path}: not a readable table file ({exc})") from None
-    if "header" not in arrays:
-        raise TableError(f"{path}: no 'header' entry; not a {FORMAT_NAME} file")
-    try:
-        header = json.loads(arrays.pop("header").tobytes().decode())
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise TableError(f"{path}: header is not valid JSON ({exc})") from None
-    if not isinstance(header, dict) or header.get("format") != FORMAT_NAME:
-        found = header.get("format") if isinstance(header, dict) else None
-        raise TableError(f"{path}: format is {found!r}, expected {FORMAT_NAME!r} (a file "
-                         "written by neubtf factorise)")
-    if header.get("version") != FORMAT_VERSION:
-        raise TableError(f"{path}: {FORMAT_NAME} version {header.get('version')!r} is not "
-                         f"supported; this neubtf_mi reads version {FORMAT_VERSION}")
+    header, arrays = read_format_npz(path, TableError, FORMAT_NAME, FORMAT_VERSION,
+                                     "table file", "neubtf factorise")
     kind = header.get("kind")
     if kind not in KINDS:
         raise TableError(f"{path}: kind {kind!r} is not one of {KINDS}")

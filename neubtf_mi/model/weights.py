@@ -50,7 +50,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import NotAnArchive, atomic_savez, read_npz
+from ..atomic import atomic_savez, read_format_npz
 from . import mlp
 from .config import ModelConfig
 from .importance_sampler import ImportanceSampler, SamplerConfig
@@ -113,27 +113,8 @@ def save(model: NeuralBTF, path, info: dict | None = None) -> Path:
 def read(path) -> tuple[dict, dict[str, np.ndarray]]:
     """Validated ``(header, arrays)`` of a weights file, without building a model."""
     path = Path(path)
-    if not path.is_file():
-        raise WeightsError(f"{path}: no such weights file")
-    try:
-        arrays = read_npz(path)
-    except NotAnArchive:
-        raise WeightsError(f"{path}: not a weights file (a weights file is an .npz archive "
-                           "written by neubtf train)") from None
-    except ValueError as exc:
-        raise WeightsError(f"{path}: not a readable weights file ({exc})") from None
-    if "header" not in arrays:
-        raise WeightsError(f"{path}: no 'header' entry; not a {FORMAT_NAME} file")
-    try:
-        header = json.loads(arrays.pop("header").tobytes().decode())
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise WeightsError(f"{path}: header is not valid JSON ({exc})") from None
-    if not isinstance(header, dict) or header.get("format") != FORMAT_NAME:
-        raise WeightsError(f"{path}: format is {header.get('format')!r}, expected {FORMAT_NAME!r}"
-                           if isinstance(header, dict) else f"{path}: header is not an object")
-    if header.get("version") != FORMAT_VERSION:
-        raise WeightsError(f"{path}: {FORMAT_NAME} version {header.get('version')!r} is not "
-                           f"supported; this neubtf_mi reads version {FORMAT_VERSION} only")
+    header, arrays = read_format_npz(path, WeightsError, FORMAT_NAME, FORMAT_VERSION,
+                                     "weights file", "neubtf train")
     missing = [k for k in HEADER_KEYS if k not in header]
     if missing:
         raise WeightsError(f"{path}: header has no {', '.join(map(repr, missing))}")

@@ -157,11 +157,13 @@ def btf_directions(si, wo, mode=mi.TransportMode.Radiance):
     return wo, si.wi
 
 
-def resolve_weights(path: str) -> Path:
+def resolve_file(path: str, plugin: str, what: str) -> Path:
+    """A plugin's file parameter resolved as Mitsuba resolves file paths (the scene file's
+    folder, then Mitsuba's file resolver); FileNotFoundError naming ``plugin`` and ``what``."""
     resolved = Path(str(mi.file_resolver().resolve(path)))
     if not resolved.is_file():
         raise FileNotFoundError(
-            f"neubtf: weights file {path!r} not found (looked for {resolved}); the path is "
+            f"{plugin}: {what} {path!r} not found (looked for {resolved}); the path is "
             "resolved relative to the scene file and Mitsuba's file resolver")
     return resolved
 
@@ -210,7 +212,7 @@ class NeuBTF(mi.BSDF):
                 raise ValueError(f"neubtf: no in-memory model named {source!r}")
             self.model, self.weights_path = _IN_MEMORY[source], None
         else:
-            self.weights_path = resolve_weights(source)
+            self.weights_path = resolve_file(source, "neubtf", "weights file")
             self.model = weights_io.load(self.weights_path)
         self.lod_mode = str(props.get("lod_mode", "footprint"))
         if self.lod_mode not in LOD_MODES:

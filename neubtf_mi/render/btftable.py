@@ -69,20 +69,10 @@ import numpy as np
 from ..data import btf_table
 from ..data.direction_rings import SNAP, direction_rings
 from ..data.ubo2014 import YUV_TO_RGB
-from .bsdf import btf_directions
+from .bsdf import btf_directions, resolve_file
 from .uv_transform import UVTransform
 
 PLUGIN_NAME = "btftable"
-
-
-def resolve_filename(path: str):
-    from pathlib import Path
-    resolved = Path(str(mi.file_resolver().resolve(path)))
-    if not resolved.is_file():
-        raise FileNotFoundError(
-            f"btftable: table file {path!r} not found (looked for {resolved}); the path is "
-            "resolved relative to the scene file and Mitsuba's file resolver")
-    return resolved
 
 
 def _snap(f):
@@ -158,7 +148,7 @@ class BTFTable(mi.BSDF):
             raise ValueError("btftable: the 'filename' parameter (path of a table file written "
                              "by neubtf factorise) is required: "
                              "<string name=\"filename\" value=\"table.npz\"/>")
-        path = resolve_filename(str(props.get("filename")))
+        path = resolve_file(str(props.get("filename")), PLUGIN_NAME, "table file")
         table = btf_table.load(path)
         out = {"path": path, "kind": table.kind, "k": table.k,
                "height": table.resolution[0], "width": table.resolution[1],

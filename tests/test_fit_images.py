@@ -174,13 +174,16 @@ def test_cli_fits_and_drops_the_sampler(files, capsys):
     tmp, material, scene, image = files
     out = tmp / "fitted.npz"
     args = ["fit-images", str(scene), str(image), "--material", str(material), "-o", str(out),
-            "--steps", "3", "--spp", "1", "--no-progress"]
+            "--steps", "3", "--set", "image_fit.spp=1", "--no-progress"]
     assert main(args) == 0
     err = capsys.readouterr().err
     assert "written without it" in err and "neubtf train-sampler" in err
     fitted = weights.load(out)
     assert fitted.sampler is None
     assert weights.info(out)["info"]["image_fit"]["sampler_dropped"] is True
+    from neubtf_mi.train.recipe import Recipe
+    recorded = Recipe.load(out)          # the recipe of the fit, on the material's own
+    assert (recorded.image_fit.steps, recorded.image_fit.spp) == (3, 1)
     start = weights.read(material)[1]
     assert not np.array_equal(weights.read(out)[1]["decoder.mlp.0.weight"],
                               start["decoder.mlp.0.weight"])
@@ -248,7 +251,7 @@ def test_bsdf_id_selects_one_of_several(files, capsys):
                                     extra=second))
     out = tmp / "o.npz"
     assert main(["fit-images", str(two), str(image), "--material", str(material), "-o",
-                 str(out), "--steps", "1", "--spp", "1", "--no-progress",
+                 str(out), "--steps", "1", "--set", "image_fit.spp=1", "--no-progress",
                  "--bsdf-id", "ball"]) == 0
     assert out.exists()
 
@@ -311,7 +314,7 @@ def test_cli_alpha_mask(files, capsys):
     mi.Bitmap(np.concatenate([rgb, alpha], -1), mi.Bitmap.PixelFormat.RGBA).write(str(rgba))
     out = tmp / "o.npz"
     base = ["fit-images", str(scene), "--material", str(material), "-o", str(out),
-            "--steps", "1", "--spp", "1", "--no-progress", "--alpha-mask"]
+            "--steps", "1", "--set", "image_fit.spp=1", "--no-progress", "--alpha-mask"]
     assert main(base[:2] + [str(rgba)] + base[2:]) == 0
     assert out.exists()
     capsys.readouterr()

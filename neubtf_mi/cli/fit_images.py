@@ -20,12 +20,12 @@ import json
 import sys
 from pathlib import Path
 
-from ..train.options import FIT_CHOICES, IMAGE_LOSSES, FitOptions
+from ..train.options import FIT_CHOICES, IMAGE_LOSSES
 from . import add_loop_arguments, resume_mode, weights_output
+from .recipe_options import add_recipe_arguments, material_recipe, recipe_from_args
 
 
 def add_arguments(parser) -> None:
-    d = FitOptions()
     parser.add_argument("pairs", nargs="+", metavar="SCENE.xml IMAGE",
                         help="scenes, each followed by its target image (linear EXR/HDR/PFM; "
                              "PNG/JPEG with --srgb), as many pairs as there are views")
@@ -45,31 +45,14 @@ def add_arguments(parser) -> None:
     parser.add_argument("--alpha-mask", action="store_true",
                         help="each image's alpha channel is its mask: pixels of alpha 0 do "
                              "not count in the loss")
-    g = parser.add_argument_group("budget and optimiser")
-    g.add_argument("--steps", type=int, default=d.steps, help="Adam steps")
-    g.add_argument("--lr", type=float, default=d.lr, help="peak learning rate (cosine decay)")
-    g.add_argument("--lr-final", type=float, default=d.lr_final,
-                   help="final learning rate as a fraction of --lr")
-    g.add_argument("--spp", type=int, default=d.spp, help="samples per pixel of each render")
-    g.add_argument("--max-paths", type=int, default=d.max_paths,
-                   help="camera paths per render pass: a render of more is split into "
-                        "passes (bounds memory)")
-    g.add_argument("--images-per-step", type=int, default=d.images_per_step,
-                   help="images rendered per step, drawn at random")
-    g.add_argument("--fit", choices=tuple(FIT_CHOICES), default=d.fit,
-                   help="parameters to optimise: all, only the neural textures (pyramids) "
-                        "or only the MLPs")
-    g.add_argument("--loss", choices=IMAGE_LOSSES, default=d.loss,
-                   help="poster = MAE + 10 MSE on linear radiance; mse = 10 MSE alone")
-    g.add_argument("--integrator", default=d.integrator,
-                   help="differentiable integrator the fit renders with: neubtf_path "
-                        "(default: wavefront, footprint level of detail; faster), a "
-                        "Mitsuba AD integrator (prb, prb_projective, direct_projective, ...), "
-                        "or 'scene': the scene's own")
-    g.add_argument("--max-depth", type=int, default=d.max_depth,
-                   help="its max_depth (2: direct light only; -1: unbounded)")
-    g.add_argument("--seed", type=int, default=d.seed, help="seed of the renders and image "
-                                                            "draws")
+    add_recipe_arguments(parser, default=None, config="", steps="image_fit.steps",
+                         recipe_help="the recipe whose image_fit section fits: default or "
+                                     "poster, a .toml file or a weights file (default: the "
+                                     "one MATERIAL records, else default); --set "
+                                     "image_fit.KEY=VALUE for lr, lr_final, spp, max_paths, "
+                                     "images_per_step, loss (" + "/".join(IMAGE_LOSSES) +
+                                     "), fit (" + "/".join(FIT_CHOICES) + "), integrator, "
+                                     "max_depth, hinge_queries, seed")
     add_loop_arguments(parser, every=50, evaluation="image-loss measurements over every image")
 
 
@@ -97,11 +80,10 @@ def run(args) -> int:
     out = weights_output(args.output, args.overwrite,
                          continues=bool(resume) and checkpoint_path(Path(args.output)).is_file())
     pairs = scene_image_pairs(args.pairs)
-    options = FitOptions(steps=args.steps, lr=args.lr, lr_final=args.lr_final, spp=args.spp,
-                         max_paths=args.max_paths, images_per_step=args.images_per_step,
-                         loss=args.loss, fit=args.fit, integrator=args.integrator,
-                         max_depth=args.max_depth, seed=args.seed)
     model = weights.load(args.material)
+    recipe = recipe_from_args(args, material_recipe(model, args.material, args.recipe),
+                              steps_key="image_fit.steps")
+    options = recipe.image_fit
     targets = []
     for scene_path, image_path in pairs:
         image, alpha = load_target_image(image_path, args.srgb)
@@ -124,7 +106,8 @@ def run(args) -> int:
               f"with `neubtf train-sampler {out} -o {out}`)", file=sys.stderr)
     result = fit_images(model, targets, options, output=out, resume=resume,
                         eval_every=args.every, checkpoint_every=args.every,
-                        progress=not args.no_progress)
+                        progress=not args.no_progress,
+                        info={**(model.info or {}), "recipe": recipe.to_dict()})
     record = result.info["image_fit"]
     if args.json:
         print(json.dumps(record, indent=1))

@@ -43,6 +43,19 @@ def recipe_from_args(args, base=None, *, steps_key: str = "train.steps",
     return build(base, config=config, settings=settings)
 
 
+def material_recipe(model, path, recipe=None):
+    """The base recipe of a command that continues a trained material: ``recipe`` (a
+    name or file) when given, else the one the material at ``path`` records, else
+    ``default``."""
+    from ..train.recipe import Recipe
+    if recipe is not None:
+        return Recipe.load(recipe)
+    record = (model.info or {}).get("recipe")
+    if record is None:
+        return Recipe.load("default")
+    return Recipe.from_dict(record, f"recipe recorded in {path}")
+
+
 def config_list(text: str | None) -> list:
     """``--config 1,2,sin`` as a list (numbers as ints); None: ``[]``."""
     if text is None:

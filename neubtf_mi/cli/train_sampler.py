@@ -21,7 +21,7 @@ import sys
 from pathlib import Path
 
 from . import add_loop_arguments, resume_mode, weights_output
-from .recipe_options import add_recipe_arguments, recipe_from_args
+from .recipe_options import add_recipe_arguments, material_recipe, recipe_from_args
 
 
 def image_gate(force: bool):
@@ -59,17 +59,14 @@ def add_arguments(parser) -> None:
 
 def run(args) -> int:
     from ..model import weights
-    from ..train.recipe import Recipe
 
     src = Path(args.material)
     out = weights_output(args.output, args.overwrite,
                          continues=Path(args.output).resolve() == src.resolve(),
                          hint=" (or name MATERIAL itself to add the sampler in place)")
     model = weights.load(src)
-    base = Recipe.load(args.recipe) if args.recipe is not None else (
-        Recipe.from_dict(model.info["recipe"], f"recipe recorded in {src}")
-        if "recipe" in model.info else Recipe.load("default"))
-    recipe = recipe_from_args(args, base, steps_key="sampler.steps").with_changes(
+    recipe = recipe_from_args(args, material_recipe(model, src, args.recipe),
+                              steps_key="sampler.steps").with_changes(
         {"sampler.train": True})
     in_place = out.resolve() == src.resolve()
     if model.sampler is not None:

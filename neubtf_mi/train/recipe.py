@@ -5,7 +5,7 @@
     r = r.with_changes({"model.channels": 8, "train.steps": 2000})
     r.to_toml()                                      # the file that reproduces it
 
-A :class:`Recipe` has four sections, each a frozen dataclass:
+A :class:`Recipe` has five sections, each a frozen dataclass:
 
 ``data`` (:class:`DataRecipe`)
     how a dataset is generated, for the entry points that generate one (the fidelity
@@ -18,6 +18,8 @@ A :class:`Recipe` has four sections, each a frozen dataclass:
     the optimisation: budget, learning rate, loss, seed.
 ``sampler`` (:class:`SamplerRecipe`)
     whether a learned importance sampler is trained after the BTF, and how.
+``image_fit`` (:class:`~neubtf_mi.train.options.FitOptions`)
+    how ``neubtf fit-images`` fits a trained material to rendered images.
 
 Every default is defined once, by the structure it configures: a ``None`` field of
 ``data``, ``model`` or ``sampler`` means "the default of the generator
@@ -25,7 +27,7 @@ Every default is defined once, by the structure it configures: a ``None`` field 
 neural textures' resolution and the parallax module), of
 :class:`~neubtf_mi.model.importance_sampler.SamplerConfig` and
 :class:`~neubtf_mi.train.options.SamplerOptions`"; ``train``'s defaults are
-:class:`TrainOptions`'. One seed, ``train.seed``, seeds the initial weights, the
+:class:`TrainOptions`' and ``image_fit``'s :class:`FitOptions`'. One seed, ``train.seed``, seeds the initial weights, the
 batches and the sampler.
 
 Two recipes are built in (:data:`BUILTIN`): ``default``, what ``neubtf train`` does,
@@ -57,7 +59,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..model.config import CONFIG_NAMES, ModelConfig, config_number, poster_config
-from .options import SamplerOptions, TrainOptions
+from .options import FitOptions, SamplerOptions, TrainOptions
 
 NoneType = type(None)
 
@@ -188,7 +190,7 @@ def dataset_config(dataset, which=4, **overrides) -> ModelConfig:
 
 #: The sections of a recipe, in order: ``name: type``.
 SECTIONS = {"data": DataRecipe, "model": ModelRecipe, "train": TrainOptions,
-            "sampler": SamplerRecipe}
+            "sampler": SamplerRecipe, "image_fit": FitOptions}
 
 
 class RecipeError(ValueError):
@@ -203,6 +205,7 @@ class Recipe:
     model: ModelRecipe = ModelRecipe()
     train: TrainOptions = TrainOptions()
     sampler: SamplerRecipe = SamplerRecipe()
+    image_fit: FitOptions = FitOptions()
     name: str = field(default="custom", compare=False)
     description: str = field(default="", compare=False)
 

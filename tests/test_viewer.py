@@ -130,7 +130,12 @@ def rel_rmse(a, b):
 
 # -- the page against the model ---------------------------------------------------------
 
-@pytest.mark.parametrize("name", [p.stem for p in SHIPPED] + list(CONFIGS))
+#: The materials of the fast subset; the others run with the full suite (``slow``).
+FAST = ("bumps", "lobe")
+
+
+@pytest.mark.parametrize("name", [n if n in FAST else pytest.param(n, marks=pytest.mark.slow)
+                                  for n in [p.stem for p in SHIPPED] + list(CONFIGS)])
 def test_evaluate_is_the_model(page, material_files, name):
     index = list(material_files).index(name)
     model = load(material_files[name])
@@ -172,6 +177,7 @@ def widget_point(page, light):
     return box["x"] + box["width"] / 2 + r * light[0], box["y"] + box["height"] / 2 - r * light[1]
 
 
+@pytest.mark.slow
 def test_the_view_is_the_model_and_the_light_widget_moves_the_highlight(page, material_files):
     index = list(material_files).index("bumps")
     model = load(material_files["bumps"])
@@ -206,6 +212,7 @@ def test_the_page_makes_no_request(page, browser):
         leaky.close()
 
 
+@pytest.mark.slow
 def test_without_webgl2_the_page_says_so(browser, material_files):
     no_webgl2 = """
         const real = HTMLCanvasElement.prototype.getContext;
@@ -224,6 +231,7 @@ def test_without_webgl2_the_page_says_so(browser, material_files):
         p.close()
 
 
+@pytest.mark.slow
 def test_heldout_image_beside_the_network(page, material_files, dataset):
     index = list(material_files).index("bumps")
     model = load(material_files["bumps"])
@@ -337,6 +345,7 @@ def test_serve_answers_on_loopback_only():
         server.server_close()
 
 
+@pytest.mark.slow
 def test_mouse_orbits_zooms_and_moves_the_light_and_lod_can_be_fixed(page, material_files):
     page.set(material=list(material_files).index("bumps"), yaw=-90, pitch=40, distance=3.0,
              light=[0.0, 0.0, 1.0], lodMode="footprint", lod=0)

@@ -52,6 +52,30 @@ def add_render_timing(p: argparse.ArgumentParser) -> None:
                    help="timed rounds, interleaved; the median is reported (default 3)")
 
 
+def pick(text: str, known: dict, what: str) -> dict:
+    """``{name: known[name]}`` for the comma-separated names of ``text`` (an option such
+    as ``--materials``); exits with one line naming ``--<what>s`` and the known names for
+    an unknown one."""
+    out = {}
+    for name in text.split(","):
+        if name not in known:
+            raise SystemExit(f"--{what}s: unknown {what} {name!r} (known: {', '.join(known)})")
+        out[name] = known[name]
+    return out
+
+
+def write_plotted_result(args, argv, text: str, plot, caption: str) -> None:
+    """``--result`` (unless ``-``): the command line, ``text`` and its plot beside it
+    (``plot(png_path)`` draws it), the plot shown under ``caption``."""
+    path = result_path(args)
+    if path is None:
+        return
+    from neubtf_mi.atomic import atomic_write_text
+    png = path.with_suffix(".png")
+    atomic_write_text(path, f"$ {command_line(argv)}\n\n{text}\n\n![{caption}]({png.name})\n")
+    plot(png)
+
+
 def result_path(args) -> Path | None:
     """The ``--result`` path, or None for ``--result -``."""
     return None if args.result == "-" else Path(args.result)

@@ -48,18 +48,10 @@ def main(argv=None) -> int:
     from neubtf_mi.jobs import baselines as bl
     from neubtf_mi.jobs import fidelity as fid
     dr.set_thread_count(args.threads)
-    known = {m.name: m for m in fid.MATERIALS}
-    materials = []
-    for name in args.materials.split(","):
-        if name not in known:
-            raise SystemExit(f"--materials: unknown material {name!r} (known: {', '.join(known)})")
-        materials.append(known[name])
-    setups = dict(fid.SETUPS)
-    if args.setups is not None:
-        for n in args.setups.split(","):
-            if n not in fid.SETUPS:
-                raise SystemExit(f"--setups: unknown setup {n!r} (known: {', '.join(fid.SETUPS)})")
-        setups = {n: fid.SETUPS[n] for n in args.setups.split(",")}
+    materials = list(_common.pick(args.materials, {m.name: m for m in fid.MATERIALS},
+                                  "material").values())
+    setups = dict(fid.SETUPS if args.setups is None else
+                  _common.pick(args.setups, fid.SETUPS, "setup"))
     from neubtf_mi.train.recipe import Recipe
     options = fid.SuiteOptions()
     recipe = Recipe.load("default")
@@ -89,11 +81,8 @@ def main(argv=None) -> int:
     atomic_write_text(out / "baselines.md", text + "\n")
     atomic_write_text(out / "baselines.json", json.dumps(rows, indent=1))
     bl.plot(rows, out / "baselines.png")
-    target = _common.result_path(args)
-    if target is not None:
-        atomic_write_text(target, f"$ {_common.command_line(argv)}\n\n{text}\n\n"
-                                  f"![relative RMSE against bytes]({target.with_suffix('.png').name})\n")
-        bl.plot(rows, target.with_suffix(".png"))
+    _common.write_plotted_result(args, argv, text, lambda png: bl.plot(rows, png),
+                                 "relative RMSE against bytes")
     return 0
 
 

@@ -72,10 +72,9 @@ def main(argv=None) -> int:
     if args.seeds < 1:
         ap.error(f"--seeds must be >= 1, got {args.seeds}")
     dr.set_thread_count(args.threads)
-    pick = lambda text, known, what: [known[n] if n in known else _unknown(what, n, known)
-                                      for n in text.split(",")]
     materials = (fid.MATERIALS if args.materials is None else
-                 pick(args.materials, {m.name: m for m in fid.MATERIALS}, "material"))
+                 list(_common.pick(args.materials, {m.name: m for m in fid.MATERIALS},
+                                   "material").values()))
     from neubtf_mi.train.recipe import Recipe
     recipes = [Recipe.load(r) for r in args.recipes.split(",") if r]
     steps = {} if args.steps is None else {"train.steps": args.steps}
@@ -83,9 +82,7 @@ def main(argv=None) -> int:
         steps = {"train.steps": 200, **steps}
     recipes = fid.with_seeds([r.with_changes(steps) if steps else r for r in recipes],
                              args.seeds)
-    setups = (None if args.setups is None else
-              {n: fid.SETUPS[n] if n in fid.SETUPS else _unknown("setup", n, fid.SETUPS)
-               for n in args.setups.split(",")})
+    setups = None if args.setups is None else _common.pick(args.setups, fid.SETUPS, "setup")
     options = fid.SuiteOptions()
     if args.quick:
         options = dataclasses.replace(options, resolution=16, render=64, spp=64)
@@ -97,17 +94,9 @@ def main(argv=None) -> int:
                             **ray)
     text = fid.markdown(results)
     print(text)
-    out = _common.result_path(args)
-    if out is not None:
-        from neubtf_mi.atomic import atomic_write_text
-        atomic_write_text(out, f"$ {_common.command_line(argv)}\n\n{text}\n"
-                               f"![every case]({out.with_suffix('.png').name})\n")
-        fid.plot(results, out.with_suffix(".png"))
+    _common.write_plotted_result(args, argv, text, lambda png: fid.plot(results, png),
+                                 "every case")
     return 0
-
-
-def _unknown(what: str, name: str, known) -> None:
-    raise SystemExit(f"--{what}s: unknown {what} {name!r} (known: {', '.join(known)})")
 
 
 if __name__ == "__main__":

@@ -30,17 +30,20 @@ def add_recipe_arguments(parser, *, default: str | None = "default", config: str
 
 
 def recipe_from_args(args, base=None, *, steps_key: str = "train.steps",
-                     with_config: bool = True):
+                     with_config: bool = True, changes=None):
     """The recipe of the options: ``base`` (default: ``--recipe``), then ``--config``
     (``with_config``: a single configuration), ``--steps`` into ``steps_key``, then each
-    ``--set`` in order."""
+    ``--set`` in order, then what the command itself fixes (``changes``, ``{"section.key":
+    value}``: e.g. ``sampler.train`` for ``train-sampler``)."""
     from ..train.recipe import Recipe, build
     base = base if base is not None else Recipe.load(args.recipe)
-    config = getattr(args, "config", None) if with_config else None
-    settings = list(args.settings)
+    own = {}
+    if with_config and getattr(args, "config", None) is not None:
+        own["model.config"] = args.config
     if args.steps is not None:
-        settings.insert(0, f"{steps_key}={args.steps}")
-    return build(base, config=config, settings=settings)
+        own[steps_key] = args.steps
+    recipe = build(base, own, args.settings)
+    return recipe.with_changes(changes) if changes else recipe
 
 
 def material_recipe(model, path, recipe=None):
@@ -50,10 +53,7 @@ def material_recipe(model, path, recipe=None):
     from ..train.recipe import Recipe
     if recipe is not None:
         return Recipe.load(recipe)
-    record = (model.info or {}).get("recipe")
-    if record is None:
-        return Recipe.load("default")
-    return Recipe.from_dict(record, f"recipe recorded in {path}")
+    return Recipe.recorded(model.info, path) or Recipe.load("default")
 
 
 def config_list(text: str | None) -> list:

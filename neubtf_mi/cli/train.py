@@ -35,9 +35,7 @@ def run(args) -> int:
     from ..model import weights
     from ..train.trainer import train
 
-    recipe = recipe_from_args(args)
-    if args.sampler:
-        recipe = recipe.with_changes({"sampler.train": True})
+    recipe = recipe_from_args(args, changes={"sampler.train": True} if args.sampler else None)
     resume = resume_mode(args)
     weights_output(args.output, args.overwrite,
                    continues=bool(resume) and _continues(args.output, recipe))

@@ -66,8 +66,7 @@ def run(args) -> int:
                          hint=" (or name MATERIAL itself to add the sampler in place)")
     model = weights.load(src)
     recipe = recipe_from_args(args, material_recipe(model, src, args.recipe),
-                              steps_key="sampler.steps").with_changes(
-        {"sampler.train": True})
+                              steps_key="sampler.steps", changes={"sampler.train": True})
     in_place = out.resolve() == src.resolve()
     if model.sampler is not None:
         print(f"{src}: replacing its sampler (removing it if the new one does not pay)"

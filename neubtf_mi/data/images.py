@@ -13,6 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..bitmap_threads import bitmap_threads
+
 from ..color import srgb_to_linear
 
 LINEAR_SUFFIXES = (".exr", ".hdr", ".pfm")
@@ -22,21 +24,15 @@ def read_image(path) -> tuple[np.ndarray, np.ndarray | None, bool]:
     """``(pixels, alpha, linear)``: float32 ``[h, w, c]`` in the file's own encoding
     (integers scaled to [0, 1]), its alpha ``[h, w]`` or None, and whether the file
     is linear (EXR, HDR, PFM)."""
-    import drjit as dr
     import mitsuba as mi
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no such image file")
-    # Mitsuba 3.9.1's EXR reader waits on Dr.Jit's thread pool: at one thread
-    # (``neubtf --threads 1``) it never returns. Read with two at least.
-    threads = dr.thread_count()
     try:
-        dr.set_thread_count(max(threads, 2))
-        raw = np.array(mi.Bitmap(str(path)), copy=True)
+        with bitmap_threads():           # Mitsuba's EXR reader deadlocks a pool of one
+            raw = np.array(mi.Bitmap(str(path)), copy=True)
     except Exception as exc:  # Mitsuba raises RuntimeError with its own message
         raise ValueError(f"{path}: cannot read image ({exc})") from None
-    finally:
-        dr.set_thread_count(threads)
     if np.issubdtype(raw.dtype, np.integer):
         data = raw.astype(np.float32) / np.iinfo(raw.dtype).max
     else:

@@ -67,7 +67,7 @@ def storage(kind: str, path) -> dict:
         return nbytes(path)
     if kind == "pbr":
         import mitsuba as mi
-        from ..train.pbr_fit import bitmap_threads
+        from ..bitmap_threads import bitmap_threads
         maps = sorted(path.glob("*.exr"))
         memory = 0
         for m in maps:
@@ -161,7 +161,7 @@ def _bsdf_of(kind: str, path) -> dict:
         return {"type": "btftable", "filename": str(path)}
     # The plane takes a dict; a loaded BSDF goes in as a nested object (twosided: the
     # same values on the plane's front, the only side the camera sees).
-    from ..train.pbr_fit import bitmap_threads
+    from ..bitmap_threads import bitmap_threads
     with bitmap_threads():                      # the maps are EXR files
         bsdf = mi.load_file(str(path / "material.xml"))
     return {"type": "twosided", "material": bsdf}

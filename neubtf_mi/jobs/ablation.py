@@ -17,6 +17,7 @@ import platform
 from pathlib import Path
 
 from ..model import NeuralBTF, config_name, poster_config
+from ..model.config import config_key
 from ..atomic import atomic_write_report
 from ..evaluate.network_speed import inference_speed
 from ..train.recipe import BUILTIN, Recipe
@@ -91,7 +92,7 @@ def run_ablation(suite: dict, out_dir, *, configs=(1, 2, 3, 4, 5),
     from .job import Job
     from .runner import run_jobs
     out_dir = Path(out_dir)
-    jobs = [Job.make(path, out_dir / "weights" / f"{material}-{_number(which)}.npz",
+    jobs = [Job.make(path, out_dir / "weights" / f"{material}-{config_key(which)}.npz",
                      recipe.with_config(which),
                      name=f"{material} {config_name(poster_config(which))}",
                      material=material, threads=threads)
@@ -102,13 +103,13 @@ def run_ablation(suite: dict, out_dir, *, configs=(1, 2, 3, 4, 5),
     materials = list(suite)
     for which in configs:
         base = poster_config(which)
-        row = {"config": _number(which), "name": config_name(base),
+        row = {"config": config_key(which), "name": config_name(base),
                "sin": base.activation == "sine", "cat": base.pyramid_mode == "cat",
                "lobe": base.lobe,
                "psnr": {}, "psnr_srgb": {}, "train_steps_per_s": {}, "seconds": {}}
         last = None
         for material in materials:
-            r = done[(material, _number(which))]
+            r = done[(material, config_key(which))]
             if r["status"] == "failed":
                 failed.append({"material": material, "config": row["config"],
                                "error": r["error"]})
@@ -148,12 +149,6 @@ def run_ablation(suite: dict, out_dir, *, configs=(1, 2, 3, 4, 5),
                         "variant": mi.variant(), "backend": backend},
             "poster": {"materials": POSTER_MATERIALS, "table": POSTER_TABLE}}
 
-
-def _number(which) -> int:
-    from ..model.config import CONFIG_NAMES
-    if isinstance(which, str) and not which.isdigit():
-        return CONFIG_NAMES[which.lower()]
-    return int(which)
 
 
 def markdown_table(results: dict) -> str:

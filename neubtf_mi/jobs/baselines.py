@@ -25,7 +25,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from ..atomic import atomic_write_text
+from .fidelity import keep_numbers, kept_numbers
 
 #: Generator options of a material's full table (with the suite's resolution and lods).
 TABLE_DATA = {"distribution": "ubo2003", "directions": 6561, "per_texel": False,
@@ -92,16 +92,14 @@ def baseline_cases(material, data, weights, options, out, setups: dict, log=prin
              "setups": {k: list(map(list, v)) for k, v in setups.items()},
              "options": json.loads(json.dumps(options.to_dict()))}
     cached = out / "cases" / f"baselines-{material.name}.json"
-    if cached.is_file():
-        kept = json.loads(cached.read_text())
-        if kept.get("stamp") == stamp:
-            return kept["rows"]
+    kept = kept_numbers(cached, stamp)
+    if kept is not None:
+        return kept
     rows = baseline_rows(material.name, data, families, setups, out, suite_options=options,
                          log=log)
     for r in rows:
         r["kind"] = material.kind
-    atomic_write_text(cached, json.dumps({"stamp": stamp, "rows": rows}, indent=1))
-    return rows
+    return keep_numbers(cached, stamp, rows)
 
 
 def markdown(rows: list[dict]) -> str:

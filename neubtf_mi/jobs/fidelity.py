@@ -238,7 +238,7 @@ def validate_case(weights, data, view_light, options: SuiteOptions, out: Path, n
     cached = out / "cases" / f"{name}.json"
     # Reused only for the same weights file (its mtime) and the same render setup.
     stamp = {"weights_mtime_ns": Path(weights).stat().st_mtime_ns, "setup": _setup_record(setup)}
-    kept = _kept_numbers(cached, stamp)
+    kept = kept_numbers(cached, stamp)
     if kept is not None:
         return kept
     t0 = time.perf_counter()
@@ -247,7 +247,7 @@ def validate_case(weights, data, view_light, options: SuiteOptions, out: Path, n
     numbers = {"neural": report["neural"], "noise_floor": report["noise_floor"],
                "mean_reference": report["mean"]["reference"],
                "validate_seconds": round(time.perf_counter() - t0, 1)}
-    atomic_write_text(cached, json.dumps({**stamp, "numbers": numbers}, indent=1))
+    keep_numbers(cached, stamp, numbers)
     n = numbers["neural"]
     log(f"[{name}] rel. RMSE {n['rel_rmse']:.4f} (pixel {n['rel_rmse_pixel']:.4f}), "
         f"ratio {n['ratio']:.3f}; floor {numbers['noise_floor']['rel_rmse']:.4f}")
@@ -259,12 +259,19 @@ def _setup_record(setup) -> dict:
     return json.loads(json.dumps(dataclasses.asdict(setup)))
 
 
-def _kept_numbers(cached: Path, stamp: dict) -> dict | None:
-    """The numbers kept in ``cached`` if its stamp is ``stamp``, else None."""
+def kept_numbers(cached: Path, stamp: dict):
+    """The numbers kept in ``cached`` (:func:`keep_numbers`) if its stamp is ``stamp``,
+    else None: a stage's result reused while what made it is unchanged."""
     if not cached.is_file():
         return None
     kept = json.loads(cached.read_text())
     return kept["numbers"] if {k: kept.get(k) for k in stamp} == stamp else None
+
+
+def keep_numbers(cached: Path, stamp: dict, numbers):
+    """Write ``numbers`` with their ``stamp`` (JSON-able) to ``cached``, atomically."""
+    atomic_write_text(cached, json.dumps({**stamp, "numbers": numbers}, indent=1))
+    return numbers
 
 
 def case_setup(view_light, options: SuiteOptions):
@@ -286,17 +293,16 @@ def oracle_case(data, view_light, options: SuiteOptions, out: Path, name: str) -
     cached = out / "cases" / f"oracle-{name}.json"
     stamp = {"meta_mtime_ns": (Path(data) / "meta.json").stat().st_mtime_ns,
              "setup": _setup_record(setup)}
-    kept = _kept_numbers(cached, stamp)
+    kept = kept_numbers(cached, stamp)
     if kept is not None:
         return kept
     geometry = MicroGeometry.from_dataset(data)
     bounces = int(geometry.meta.get("effects", {}).get("interreflections", 0))
     refs = reference_images(geometry, setup, bounces, out / "references",
                             seeds=(render_seed(setup, 0), render_seed(setup, 1)))
-    numbers = compare(oracle_image(geometry, setup, render_seed(setup, 4)), refs["reference"],
-                      setup)
-    atomic_write_text(cached, json.dumps({**stamp, "numbers": numbers}, indent=1))
-    return numbers
+    return keep_numbers(cached, stamp, compare(oracle_image(geometry, setup,
+                                                            render_seed(setup, 4)),
+                                               refs["reference"], setup))
 
 
 # ----------------------------------------------------------------------------- report

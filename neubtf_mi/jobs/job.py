@@ -47,9 +47,7 @@ class Job:
         a poster configuration); ``train_changes``: fields of its ``train`` section
         (``steps=1000``)."""
         from ..train.trainer import as_recipe
-        recipe = as_recipe(recipe)
-        if train_changes:
-            recipe = recipe.with_changes({f"train.{k}": v for k, v in train_changes.items()})
+        recipe = as_recipe(recipe, **train_changes)
         dataset = Path(dataset).resolve()
         material = material or dataset.name
         return cls(name=name or f"{material}-{recipe.model.config}", dataset=str(dataset),

@@ -192,18 +192,24 @@ _KIND = ("activation", "pyramid_mode", "lobe")
 CONFIG_NAMES = {name: number for number, (name, _) in _POSTER.items()}
 
 
-def poster_config(which: int | str, **overrides) -> ModelConfig:
-    """One of the configurations 1-5, by number or name (see module doc).
-
-    ``overrides`` replace any field, e.g. ``poster_config(4, resolution=400)``.
-    """
+def config_key(which: int | str) -> int:
+    """The number 1-5 of a configuration given by number (``4``, ``"4"``) or name
+    (``"sincat"``, any case); ValueError naming the valid ones otherwise."""
     key = which
     if isinstance(which, str):
         key = int(which) if which.isdigit() else CONFIG_NAMES.get(which.lower())
     if key not in _POSTER:
         raise ValueError(
             f"unknown configuration {which!r}: use 1-5 or one of {sorted(CONFIG_NAMES)}")
-    return ModelConfig(**{**_POSTER[key][1], **overrides})
+    return key
+
+
+def poster_config(which: int | str, **overrides) -> ModelConfig:
+    """One of the configurations 1-5, by number or name (see module doc).
+
+    ``overrides`` replace any field, e.g. ``poster_config(4, resolution=400)``.
+    """
+    return ModelConfig(**{**_POSTER[config_key(which)][1], **overrides})
 
 
 def config_name(cfg: ModelConfig) -> str:

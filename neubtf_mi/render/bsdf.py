@@ -169,7 +169,7 @@ def resolve_file(path: str, plugin: str, what: str) -> Path:
 
 
 
-def _bsdf_sample(wo, pdf) -> "mi.BSDFSample3f":
+def diffuse_sample(wo, pdf) -> "mi.BSDFSample3f":
     """The BSDFSample3f of a sampled ``wo``: diffuse reflection, component 0, eta 1."""
     bs = dr.zeros(mi.BSDFSample3f)
     bs.wo, bs.pdf, bs.eta = wo, pdf, 1.0
@@ -428,7 +428,7 @@ class NeuBTF(mi.BSDF):
             return self._sample_learned(ctx, si, features, params, sample1, sample2, active)
         wo = mi.warp.square_to_cosine_hemisphere(sample2)
         pdf = self._pdf(ctx, si, wo, active, None)
-        bs = _bsdf_sample(wo, pdf)
+        bs = diffuse_sample(wo, pdf)
         rho = self._rho(ctx, si, wo, active & (pdf > 0), features)
         # eval / pdf = rho cos(theta_wo) / (cos(theta_wo) / pi) = pi rho in
         # either mode, without dividing by a cosine near 0.
@@ -441,7 +441,7 @@ class NeuBTF(mi.BSDF):
         # estimate is that of rho alone, as under prb; render/integrator.py).
         wo, pdf = dr.detach(sampler.sample(params, si.wi, sample1, sample2))
         pdf = dr.select(self._enabled(ctx, active) & (mi.Frame3f.cos_theta(si.wi) > 0), pdf, 0.0)
-        bs = _bsdf_sample(wo, pdf)
+        bs = diffuse_sample(wo, pdf)
         rho = self._rho(ctx, si, wo, active & (pdf > 0), features)
         # eval / pdf = rho cos / pdf <= pi rho / c: bounded, no division by ~0
         # (Radiance mode: wo is the light, cos(theta_wo) the light's cosine).

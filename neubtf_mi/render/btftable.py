@@ -69,7 +69,7 @@ import numpy as np
 from ..data import btf_table
 from ..data.direction_rings import SNAP, direction_rings
 from ..data.ubo2014 import YUV_TO_RGB
-from .bsdf import btf_directions, resolve_file
+from .bsdf import btf_directions, diffuse_sample, resolve_file
 from .uv_transform import UVTransform
 
 PLUGIN_NAME = "btftable"
@@ -251,10 +251,7 @@ class BTFTable(mi.BSDF):
     def sample(self, ctx, si, sample1, sample2, active=True):
         wo = mi.warp.square_to_cosine_hemisphere(sample2)
         pdf = self._pdf(ctx, si, wo, active)
-        bs = dr.zeros(mi.BSDFSample3f)
-        bs.wo, bs.pdf, bs.eta = wo, pdf, 1.0
-        bs.sampled_type = mi.UInt32(+mi.BSDFFlags.DiffuseReflection)
-        bs.sampled_component = mi.UInt32(0)
+        bs = diffuse_sample(wo, pdf)
         rho = self._rho(ctx, si, wo, mi.Bool(active) & (pdf > 0))
         # eval / pdf = rho cos / (cos / pi) = pi rho, without dividing by a cosine
         return bs, dr.select(pdf > 0, rho * math.pi, 0.0)

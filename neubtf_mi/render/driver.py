@@ -19,6 +19,7 @@ import drjit as dr
 import mitsuba as mi
 
 from ..atomic import atomic_target
+from ..bitmap_threads import bitmap_threads
 from .passes import DEFAULT_MAX_PATHS, MODES, check_mode, execution_mode, passes, pass_seed
 
 __all__ = ["DEFAULT_MAX_PATHS", "IMAGE_SUFFIXES", "FilmSizeError", "MODES", "image_targets",
@@ -89,18 +90,8 @@ def render(scene, spp: int | None = None, mode: str = "wavefront", seed: int = 0
 
 
 def _write_bitmap(bitmap: "mi.Bitmap", path: Path) -> None:
-    threads = dr.thread_count()
-    try:
-        # Bitmap.write hands work to Dr.Jit's thread pool and waits for it: with
-        # a pool of one thread (neubtf --threads 1) that deadlocks. Measured on
-        # mitsuba 3.9.1 / drjit 1.5.0.
-        if threads < 2:
-            dr.set_thread_count(2)
-        with atomic_target(path) as tmp:
-            bitmap.write(str(tmp))
-    finally:
-        if threads < 2:
-            dr.set_thread_count(threads)
+    with bitmap_threads(), atomic_target(path) as tmp:     # (a pool of one deadlocks)
+        bitmap.write(str(tmp))
 
 
 def image_targets(path) -> list[Path]:

@@ -39,7 +39,6 @@ Mitsuba renders without this package.
 
 from __future__ import annotations
 
-import contextlib
 import json
 import math
 from dataclasses import dataclass
@@ -51,6 +50,7 @@ import numpy as np
 
 from ..atomic import replace_dir, temp_dir
 from ..metrics import scale_free
+from ..bitmap_threads import bitmap_threads
 from .batches import DatasetBatches, texel_queries
 from .loss import LOSSES
 from .options import SCHEDULES, Checked, learning_rate
@@ -358,21 +358,6 @@ SCENE = """<scene version="3.0.0">
 {bsdf}    </shape>
 </scene>
 """
-
-
-@contextlib.contextmanager
-def bitmap_threads():
-    """Dr.Jit's pool at two threads or more while ``mi.Bitmap`` reads or writes a file:
-    it hands work to the pool and waits, which deadlocks a pool of one (``neubtf
-    --threads 1``; as ``neubtf_mi.render.driver`` writes its images)."""
-    threads = dr.thread_count()
-    if threads < 2:
-        dr.set_thread_count(2)
-    try:
-        yield
-    finally:
-        if threads < 2:
-            dr.set_thread_count(threads)
 
 
 def write_material(material: PBRMaterial, out_dir, info: dict | None = None) -> Path:

@@ -58,10 +58,16 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..model.config import CONFIG_NAMES, ModelConfig, config_number, poster_config
+from ..model.config import ModelConfig, config_key, config_number, poster_config
 from .options import FitOptions, SamplerOptions, TrainOptions
 
 NoneType = type(None)
+
+
+def set_fields(section, names=None) -> dict:
+    """The fields of ``section`` (a dataclass) that are not None, of ``names`` if given."""
+    d = dataclasses.asdict(section)
+    return {k: v for k, v in d.items() if v is not None and (names is None or k in names)}
 
 
 @dataclass(frozen=True)
@@ -78,7 +84,7 @@ class DataRecipe:
 
     def generator_kwargs(self) -> dict:
         """The set fields as keyword arguments of :func:`neubtf_mi.data.generate.generate`."""
-        out = {k: v for k, v in dataclasses.asdict(self).items() if v is not None}
+        out = set_fields(self)
         if out.get("lods") == "all":
             out["lods"] = None
         return out
@@ -86,7 +92,7 @@ class DataRecipe:
     @property
     def name(self) -> str:
         """One name per distinct data design (``default`` when nothing is set)."""
-        kw = {k: v for k, v in dataclasses.asdict(self).items() if v is not None}
+        kw = set_fields(self)
         return "-".join(f"{k}={kw[k]}" for k in sorted(kw)) or "default"
 
 
@@ -112,16 +118,13 @@ class ModelRecipe:
     lobe: bool | None = None
 
     def __post_init__(self):
-        poster_config(self.config)              # a clear error for an unknown configuration
-        if isinstance(self.config, str):
-            number = int(self.config) if self.config.isdigit() else CONFIG_NAMES[
-                self.config.lower()]
-            object.__setattr__(self, "config", number)
+        object.__setattr__(self, "config", config_key(self.config))
 
     def overrides(self) -> dict:
         """The :class:`ModelConfig` fields this recipe sets."""
-        return {k: v for k, v in dataclasses.asdict(self).items()
-                if k != "config" and v is not None}
+        out = set_fields(self)
+        out.pop("config")
+        return out
 
     def build(self, dataset, seed: int = 0) -> ModelConfig:
         """The configuration for ``dataset`` (:func:`dataset_config`)."""
@@ -162,17 +165,14 @@ class SamplerRecipe:
     _CONFIG = ("bins", "bands", "hidden", "cosine_share")
     _OPTIONS = ("steps", "batch_size", "lr")
 
-    def _set(self, names) -> dict:
-        return {k: getattr(self, k) for k in names if getattr(self, k) is not None}
-
     def config(self, seed: int = 0):
         """The sampler's :class:`~neubtf_mi.model.importance_sampler.SamplerConfig`."""
         from ..model.importance_sampler import SamplerConfig
-        return SamplerConfig(seed=seed, **self._set(self._CONFIG))
+        return SamplerConfig(seed=seed, **set_fields(self, self._CONFIG))
 
     def options(self, seed: int = 0):
-        """Its training options (:class:`~neubtf_mi.train.sampler_fit.SamplerOptions`)."""
-        return SamplerOptions(seed=seed, **self._set(self._OPTIONS))
+        """Its training options (:class:`~neubtf_mi.train.options.SamplerOptions`)."""
+        return SamplerOptions(seed=seed, **set_fields(self, self._OPTIONS))
 
 
 def dataset_config(dataset, which=4, **overrides) -> ModelConfig:
@@ -273,14 +273,21 @@ class Recipe:
             return cls.from_dict({"name": path.stem, **d}, f"recipe {path}")
         if path.suffix == ".npz":
             from ..model import weights
-            record = weights.info(path)["info"].get("recipe")
-            if record is None:
+            recipe = cls.recorded(weights.info(path)["info"], path)
+            if recipe is None:
                 raise RecipeError(f"recipe {path}: this weights file records no recipe "
                                   "(written without one, e.g. by a Python script's own "
                                   "training loop)")
-            return cls.from_dict(record, f"recipe recorded in {path}")
+            return recipe
         raise RecipeError(f"recipe {text!r}: not a built-in name ({', '.join(BUILTIN)}) "
                           "nor a .toml or .npz file")
+
+    @classmethod
+    def recorded(cls, info: dict | None, path) -> "Recipe | None":
+        """The recipe a weights file's ``info`` records (``path``: the file, for errors),
+        or None when it records none."""
+        record = (info or {}).get("recipe")
+        return None if record is None else cls.from_dict(record, f"recipe recorded in {path}")
 
     def to_toml(self) -> str:
         """The recipe as a TOML file: the labels, then each section's fields that differ
@@ -379,17 +386,12 @@ def parse_setting(text: str) -> tuple[str, object]:
     return key, value
 
 
-def build(recipe="default", *, config=None, steps=None, settings=(), sampler=None) -> Recipe:
+def build(recipe="default", changes=None, settings=()) -> Recipe:
     """The recipe an entry point's options describe: ``recipe`` (name, file or
-    :class:`Recipe`), then ``config`` (``model.config``), ``steps`` (``train.steps``),
-    ``sampler`` (``sampler.train``) when given, then each ``"section.key=value"`` of
-    ``settings`` in order."""
+    :class:`Recipe`), then ``changes`` (``{"section.key": value}``: the entry point's own
+    options), then each ``"section.key=value"`` of ``settings`` (``--set``) in order."""
     base = recipe if isinstance(recipe, Recipe) else Recipe.load(recipe)
-    changes = {}
-    for key, value in (("model.config", config), ("train.steps", steps),
-                       ("sampler.train", sampler)):
-        if value is not None:
-            changes[key] = value
+    changes = dict(changes or {})
     for text in settings:
         key, value = parse_setting(text)
         changes[key] = value

@@ -398,9 +398,7 @@ def train(dataset, recipe=4, steps: int | None = None, *, output=None, resume="a
         dataset = load_dataset(dataset)
     if steps is not None:
         train_changes["steps"] = int(steps)
-    recipe = as_recipe(recipe)
-    if train_changes:
-        recipe = recipe.with_changes({f"train.{k}": v for k, v in train_changes.items()})
+    recipe = as_recipe(recipe, **train_changes)
     cfg = recipe.model_config(dataset)
     opts = recipe.options(cfg)
 
@@ -413,13 +411,16 @@ def train(dataset, recipe=4, steps: int | None = None, *, output=None, resume="a
                     checkpoint_every=checkpoint_every, progress=progress, callback=callback)
 
 
-def as_recipe(recipe):
-    """A :class:`~neubtf_mi.train.recipe.Recipe` from what :func:`train` accepts."""
-    if isinstance(recipe, Recipe):
-        return recipe
+def as_recipe(recipe, **train_changes):
+    """A :class:`~neubtf_mi.train.recipe.Recipe` from what :func:`train` accepts, with
+    ``train_changes`` (fields of its ``train`` section) applied."""
     if isinstance(recipe, ModelConfig):
-        return Recipe(model=ModelRecipe.of(recipe))
-    if isinstance(recipe, int) or (isinstance(recipe, str) and (
+        recipe = Recipe(model=ModelRecipe.of(recipe))
+    elif isinstance(recipe, int) or (isinstance(recipe, str) and (
             recipe.isdigit() or recipe.lower() in CONFIG_NAMES)):
-        return Recipe.load("default").with_config(recipe)
-    return Recipe.load(recipe)
+        recipe = Recipe.load("default").with_config(recipe)
+    elif not isinstance(recipe, Recipe):
+        recipe = Recipe.load(recipe)
+    if train_changes:
+        recipe = recipe.with_changes({f"train.{k}": v for k, v in train_changes.items()})
+    return recipe

@@ -519,7 +519,7 @@ vec3 nb_lobe(float tx, float ty, float a, vec3 fresnel, vec3 wi, vec3 wo) {{
     float d = alpha2 / ({_f(math.pi)} * t * t);
     float m = 1.0 - clamp(dot(h, wi), 0.0, 1.0);
     float m5 = (m * m) * (m * m) * m;
-    float scale = d * g2 / (4.0 * max(co, {_f(lobe.COS_EPS)}) * max(wi.z, ci));
+    float scale = d * g2 / (4.0 * max(co, {_f(lobe.COS_EPS)}) * max(wi.z, {_f(lobe.KAPPA)} * ci));
     if (!(ci > {_f(lobe.COS_EPS)} && co > {_f(lobe.COS_EPS)})) scale = 0.0;
     vec3 f0 = 1.0 / (1.0 + exp(-fresnel));
     return ((1.0 - f0) * m5 + f0) * scale;

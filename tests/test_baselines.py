@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 from types import SimpleNamespace
 
@@ -13,6 +14,8 @@ from neubtf_mi.data.generate import generate_preset
 from neubtf_mi.evaluate import baselines
 from neubtf_mi.train.pbr_fit import PBROptions, fit_pbr
 from neubtf_mi.data import load_dataset
+
+from helpers import ROOT
 
 
 @pytest.fixture(scope="module")
@@ -66,11 +69,13 @@ def test_the_suite_table_and_plot(tmp_path):
     from neubtf_mi.jobs import baselines as jobs_baselines
     rows = [{"material": "m", "kind": "glossy", "family": f, "setup": s, "file_bytes": b + 10,
              "memory_bytes": b, "rel_rmse": e * (2 if s == "mirror" else 1),
-             "rel_rmse_pixel": 2 * e, "ratio": 1.0, "floor": 0.01, "render_seconds": 1.5}
+             "rel_rmse_pixel": 2 * e, "ratio": 1.0, "floor": 0.01, "render_seconds": 1.5,
+             "render_over_diffuse": {"wavefront": 2.0 * b / 1000, "symbolic": 1.25}}
             for f, b, e in (("neural", 1000, 0.05), ("table-4x", 4000, 0.07), ("pbr", 500, 0.2))
             for s in ("default", "mirror")]
     text = jobs_baselines.markdown(rows)
-    assert "| m | neural | 1,000 | 1,010 | **0.100** (mirror) | 0.075 | 1.5 |" in text
+    assert "| m | neural | 1,000 | 1,010 | **0.100** (mirror) | 0.075 | 2.0, 1.2 |" in text
+    assert "| m | table-4x | 4,000 | 4,010 | **0.140** (mirror) | 0.105 | 8.0, 1.2 |" in text
     assert "| m | pbr | mirror | 0.4000 |" in text
     out = jobs_baselines.plot(rows, tmp_path / "p.png")
     assert out.stat().st_size > 1000
@@ -94,3 +99,31 @@ def test_a_suite_material_table_is_the_generators_ubo2003_table(tmp_path):
     assert np.array_equal(np.asarray(ours.rgb), np.asarray(theirs.rgb))
     assert np.array_equal(ours.wi, theirs.wi) and np.array_equal(ours.wo, theirs.wo)
     assert btf_table.full_table(path).rank_bound == 64
+
+
+def test_bench_times_every_family_on_the_plane(table_data, tmp_path, capsys):
+    """``neubtf bench --materials``: a weights file, a table file and a fit-pbr folder
+    told apart by their contents, each timed beside diffuse; a file that is none of
+    them is refused by name."""
+    from neubtf_mi.cli import main
+    from neubtf_mi.evaluate.render_bench import material_kind
+    weights = ROOT / "scenes" / "materials" / "bumps.npz"
+    table = btf_table.save(btf_table.factorise(btf_table.full_table(table_data), 2),
+                           tmp_path / "k2.npz")
+    fit_pbr(load_dataset(table_data), PBROptions(steps=5), output=tmp_path / "pbr")
+    assert [material_kind(p) for p in (weights, table, tmp_path / "pbr",
+                                       tmp_path / "pbr" / "material.xml")] == \
+        ["neural", "table", "pbr", "pbr"]
+    out = tmp_path / "bench.json"
+    assert main(["bench", "--materials", str(weights), str(table), str(tmp_path / "pbr"),
+                 "--res", "16", "--spp", "1", "--repeats", "1", "--modes", "symbolic",
+                 "--json", str(out)]) == 0
+    r = json.loads(out.read_text())["modes"]["symbolic"]
+    assert r["diffuse_s"] > 0 and len(r["materials"]) == 3
+    for m in r["materials"].values():
+        assert m["seconds"] > 0 and m["over_diffuse"] == pytest.approx(
+            m["seconds"] / r["diffuse_s"])
+    assert f"| {table} |" in capsys.readouterr().out
+    (tmp_path / "notes.txt").write_text("x")
+    with pytest.raises(ValueError, match="notes.txt: not a material"):
+        material_kind(tmp_path / "notes.txt")

@@ -36,7 +36,7 @@ COMMANDS = (
     ("render", "neubtf_mi.cli.render", "render a scene that uses neubtf materials"),
     ("validate", "neubtf_mi.cli.validate",
      "a material in a render vs. path-traced micro-geometry (PSNR, side-by-side PNG)"),
-    ("bench", "neubtf_mi.cli.bench", "render-speed benchmark: neubtf vs. diffuse"),
+    ("bench", "neubtf_mi.cli.bench", "render speed: a scene's neubtf vs. diffuse, or materials side by side"),
     ("info", "neubtf_mi.cli.info", "describe a weights file (configuration, MB)"),
     ("view", "neubtf_mi.cli.view", "a material in the browser: one HTML page, networks in WebGL2"),
 )

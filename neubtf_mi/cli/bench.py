@@ -1,4 +1,5 @@
-"""``neubtf bench``: render time of a scene with neubtf, as ratios to diffuse."""
+"""``neubtf bench``: render time of a scene with neubtf, as ratios to diffuse; or of
+any materials (neural, tabulated, PBR) side by side on the validation plane."""
 
 from __future__ import annotations
 
@@ -12,9 +13,14 @@ from ..render.passes import MODES
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("scene", type=Path, nargs="?", default=Path("scenes/preview.xml"),
                    help="scene with neubtf materials")
+    p.add_argument("--materials", type=Path, nargs="+", default=None, metavar="MATERIAL",
+                   help="instead of a scene: time each material on the validation plane "
+                        "beside a grey diffuse (a neubtf weights .npz, a btftable .npz from "
+                        "`neubtf factorise`, or a `neubtf fit-pbr` folder)")
     p.add_argument("--spp", type=int, default=16, help="samples per pixel")
-    p.add_argument("--res", type=int, default=256,
-                   help="image size (the scene's 'res' parameter)")
+    p.add_argument("--res", type=int, default=None,
+                   help="image size (the scene's 'res' parameter; default 256, and 128 for "
+                        "--materials)")
     p.add_argument("--repeats", type=int, default=3, help="timed renders per measurement")
     p.add_argument("--modes", nargs="+", choices=MODES, default=list(MODES),
                    help=f"execution modes to measure (default: {' '.join(MODES)})")
@@ -22,13 +28,25 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args) -> int:
-    from ..evaluate.render_bench import bench_render, format_results
+    from ..atomic import atomic_write_text
+    from ..evaluate import render_bench as rb
 
-    if not args.scene.is_file():
-        raise FileNotFoundError(f"scene file {args.scene} not found")
-    r = bench_render(args.scene, spp=args.spp, repeats=args.repeats, modes=args.modes,
-                     res=str(args.res))
-    print(format_results(r))
+    for name in ("spp", "res", "repeats"):
+        value = getattr(args, name)
+        if value is not None and value < 1:
+            raise ValueError(f"--{name} must be a positive integer, got {value}")
+    if args.materials:
+        materials = {str(p): rb.material_bsdf(p) for p in args.materials}
+        r = rb.bench_materials(materials, spp=args.spp, res=args.res or 128,
+                               repeats=args.repeats, modes=args.modes)
+        text = rb.format_materials(r)
+    else:
+        if not args.scene.is_file():
+            raise FileNotFoundError(f"scene file {args.scene} not found")
+        r = rb.bench_render(args.scene, spp=args.spp, repeats=args.repeats, modes=args.modes,
+                            res=str(args.res or 256))
+        text = rb.format_results(r)
+    print(text)
     if args.json:
-        args.json.write_text(json.dumps(r, indent=1))
+        atomic_write_text(args.json, json.dumps(r, indent=1))
     return 0

@@ -11,7 +11,7 @@ same camera, sun, seeds, box filter and reference renders (kept in the suite's
 * :func:`storage`: the bytes of every family counted alike, the files the renderer
   reads and the float32 arrays it holds in memory;
 * :func:`baseline_rows`: a material's rows for the suite's equal-bytes table, each
-  family at each configuration (:data:`FAMILIES`).
+  family at each configuration (the families: :mod:`neubtf_mi.jobs.baselines`).
 """
 
 from __future__ import annotations
@@ -21,10 +21,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-
-#: The families of the equal-bytes table, in order.
-FAMILIES = ("neural", "table-1x", "table-4x", "table-16x", "table-full", "pbr")
-
 
 def validate_bsdf(bsdf: dict, data, setup, references=None, mode: str = "symbolic") -> dict:
     """``bsdf`` on the flat plane against ``data``'s micro-geometry under ``setup``:
@@ -127,12 +123,13 @@ def baseline_rows(material: str, data, materials: dict, setups: dict, out, *,
     :class:`~neubtf_mi.jobs.fidelity.SuiteOptions`-like render settings (``tiles``,
     ``render``, ``downsample``, ``spp``); ``out``: the suite's folder (its
     ``references`` are shared)."""
+    from .render_bench import material_bsdf
     from .validate import Setup
     o = suite_options
     rows = []
     for family, (kind, path) in materials.items():
         size = storage(kind, path)
-        bsdf = _bsdf_of(kind, path)
+        bsdf = material_bsdf(path, kind)
         for name, (view, light) in setups.items():
             setup = Setup(view=tuple(view), light=tuple(light), tiles=o.tiles,
                           resolution=o.render, downsample=o.downsample, spp=o.spp)
@@ -151,22 +148,6 @@ def baseline_rows(material: str, data, materials: dict, setups: dict, out, *,
     return rows
 
 
-def _bsdf_of(kind: str, path) -> dict:
-    """The plane's BSDF dict of a material (``fit-pbr``'s through its own XML)."""
-    import mitsuba as mi
-    path = Path(path)
-    if kind == "neural":
-        return {"type": "neubtf", "weights": str(path), "lod": 0.0}
-    if kind == "table":
-        return {"type": "btftable", "filename": str(path)}
-    # The plane takes a dict; a loaded BSDF goes in as a nested object (twosided: the
-    # same values on the plane's front, the only side the camera sees).
-    from ..bitmap_threads import bitmap_threads
-    with bitmap_threads():                      # the maps are EXR files
-        bsdf = mi.load_file(str(path / "material.xml"))
-    return {"type": "twosided", "material": bsdf}
-
-
 def rmse_at_equal_bytes(rows: list[dict]) -> list[dict]:
     """Per (material, family): the worst and the median relative RMSE over the
     configurations, with the family's bytes (the equal-bytes table)."""
@@ -180,6 +161,6 @@ def rmse_at_equal_bytes(rows: list[dict]) -> list[dict]:
                     "memory_bytes": mine[0]["memory_bytes"], "file_bytes": mine[0]["file_bytes"],
                     "worst": worst["rel_rmse"], "worst_setup": worst["setup"],
                     "median": float(np.median(errors)),
-                    "render_seconds": float(np.mean([r["render_seconds"] for r in mine]))})
+                    "render_over_diffuse": mine[0].get("render_over_diffuse", {})})
     return out
 

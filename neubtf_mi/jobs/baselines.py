@@ -4,20 +4,26 @@ For a suite material (:data:`neubtf_mi.jobs.fidelity.MATERIALS`) with its defaul
 dataset and trained neural weights (what :func:`~neubtf_mi.jobs.fidelity.run_suite`
 leaves under ``<out>/data`` and ``<out>/weights``), :func:`baseline_cases` makes and
 validates, on the suite's configurations and with its render settings and shared
-reference renders (the neural plane too, as the suite renders it: the same numbers,
-and a render time beside the others'):
+reference renders (the neural planes too, as the suite renders them: the same numbers,
+timed beside the others):
 
+* ``neural`` (the suite's ``default`` recipe) and ``neural-<recipe>`` (any other
+  recipe the suite trained, e.g. configuration 5's);
 * ``table-1x``, ``table-4x``, ``table-16x``: the material's full table (the
   generator's 81 x 81 UBO2003 pairs at the suite's resolution, ``<out>/data/<material>
-  -table81``; :data:`TABLE_DATA`) factorised (``neubtf factorise``) to the neural
+  -table81``; :data:`TABLE_DATA`) factorised (``neubtf factorise``) to the first neural
   model's bytes in memory, 4x and 16x them, rendered by the ``btftable`` BSDF;
 * ``table-full``: the table itself (the interpolation's own error);
-* ``pbr``: ``neubtf fit-pbr`` on the default dataset (``normalmap`` around
-  ``roughplastic``), rendered from its exported ``material.xml``.
+* ``pbr``: ``neubtf fit-pbr`` on the default dataset, rendered from its exported
+  ``material.xml``: ``normalmap`` around ``roughconductor`` for a conductor, around
+  ``roughplastic`` otherwise (:data:`PBR_BSDF`).
 
 Each row carries the bytes counted alike for every family
-(:func:`neubtf_mi.evaluate.baselines.storage`). ``benchmarks/baselines.py`` is the
-command; docs/baselines.md the results.
+(:func:`neubtf_mi.evaluate.baselines.storage`) and the render time of the family on the
+validation plane as a ratio to ``diffuse`` (:func:`~neubtf_mi.evaluate.render_bench.
+bench_materials`, what ``neubtf bench --materials`` prints), every family of a material
+timed in one run. ``benchmarks/baselines.py`` is the command; docs/baselines.md the
+results.
 """
 
 from __future__ import annotations
@@ -34,6 +40,10 @@ TABLE_DATA = {"distribution": "ubo2003", "directions": 6561, "per_texel": False,
 FACTORS = (1, 4, 16)
 #: The PBR fit's budget.
 PBR_STEPS = 1500
+#: The stock BSDF under ``normalmap`` of a material kind's PBR fit (else roughplastic).
+PBR_BSDF = {"conductor": "roughconductor"}
+#: The render-time measurement of every family (``neubtf bench --materials``'s defaults).
+BENCH = {"spp": 16, "res": 128, "repeats": 3}
 
 
 def table_dataset(material, out, options, log=print) -> Path:
@@ -66,52 +76,69 @@ def pbr_material(material, data, out, log=print) -> Path:
     if (path / "material.xml").is_file():
         return path
     log(f"fitting {path}")
-    result = fit_pbr(load_dataset(data), PBROptions(steps=PBR_STEPS), output=path)
+    options = PBROptions(bsdf=PBR_BSDF.get(material.kind, "roughplastic"), steps=PBR_STEPS)
+    result = fit_pbr(load_dataset(data), options, output=path)
     log(f"  held-out rel. RMSE {result.info['heldout_rel_rmse']:.4f}, "
         f"{result.info['seconds']:.0f} s")
     return path
 
 
-def baseline_cases(material, data, weights, options, out, setups: dict, log=print) -> list[dict]:
-    """The baseline rows of ``material`` (module doc); ``data``/``weights``: its default
-    dataset and neural weights file; ``options``: the suite's ``SuiteOptions``;
-    ``setups``: ``{name: (view, light)}``. Rows are kept in ``<out>/cases/baselines-
-    <material>.json`` and reused while the families' files are unchanged."""
+def baseline_cases(material, data, neural: dict, options, out, setups: dict,
+                   log=print) -> list[dict]:
+    """The baseline rows of ``material`` (module doc); ``data``: its default dataset;
+    ``neural``: ``{family: weights file}`` (the tables are sized on the first);
+    ``options``: the suite's ``SuiteOptions``; ``setups``: ``{name: (view, light)}``.
+    A family's rows are kept in ``<out>/cases/baselines-<material>-<family>.json``,
+    reused while its file and the setups and options are unchanged; the render times
+    in ``<out>/cases/speed-<material>.json``, while every family's file is."""
     from ..evaluate.baselines import baseline_rows, make_tables, storage
+    from ..evaluate.render_bench import bench_materials, material_bsdf
     from ..variant import ensure_variant
     ensure_variant()
     out = Path(out)
-    neural = storage("neural", weights)
-    tables = make_tables(table_dataset(material, out, options, log), neural["memory"],
+    families = {f: ("neural", Path(w)) for f, w in neural.items()}
+    tables = make_tables(table_dataset(material, out, options, log),
+                         storage("neural", next(iter(neural.values())))["memory"],
                          out / "tables" / material.name, FACTORS)
-    families = {"neural": ("neural", Path(weights))}
     families |= {f"table-{k}x": ("table", tables[f"table-{k}x"]) for k in FACTORS}
     families["table-full"] = ("table", tables["table-full"])
     families["pbr"] = ("pbr", pbr_material(material, data, out, log))
-    stamp = {"files": {f: [str(p), Path(p).stat().st_mtime_ns] for f, (_, p) in families.items()},
-             "setups": {k: list(map(list, v)) for k, v in setups.items()},
-             "options": json.loads(json.dumps(options.to_dict()))}
-    cached = out / "cases" / f"baselines-{material.name}.json"
-    kept = kept_numbers(cached, stamp)
-    if kept is not None:
-        return kept
-    rows = baseline_rows(material.name, data, families, setups, out, suite_options=options,
-                         log=log)
+    files = {f: [str(p), Path(p).stat().st_mtime_ns] for f, (_, p) in families.items()}
+    common = {"setups": {k: list(map(list, v)) for k, v in setups.items()},
+              "options": json.loads(json.dumps(options.to_dict()))}
+    cases = out / "cases"
+    rows = []
+    for family, file in files.items():
+        stamp = {"file": file, **common}
+        cached = cases / f"baselines-{material.name}-{family}.json"
+        kept = kept_numbers(cached, stamp)
+        rows += kept if kept is not None else keep_numbers(cached, stamp, baseline_rows(
+            material.name, data, {family: families[family]}, setups, out,
+            suite_options=options, log=log))
+    speed_stamp = {"files": files, "bench": BENCH}
+    speed = kept_numbers(cases / f"speed-{material.name}.json", speed_stamp)
+    if speed is None:
+        log(f"[{material.name}] timing {len(families)} families on the plane")
+        speed = keep_numbers(cases / f"speed-{material.name}.json", speed_stamp, bench_materials(
+            {f: material_bsdf(p, kind) for f, (kind, p) in families.items()}, **BENCH))
     for r in rows:
         r["kind"] = material.kind
-    return keep_numbers(cached, stamp, rows)
+        r["render_over_diffuse"] = {m: v["materials"][r["family"]]["over_diffuse"]
+                                    for m, v in speed["modes"].items()}
+    return rows
 
 
 def markdown(rows: list[dict]) -> str:
     """The equal-bytes table (per material and family: bytes, worst and median relative
-    RMSE over the configurations), then every case."""
+    RMSE over the configurations, render time as a ratio to diffuse), then every case."""
     from ..evaluate.baselines import rmse_at_equal_bytes
     lines = ["| material | family | bytes in memory | file bytes | rel. RMSE worst (setup) "
-             "| median | plane render s |", "|---|---|---|---|---|---|---|"]
+             "| median | render / diffuse (wavefront, symbolic) |", "|---|---|---|---|---|---|---|"]
     for s in rmse_at_equal_bytes(rows):
+        speed = ", ".join(f"{v:.1f}" for v in s["render_over_diffuse"].values())
         lines.append(f"| {s['material']} | {s['family']} | {s['memory_bytes']:,} | "
                      f"{s['file_bytes']:,} | **{s['worst']:.3f}** ({s['worst_setup']}) | "
-                     f"{s['median']:.3f} | {s['render_seconds']:.1f} |")
+                     f"{s['median']:.3f} | {speed} |")
     lines += ["", "| material | family | setup | rel. RMSE | per pixel | ratio | floor |",
               "|---|---|---|---|---|---|---|"]
     for r in rows:
@@ -120,13 +147,19 @@ def markdown(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def family_order(family: str) -> int:
+    """Where ``family`` sorts in the table: the neural families first, as :data:`MARKERS`."""
+    return list(MARKERS).index("neural" if family.startswith("neural") else family)
+
+
 MARKERS = {"neural": "o", "table-1x": "v", "table-4x": "^", "table-16x": "s",
            "table-full": "D", "pbr": "P"}
 
 
 def plot(rows: list[dict], path) -> Path:
     """One panel per material class: relative RMSE (median over the configurations,
-    bar to the worst) against bytes in memory (log), a marker per family."""
+    bar to the worst) against bytes in memory (log), a marker per family (a hollow
+    circle: a neural recipe other than the default)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -143,8 +176,11 @@ def plot(rows: list[dict], path) -> Path:
         for s in summary:
             if kind_of[s["material"]] != kind:
                 continue
+            neural_other = s["family"].startswith("neural-")
             ax.errorbar([s["memory_bytes"]], [s["median"]],
-                        yerr=[[0], [s["worst"] - s["median"]]], fmt=MARKERS[s["family"]],
+                        yerr=[[0], [s["worst"] - s["median"]]],
+                        fmt=MARKERS["neural" if neural_other else s["family"]],
+                        mfc="none" if neural_other else None,
                         color=colours[s["material"]], capsize=3,
                         label=f"{s['material']} {s['family']}")
         ax.set_xscale("log")

@@ -1,9 +1,9 @@
 """``neubtf fit-pbr DATA -o DIR``: a normal-mapped PBR material fitted to a dataset.
 
-Per-texel albedo, normal and specular (and roughness) maps under stock Mitsuba's
-``normalmap`` around ``roughplastic`` or ``principled``, fitted by autodiff through
-that BSDF (:mod:`neubtf_mi.train.pbr_fit`); writes EXR maps, ``DIR/material.xml``
-and ``DIR/scene.xml`` that plain Mitsuba loads (docs/baselines.md).
+Per-texel albedo, normal and specular or roughness maps under stock Mitsuba's
+``normalmap`` around ``roughplastic``, ``principled`` or ``roughconductor``, fitted by
+autodiff through that BSDF (:mod:`neubtf_mi.train.pbr_fit`); writes EXR maps,
+``DIR/material.xml`` and ``DIR/scene.xml`` that plain Mitsuba loads (docs/baselines.md).
 """
 
 from __future__ import annotations
@@ -14,6 +14,10 @@ from pathlib import Path
 
 from . import positive_int, resume_mode
 
+#: How the fit's summary (``PBRFit.finish``) is printed.
+SUMMARY_LABELS = {"alpha": "GGX alpha", "alpha_median": "median GGX alpha",
+                  "specular": "specular"}
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     from ..train.pbr_fit import BSDFS, PBROptions
@@ -23,8 +27,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="folder to write: the EXR maps, material.xml, scene.xml, fit.json")
     p.add_argument("--bsdf", choices=BSDFS, default=o.bsdf,
                    help="stock BSDF inside normalmap: roughplastic (one GGX alpha for the "
-                        "material, a specular map) or principled (a roughness map, one "
-                        "specular value)")
+                        "material, a specular map), principled (metallic 0: a roughness "
+                        "map, one specular value) or roughconductor (a mirror tinted by "
+                        "the albedo map, a GGX alpha map)")
     p.add_argument("--steps", type=positive_int, default=o.steps, help="optimisation steps")
     p.add_argument("--batch", type=positive_int, default=o.batch_size,
                    help="texel queries per step")
@@ -64,8 +69,8 @@ def run(args) -> int:
     if args.json:
         print(json.dumps(info, indent=1))
         return 0
-    what = (f"GGX alpha {info['alpha']:.4g}" if args.bsdf == "roughplastic"
-            else f"specular {info['specular']:.4g}")
+    what = ", ".join(f"{label} {info[key]:.4g}" for key, label in SUMMARY_LABELS.items()
+                     if key in info)
     print(f"{out}: {args.bsdf} maps fitted in {info['seconds']:.1f} s ({what}); held-out "
           f"relative RMSE {info['heldout_rel_rmse']:.4f}")
     print(f"  render with stock Mitsuba: {out / 'scene.xml'} (the material alone: "

@@ -1,7 +1,8 @@
 """A normal-mapped PBR material fitted to a BTF dataset (``neubtf fit-pbr``).
 
 What a user would pick instead of a neural BTF: per-texel maps under a stock
-Mitsuba BSDF, ``normalmap`` around ``roughplastic`` (default) or ``principled``.
+Mitsuba BSDF, ``normalmap`` around ``roughplastic`` (default), ``principled`` or
+``roughconductor``.
 The maps are fitted by Dr.Jit autodiff through the stock BSDF itself
 (``mi.load_dict`` of the material, ``bsdf.eval`` on the dataset's ``(uv, wi, wo)``
 queries): in ``TransportMode.Radiance``, ``eval(si.wi = view, wo = light)`` is
@@ -10,25 +11,37 @@ queries): in ``TransportMode.Radiance``, ``eval(si.wi = view, wo = light)`` is
 (:func:`neubtf_mi.train.trainer.optimise`: checkpoints, Ctrl-C, exact resumption)
 as the objective :class:`PBRFit`.
 
-Parameters, per texel unless said (``H x W`` the dataset's texels):
+Parameters, per texel unless said (``H x W`` the dataset's texels; :data:`PARAMS`
+holds the table):
 
-========================  ================================  ================================
-map (file in DIR)         ``roughplastic``                  ``principled``
-========================  ================================  ================================
-``albedo.exr`` (RGB)      ``diffuse_reflectance``            ``base_color``
-``normal.exr`` (RGB)      ``normalmap``: ``(n + 1) / 2``,    the same
-                          ``n`` the tangent-space normal
-``specular.exr`` (grey)   ``specular_reflectance``           (one ``specular`` float for the
-                                                             material: principled takes no
-                                                             texture there)
-``roughness_principled``  (one GGX ``alpha`` float for the   principled's ``roughness``
-``.exr`` (grey)           material: roughplastic takes no    (its GGX alpha is
-                          texture there)                     ``roughness ** 2``)
-========================  ================================  ================================
+========================  ========================  ========================  ========================
+map (file in DIR)         ``roughplastic``          ``principled``            ``roughconductor``
+========================  ========================  ========================  ========================
+``albedo.exr`` (RGB)      ``diffuse_reflectance``   ``base_color``            ``specular_reflectance``
+                                                                              (the mirror's tint)
+``normal.exr`` (RGB)      ``normalmap``:            the same                  the same
+                          ``(n + 1) / 2``, ``n``
+                          the tangent-space normal
+``specular.exr`` (grey)   ``specular_reflectance``  (none: one ``specular``   (none)
+                                                    float, principled
+                                                    takes no texture there)
+``roughness_principled``  (none)                    ``roughness`` (its GGX    (none)
+``.exr`` (grey)                                     alpha is
+                                                    ``roughness ** 2``)
+``roughness_alpha.exr``   (none: one GGX ``alpha``  (none)                    GGX ``alpha``
+(grey)                    float, roughplastic
+                          takes no texture there)
+========================  ========================  ========================  ========================
+
+Fixed parameters: ``roughplastic`` ``distribution="ggx"`` (the rest Mitsuba's
+defaults); ``principled`` ``metallic=0``; ``roughconductor`` ``distribution="ggx"``,
+``material="none"`` (a perfect mirror scaled by ``specular_reflectance``: the
+generator's conductor, :func:`neubtf_mi.data.geometry.base_bsdf`).
 
 The normal of a texel is ``normalize(-sx, -sy, 1)`` of two fitted slopes. Values are
 clipped to their ranges in the forward pass (albedo and specular ``[0, 1]``, GGX
-alpha and principled roughness ``[0.01, 1]``); the optimiser sees the raw values.
+alpha and principled roughness ``[0.01, 1]``); the optimiser sees the raw values,
+the logarithm of GGX alpha (roughplastic's and roughconductor's).
 Only the finest level of detail of the data is fitted (a map is one level).
 
 :func:`write_material` writes ``DIR/material.xml`` (the ``<bsdf>``, loadable on its
@@ -56,11 +69,50 @@ from .loss import LOSSES
 from .options import SCHEDULES, Checked, learning_rate
 from .trainer import Objective, Run, optimise
 
-BSDFS = ("roughplastic", "principled")
+BSDFS = ("roughplastic", "principled", "roughconductor")
 MAPS = {"albedo": "albedo.exr", "normal": "normal.exr", "specular": "specular.exr",
-        "roughness": "roughness_principled.exr"}
+        "roughness": "roughness_principled.exr", "alpha": "roughness_alpha.exr"}
 #: Ranges the fitted values are clipped to in the forward pass.
 ALPHA_RANGE = (0.01, 1.0)
+
+
+@dataclass(frozen=True)
+class Param:
+    """A fitted parameter of a BSDF: ``raw`` the optimiser's name for it, ``map`` the
+    name of the value (and of its file in :data:`MAPS` when ``texel``), ``plugin`` the
+    BSDF's parameter it drives; ``log``: fitted as the logarithm of the value."""
+    raw: str
+    map: str
+    plugin: str
+    texel: bool = True
+    channels: int = 1
+    init: float = 0.5
+    log: bool = False
+    range: tuple[float, float] = (0.0, 1.0)
+
+
+_ALBEDO = dict(raw="albedo", map="albedo", channels=3)
+_LOG_ALPHA = dict(raw="roughness", map="alpha", plugin="alpha", init=0.3, log=True,
+                  range=ALPHA_RANGE)
+#: The fitted parameters of each BSDF (the module's table).
+PARAMS = {
+    "roughplastic": (Param(plugin="diffuse_reflectance", **_ALBEDO),
+                     Param("specular", "specular", "specular_reflectance", init=1.0),
+                     Param(texel=False, **_LOG_ALPHA)),
+    "principled": (Param(plugin="base_color", **_ALBEDO),
+                   Param("roughness", "roughness", "roughness", range=ALPHA_RANGE),
+                   Param("specular", "specular", "specular", texel=False)),
+    "roughconductor": (Param(plugin="specular_reflectance", **_ALBEDO),
+                       Param(**_LOG_ALPHA)),
+}
+#: The parameters each BSDF is given, not fitted.
+FIXED = {"roughplastic": {"distribution": "ggx"},
+         "principled": {"metallic": 0.0},
+         "roughconductor": {"distribution": "ggx", "material": "none"}}
+#: ``PBRFit.finish``'s summary of each BSDF: a map's value (one for the material) or
+#: its median over the texels (``<map>_median``).
+SUMMARY = {"roughplastic": ("alpha",), "principled": ("specular",),
+           "roughconductor": ("alpha",)}
 #: Held-out texel-image pairs of the evaluation (fixed).
 EVAL_SAMPLES = 1 << 14
 EVAL_SEED = 99
@@ -105,21 +157,17 @@ def _bitmap(data: np.ndarray, filter_type: str = "bilinear") -> dict:
 
 class PBRMaterial:
     """The fitted parameters (raw, as the optimiser holds them) and the stock Mitsuba
-    BSDF they drive. ``values`` maps a name to a flat ``mi.Float``:
-    ``albedo`` [H*W*3], ``specular`` [H*W] (roughplastic) or [1] (principled),
-    ``roughness`` [1] (roughplastic: log alpha) or [H*W] (principled's roughness),
-    ``slopes`` [H*W*2] (with normals)."""
+    BSDF they drive. ``values`` maps a :attr:`Param.raw` name to a flat ``mi.Float``
+    of ``H*W*channels`` values (per texel) or one (:data:`PARAMS`), and ``slopes``
+    [H*W*2] (with normals)."""
 
     def __init__(self, bsdf: str, resolution: tuple[int, int], normals: bool = True):
         self.kind, self.resolution, self.normals = bsdf, tuple(resolution), normals
-        h, w = self.resolution
-        n = h * w
-        if bsdf == "roughplastic":
-            values = {"albedo": np.full(3 * n, 0.5), "specular": np.ones(n),
-                      "roughness": np.full(1, math.log(0.3))}
-        else:
-            values = {"albedo": np.full(3 * n, 0.5), "specular": np.full(1, 0.5),
-                      "roughness": np.full(n, 0.5)}
+        self.fitted = PARAMS[bsdf]
+        n = self.resolution[0] * self.resolution[1]
+        values = {p.raw: np.full(n * p.channels if p.texel else 1,
+                                 math.log(p.init) if p.log else p.init)
+                  for p in self.fitted}
         if normals:
             values["slopes"] = np.zeros(2 * n)
         self.values = {k: mi.Float(v.astype(np.float32)) for k, v in values.items()}
@@ -128,18 +176,13 @@ class PBRMaterial:
 
     # -- raw values -> the BSDF's parameters ----------------------------------------
     def maps(self, values) -> dict:
-        """``{name: array}`` of the BSDF's parameters from raw ``values`` (Dr.Jit arrays
-        stay Dr.Jit, differentiable; numpy in, numpy out)."""
+        """``{map name: array}`` of the BSDF's parameters from raw ``values`` (Dr.Jit
+        arrays stay Dr.Jit, differentiable; numpy in, numpy out)."""
         h, w = self.resolution
         is_np = isinstance(values["albedo"], np.ndarray)
-        clip = np.clip if is_np else dr.clip
-        out = {"albedo": clip(values["albedo"], 0.0, 1.0)}
-        if self.kind == "roughplastic":
-            out["specular"] = clip(values["specular"], 0.0, 1.0)
-            out["alpha"] = clip((np.exp if is_np else dr.exp)(values["roughness"]), *ALPHA_RANGE)
-        else:
-            out["specular"] = clip(values["specular"], 0.0, 1.0)
-            out["roughness"] = clip(values["roughness"], *ALPHA_RANGE)
+        clip, exp = (np.clip, np.exp) if is_np else (dr.clip, dr.exp)
+        out = {p.map: clip(exp(values[p.raw]) if p.log else values[p.raw], *p.range)
+               for p in self.fitted}
         if self.normals:
             s = values["slopes"]
             if is_np:
@@ -159,29 +202,19 @@ class PBRMaterial:
         """The ``mi.load_dict`` dictionary of the material (maps as numpy)."""
         h, w = self.resolution
         m = {k: np.asarray(v, np.float32) for k, v in maps.items()}
-        if self.kind == "roughplastic":
-            inner = {"type": "roughplastic", "distribution": "ggx",
-                     "alpha": float(m["alpha"].reshape(-1)[0]),
-                     "diffuse_reflectance": _bitmap(m["albedo"].reshape(h, w, 3)),
-                     "specular_reflectance": _bitmap(m["specular"].reshape(h, w, 1))}
-        else:
-            inner = {"type": "principled",
-                     "base_color": _bitmap(m["albedo"].reshape(h, w, 3)),
-                     "roughness": _bitmap(m["roughness"].reshape(h, w, 1)),
-                     "specular": float(m["specular"].reshape(-1)[0]), "metallic": 0.0}
+        inner = {"type": self.kind, **FIXED[self.kind]}
+        for p in self.fitted:
+            inner[p.plugin] = (_bitmap(m[p.map].reshape(h, w, p.channels)) if p.texel
+                               else float(m[p.map].reshape(-1)[0]))
         if not self.normals:
             return inner
         return {"type": "normalmap", "normalmap": _bitmap(m["normal"].reshape(h, w, 3)),
                 "bsdf": inner}
 
     def _keys(self) -> dict:
+        """``{map name: mi.traverse key}`` of the fitted parameters."""
         pre = "nested_bsdf." if self.normals else ""
-        if self.kind == "roughplastic":
-            keys = {"albedo": pre + "diffuse_reflectance.data",
-                    "specular": pre + "specular_reflectance.data", "alpha": pre + "alpha"}
-        else:
-            keys = {"albedo": pre + "base_color.data", "roughness": pre + "roughness.data",
-                    "specular": pre + "specular"}
+        keys = {p.map: pre + p.plugin + (".data" if p.texel else "") for p in self.fitted}
         if self.normals:
             keys["normal"] = "normalmap.data"
         return keys
@@ -288,10 +321,12 @@ class PBRFit(Objective):
         e = run.history.get("rel_rmse")
         maps = self.material.numpy_maps()
         summary = {"bsdf": self.options.bsdf}
-        if self.options.bsdf == "roughplastic":
-            summary["alpha"] = float(maps["alpha"][0])
-        else:
-            summary["specular"] = float(maps["specular"][0])
+        texel = {p.map: p.texel for p in self.material.fitted}
+        for name in SUMMARY[self.options.bsdf]:
+            if texel[name]:
+                summary[name + "_median"] = float(np.median(maps[name]))
+            else:
+                summary[name] = float(maps[name][0])
         return {"fitted_by": "neubtf fit-pbr", "options": self.options.to_dict(),
                 "dataset": Path(self.dataset.path).resolve().name,
                 "material": self.dataset.meta.get("material"),
@@ -312,25 +347,23 @@ def _texture(name: str, filename: str, pad: str) -> str:
             f'{pad}</texture>\n')
 
 
+def _value(name: str, value, pad: str) -> str:
+    kind = "string" if isinstance(value, str) else "float"
+    text = value if isinstance(value, str) else f"{float(value):.6g}"
+    return f'{pad}<{kind} name="{name}" value="{text}"/>\n'
+
+
 def material_xml(material: PBRMaterial, maps: dict, pad: str = "", root: bool = True) -> str:
     """The ``<bsdf>`` element of the fitted material, the maps by the names of
     :data:`MAPS` relative to the XML file."""
     version = ' version="3.0.0"' if root else ""
     inner_pad = pad + ("    " if material.normals else "")
-    if material.kind == "roughplastic":
-        body = (f'{inner_pad}<bsdf type="roughplastic"{version if not material.normals else ""}>\n'
-                f'{inner_pad}    <string name="distribution" value="ggx"/>\n'
-                f'{inner_pad}    <float name="alpha" value="{float(maps["alpha"][0]):.6g}"/>\n'
-                + _texture("diffuse_reflectance", MAPS["albedo"], inner_pad + "    ")
-                + _texture("specular_reflectance", MAPS["specular"], inner_pad + "    ")
-                + f'{inner_pad}</bsdf>\n')
-    else:
-        body = (f'{inner_pad}<bsdf type="principled"{version if not material.normals else ""}>\n'
-                + _texture("base_color", MAPS["albedo"], inner_pad + "    ")
-                + _texture("roughness", MAPS["roughness"], inner_pad + "    ")
-                + f'{inner_pad}    <float name="specular" value="{float(maps["specular"][0]):.6g}"/>\n'
-                f'{inner_pad}    <float name="metallic" value="0"/>\n'
-                f'{inner_pad}</bsdf>\n')
+    body = f'{inner_pad}<bsdf type="{material.kind}"{"" if material.normals else version}>\n'
+    body += "".join(_value(k, v, inner_pad + "    ") for k, v in FIXED[material.kind].items())
+    for p in material.fitted:
+        body += (_texture(p.plugin, MAPS[p.map], inner_pad + "    ") if p.texel
+                 else _value(p.plugin, maps[p.map][0], inner_pad + "    "))
+    body += f"{inner_pad}</bsdf>\n"
     if not material.normals:
         return body
     return (f'{pad}<bsdf type="normalmap"{version}>\n'
@@ -375,13 +408,11 @@ def write_material(material: PBRMaterial, out_dir, info: dict | None = None) -> 
                                mi.Bitmap.PixelFormat.Y)
             with bitmap_threads():
                 bitmap.write(str(tmp / MAPS[name]))
-        exr("albedo", maps["albedo"], 3)
+        for p in material.fitted:
+            if p.texel:
+                exr(p.map, maps[p.map], p.channels)
         if material.normals:
             exr("normal", maps["normal"], 3)
-        if material.kind == "roughplastic":
-            exr("specular", maps["specular"], 1)
-        else:
-            exr("roughness", maps["roughness"], 1)
         (tmp / "material.xml").write_text(material_xml(material, maps))
         (tmp / "scene.xml").write_text(
             SCENE.replace("{bsdf}", material_xml(material, maps, pad="        ", root=False)))

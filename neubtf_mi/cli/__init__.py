@@ -24,7 +24,7 @@ COMMANDS = (
     ("train", "neubtf_mi.cli.train", "train a neural BTF on a dataset"),
     ("recipe", "neubtf_mi.cli.recipe", "show or write a training recipe (TOML)"),
     ("fit-pbr", "neubtf_mi.cli.fit_pbr",
-     "fit normal-mapped PBR maps (stock roughplastic/principled) to a dataset"),
+     "fit normal-mapped PBR maps (stock roughplastic/principled/roughconductor) to a dataset"),
     ("train-sampler", "neubtf_mi.cli.train_sampler",
      "add a learned importance sampler to a trained material (no dataset needed)"),
     ("eval", "neubtf_mi.cli.eval", "PSNR of a trained material on held-out directions"),

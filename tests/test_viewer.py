@@ -45,7 +45,7 @@ CONFIGS = {
     "cat": dict(which=3),
     "sincat": dict(which=4),
     "sincat-visibility-half": dict(which=4, visibility=True, angular="half", channels=5),
-    "lobe": dict(which=5),
+    "lobe": dict(which=5, lobe_gain=4.0),
     "lobe-visibility": dict(which=5, visibility=True, parallax=False),
     "cat-xyz-flat": dict(which=3, angular="xyz", parallax=False, hidden=10),
 }

@@ -87,6 +87,11 @@ class ModelConfig:
         the decoder also outputs the parameters of a GGX microfacet lobe in a learned
         shading frame (tilt, roughness, Fresnel; :mod:`neubtf_mi.model.lobe`), added
         to its neural ``rho``: configuration 5.
+    lobe_gain
+        the lobe's raw outputs are the decoder's times ``lobe_gain``, its last layer's
+        rows for them initialised divided by it: the same initial lobe, and an
+        optimiser's step moves the lobe's logits ``lobe_gain`` times as far (a
+        learning-rate multiplier for the lobe alone, by reparametrisation).
     seed
         seed of the weight initialisation.
     """
@@ -106,6 +111,7 @@ class ModelConfig:
     angular: str = "xy"
     visibility: bool = False
     lobe: bool = False
+    lobe_gain: float = 1.0
 
     def __post_init__(self):
         def bad(name, why):
@@ -135,6 +141,8 @@ class ModelConfig:
             bad("z_min", "must be in (0, 1]")
         if not (math.isfinite(self.offset_scale) and self.offset_scale > 0):
             bad("offset_scale", "must be a positive finite number")
+        if not (math.isfinite(self.lobe_gain) and self.lobe_gain > 0):
+            bad("lobe_gain", "must be a positive finite number")
 
     # -- derived sizes -------------------------------------------------------
     def level_sizes(self) -> list[int]:

@@ -112,8 +112,11 @@ class NeuralBTF:
         model.decoder.alloc(rng)
         if cfg.lobe:     # the lobe's outputs start at its initial parameters
             *rest, (w, b) = model.decoder.layers()
-            b = b.copy()
+            w, b = w.copy(), b.copy()
             b[3:] += np.asarray(lobe.initial_biases(), np.float32)
+            # times lobe_gain in _rho: the same initial lobe (ModelConfig.lobe_gain)
+            w[3:] /= cfg.lobe_gain
+            b[3:] /= cfg.lobe_gain
             model.decoder.set_layers([*rest, (w, b)])
         if model.offset is not None:
             model.offset.alloc(rng)
@@ -205,7 +208,9 @@ class NeuralBTF:
         n = self.cfg.features
         rho = mlp.evaluate(self.decoder.net, features[:n] + self._pair_inputs(wi, wo))
         if self.cfg.lobe:
-            rho = [a + b for a, b in zip(rho[:3], lobe.reflectance(rho[3:], wi, wo))]
+            raw = rho[3:] if self.cfg.lobe_gain == 1 else [self.cfg.lobe_gain * r
+                                                          for r in rho[3:]]
+            rho = [a + b for a, b in zip(rho[:3], lobe.reflectance(raw, wi, wo))]
         if self.visibility is None:
             return rho
         logit = mlp.evaluate(self.visibility.net, features[n:] + [wi.x, wi.y])[0]

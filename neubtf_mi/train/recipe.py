@@ -116,6 +116,7 @@ class ModelRecipe:
     omega0: float | None = None
     offset_scale: float | None = None
     lobe: bool | None = None
+    lobe_gain: float | None = None
 
     def __post_init__(self):
         object.__setattr__(self, "config", config_key(self.config))

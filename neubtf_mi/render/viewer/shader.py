@@ -64,7 +64,8 @@ VEC4_PER_BLOCK = UBO_BYTES // 16
 #: silently ignored, and the page would draw another function than the model's.
 KNOWN_FIELDS = frozenset({"resolution", "levels", "channels", "pyramid_mode",
                           "activation", "hidden", "depth", "parallax", "omega0", "z_min",
-                          "offset_scale", "seed", "angular", "visibility", "lobe"})
+                          "offset_scale", "seed", "angular", "visibility", "lobe",
+                          "lobe_gain"})
 ANGULAR = ("xy", "xyz", "half")
 
 
@@ -456,9 +457,11 @@ vec2 nb_lookup_uv(vec2 uv, vec3 wo, float lod, bool parallax) {{
     n_out = layout.layers["decoder"][-1][1]
     lobe = ""
     if cfg.get("lobe"):
-        # raw outputs 3..8: tilt x, y; roughness logit; Fresnel logits R, G, B
-        lobe = ("    rho += nb_lobe(y[0].w, y[1].x, y[1].y, vec3(y[1].z, y[1].w, y[2].x), "
-                "wi, wo);\n")
+        # raw outputs 3..8 (times ModelConfig.lobe_gain): tilt x, y; roughness logit;
+        # Fresnel logits R, G, B
+        g = _f(cfg.get("lobe_gain", 1.0))
+        lobe = (f"    rho += nb_lobe({g} * y[0].w, {g} * y[1].x, {g} * y[1].y, "
+                f"{g} * vec3(y[1].z, y[1].w, y[2].x), wi, wo);\n")
     out.append(f"""
 // NeuralBTF._rho: the decoder at uv' (times the visibility module's sigmoid).
 vec3 nb_rho(vec2 uv, vec3 wi, vec3 wo, float lod, bool parallax) {{

@@ -69,7 +69,7 @@ def main(argv=None) -> int:
             noise = None
             for c in configs:
                 r = recipe.with_config(c)
-                weights = out / "weights" / f"{name}-{recipe.name}-{r.model.config}.npz"
+                weights = _weights_of(out / "weights", f"{name}-{recipe.name}", r)
                 seconds = "—"
                 if not weights.is_file():
                     res = train(data, r, output=weights, eval_every=r.train.steps,
@@ -87,6 +87,23 @@ def main(argv=None) -> int:
             lines.append(f"| {name} | — its targets' noise | {cells} | | |")
         print("\n".join(lines))
     return 0
+
+
+def _weights_of(folder, stem: str, recipe):
+    """``<stem>-<config>.npz``, reused only if it was trained with ``recipe`` (its
+    recorded recipe); a recipe changed by ``--set`` gets ``<stem>-<digest>-<config>.npz``,
+    the digest of its sections."""
+    import hashlib
+    import json
+
+    from neubtf_mi.model.weights import info
+    from neubtf_mi.train.recipe import Recipe
+    path = folder / f"{stem}-{recipe.model.config}.npz"
+    if not path.is_file() or Recipe.recorded(info(path)["info"], path) == recipe:
+        return path
+    sections = {k: v for k, v in recipe.to_dict().items() if k not in ("name", "description")}
+    digest = hashlib.sha1(json.dumps(sections, sort_keys=True).encode()).hexdigest()[:8]
+    return folder / f"{stem}-{digest}-{recipe.model.config}.npz"
 
 
 if __name__ == "__main__":

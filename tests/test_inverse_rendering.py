@@ -64,19 +64,21 @@ SEED = 3
 GRAD_SEED = int(mi.sample_tea_32(SEED, 1)[0])
 
 
-@pytest.mark.parametrize("setup,buffer", [
+@pytest.mark.parametrize("setup,buffer,config", [
     *(pytest.param(*case, marks=pytest.mark.slow) for case in (
-        *(("prb", b) for b in ("decoder.mlp", "decoder.pyramid", "offset.mlp", "offset.pyramid")),
-        ("neubtf_path", "decoder.mlp"), ("neubtf_path", "offset.pyramid"),
-        ("neubtf_path-passes", "decoder.mlp"))),
-    ("neubtf_path-passes", "decoder.pyramid")])
-def test_gradient_matches_central_differences(setup, buffer, monkeypatch):
+        *(("prb", b, 4) for b in ("decoder.mlp", "decoder.pyramid", "offset.mlp",
+                                  "offset.pyramid")),
+        ("neubtf_path", "decoder.mlp", 4), ("neubtf_path", "offset.pyramid", 4),
+        ("neubtf_path-passes", "decoder.mlp", 4), ("neubtf_path", "decoder.mlp", 5))),
+    ("neubtf_path-passes", "decoder.pyramid", 4), ("prb", "decoder.mlp", 5)])
+def test_gradient_matches_central_differences(setup, buffer, config, monkeypatch):
     # Every differentiable buffer the BSDF exposes. The offset (parallax)
     # network reaches the image only through the uv it shifts the decoder's
     # lookup to; offset_scale 0.5 (10x the default) makes that shift large
-    # enough to measure.
-    model = NeuralBTF.create(poster_config(4, resolution=8, hidden=16, parallax=True, seed=9,
-                                           offset_scale=0.5))
+    # enough to measure. Configuration 5: its lobe (with a gain) in the gradient too.
+    extra = {"lobe_gain": 4.0} if config == 5 else {}
+    model = NeuralBTF.create(poster_config(config, resolution=8, hidden=16, parallax=True,
+                                           seed=9, offset_scale=0.5, **extra))
     # The differences render perturbed weights without gradients: with literal
     # weights (model/mlp.py) each would compile its own kernel. Same values either
     # way (tests/test_symbolic.py); the buffer is the quick path for a sweep.

@@ -35,16 +35,20 @@ def histogram(model, seed=0, bins=8, **cfg):
     return model
 
 
-def fresh_model(visibility=False):
-    return NeuralBTF.create(poster_config(4, resolution=16, hidden=16, seed=5, visibility=visibility))
+def fresh_model(visibility=False, which=4):
+    return NeuralBTF.create(poster_config(which, resolution=16, hidden=16, seed=5,
+                                          visibility=visibility))
 
 
 @pytest.fixture(params=["one band", pytest.param("two bands", marks=pytest.mark.slow),
-                        pytest.param("visibility module", marks=pytest.mark.slow)])
+                        pytest.param("visibility module", marks=pytest.mark.slow),
+                        pytest.param("configuration 5", marks=pytest.mark.slow)])
 def sampled_model(request):
     """A small material with a sampler of one band of rows, or of two; or of one band
-    on a material with the visibility module (the sampler reads both pyramids' features)."""
-    return histogram(fresh_model(visibility=request.param == "visibility module"),
+    on a material with the visibility module (the sampler reads both pyramids' features),
+    or on configuration 5 (its analytic lobe in the values the sampler is checked on)."""
+    return histogram(fresh_model(visibility=request.param == "visibility module",
+                                 which=5 if request.param == "configuration 5" else 4),
                      bands=2 if request.param == "two bands" else 1)
 
 

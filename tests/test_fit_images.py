@@ -79,6 +79,21 @@ def test_fresh_material_recovers_a_lambertian_plane(one_thread):
     assert seen < 0.02, seen
 
 
+@pytest.mark.slow
+def test_configuration_5_fits_to_images_with_its_lobe(one_thread):
+    """fit-images through configuration 5 (the lobe, with a gain, in the rendered BSDF):
+    the image loss falls and the lobe's rows of the decoder move with the rest."""
+    model = NeuralBTF.create(poster_config(5, resolution=8, hidden=16, parallax=False, seed=1,
+                                           lobe_gain=4.0))
+    targets = targets_for(model)
+    before = worst_ratio_error(targets)
+    start = model.decoder.layers()[-1][1].copy()
+    r = fit_images(model, targets, FitOptions(steps=150, lr=1e-2, spp=4), eval_every=150)
+    loss = r.history["image_loss"]
+    assert np.isfinite(loss[-1][1]) and worst_ratio_error(targets) < 0.5 * before, loss
+    assert np.abs(model.decoder.layers()[-1][1][3:] - start[3:]).max() > 1e-3
+
+
 @pytest.mark.parametrize("fit", [pytest.param("pyramids", marks=pytest.mark.slow), "mlps"])
 def test_fit_switches_leave_the_other_parameters(fit):
     model = fresh()

@@ -94,9 +94,10 @@ def main(argv=None) -> int:
                                   neural, options, out, setups)
     rows.sort(key=lambda r: (r["material"], bl.family_order(r["family"]), r["family"],
                              r["setup"]))
+    trained = ", ".join(f"{r.name} (configuration {r.model.config}, {r.train.steps} steps)"
+                        for r in recipes)
     head = (f"Materials {', '.join(m.name for m in materials)}; data {options.resolution}², "
-            f"neural: {', '.join(f'{r.name} (configuration {r.model.config}, '
-                                 f'{r.train.steps} steps)' for r in recipes)}; "
+            f"neural: {trained}; "
             f"validation {options.render}², {options.spp} spp, "
             f"{options.tiles} × {options.tiles} tiles, {options.downsample}× box; render "
             f"time: {bl.BENCH['res']}², {bl.BENCH['spp']} spp, median of "

@@ -96,9 +96,9 @@ def test_fresnel_is_schlicks_and_the_model_starts_at_a_plastic():
 
 
 def test_the_lobe_gain_starts_the_same_lobe_and_scales_its_steps():
-    """``ModelConfig.lobe_gain``: the same initial function, the lobe's last-layer rows
-    divided by the gain (so a step on them moves the lobe's logits ``gain`` times as
-    far); the neural rows untouched; a gain <= 0 refused by name."""
+    """``ModelConfig.lobe_gain``: the same initial function, the last-layer rows of the
+    lobe's logits divided by the gain (so a step on them moves the logits ``gain``
+    times as far); the neural and tilt rows untouched; a gain <= 0 refused by name."""
     from neubtf_mi.timing import random_queries
     models = [NeuralBTF.create(poster_config(5, resolution=8, seed=2, lobe_gain=g))
               for g in (1.0, 8.0)]
@@ -107,9 +107,10 @@ def test_the_lobe_gain_starts_the_same_lobe_and_scales_its_steps():
     assert one.max() > 0
     np.testing.assert_allclose(eight, one, rtol=1e-4, atol=1e-6)
     (w1, b1), (w8, b8) = (m.decoder.layers()[-1] for m in models)
-    np.testing.assert_allclose(w8[3:] * 8, w1[3:], rtol=1e-6)
-    np.testing.assert_allclose(b8[3:] * 8, b1[3:], rtol=1e-6)
-    assert np.array_equal(w8[:3], w1[:3]) and np.array_equal(b8[:3], b1[:3])
+    k = 3 + lobe.LOGITS            # the roughness and Fresnel logits' rows
+    np.testing.assert_allclose(w8[k:] * 8, w1[k:], rtol=1e-6)
+    np.testing.assert_allclose(b8[k:] * 8, b1[k:], rtol=1e-6)
+    assert np.array_equal(w8[:k], w1[:k]) and np.array_equal(b8[:k], b1[:k])
     with pytest.raises(ValueError, match="lobe_gain"):
         poster_config(5, resolution=8, lobe_gain=0.0)
 

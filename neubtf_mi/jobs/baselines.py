@@ -91,10 +91,10 @@ def baseline_cases(material, data, neural: dict, options, out, setups: dict,
     A family's rows are kept in ``<out>/cases/baselines-<material>-<family>.json``,
     reused while its file and the setups and options are unchanged; the render times
     in ``<out>/cases/speed-<material>.json``, while every family's file is."""
+    from ..variant import ensure_variant
+    ensure_variant()                    # before render_bench: it defines the plugins
     from ..evaluate.baselines import baseline_rows, make_tables, storage
     from ..evaluate.render_bench import bench_materials, material_bsdf
-    from ..variant import ensure_variant
-    ensure_variant()
     out = Path(out)
     families = {f: ("neural", Path(w)) for f, w in neural.items()}
     tables = make_tables(table_dataset(material, out, options, log),

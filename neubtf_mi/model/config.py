@@ -88,10 +88,11 @@ class ModelConfig:
         shading frame (tilt, roughness, Fresnel; :mod:`neubtf_mi.model.lobe`), added
         to its neural ``rho``: configuration 5.
     lobe_gain
-        the lobe's raw outputs are the decoder's times ``lobe_gain``, its last layer's
-        rows for them initialised divided by it: the same initial lobe, and an
-        optimiser's step moves the lobe's logits ``lobe_gain`` times as far (a
-        learning-rate multiplier for the lobe alone, by reparametrisation).
+        the lobe's roughness and Fresnel logits are the decoder's outputs times
+        ``lobe_gain``, its last layer's rows for them initialised divided by it: the
+        same initial lobe, and an optimiser's step moves those logits ``lobe_gain``
+        times as far (a learning-rate multiplier for them alone, by
+        reparametrisation; the tilt is not scaled).
     seed
         seed of the weight initialisation.
     """

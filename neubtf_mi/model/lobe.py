@@ -40,6 +40,8 @@ import mitsuba as mi
 
 #: Raw decoder outputs of the lobe: tilt x, y; roughness logit; Fresnel logits R, G, B.
 OUTPUTS = 6
+#: Index of the first logit among them (``ModelConfig.lobe_gain`` scales the logits).
+LOGITS = 2
 #: The roughness ``alpha = ALPHA_MIN + (1 - ALPHA_MIN) sigmoid(a)``.
 ALPHA_MIN = 0.02
 #: Initial roughness and Fresnel reflectance (a plastic's ``F0``): the last layer's

@@ -114,9 +114,9 @@ class NeuralBTF:
             *rest, (w, b) = model.decoder.layers()
             w, b = w.copy(), b.copy()
             b[3:] += np.asarray(lobe.initial_biases(), np.float32)
-            # times lobe_gain in _rho: the same initial lobe (ModelConfig.lobe_gain)
-            w[3:] /= cfg.lobe_gain
-            b[3:] /= cfg.lobe_gain
+            # the logits times lobe_gain in _rho: the same initial lobe (ModelConfig.lobe_gain)
+            w[3 + lobe.LOGITS:] /= cfg.lobe_gain
+            b[3 + lobe.LOGITS:] /= cfg.lobe_gain
             model.decoder.set_layers([*rest, (w, b)])
         if model.offset is not None:
             model.offset.alloc(rng)
@@ -208,8 +208,8 @@ class NeuralBTF:
         n = self.cfg.features
         rho = mlp.evaluate(self.decoder.net, features[:n] + self._pair_inputs(wi, wo))
         if self.cfg.lobe:
-            raw = rho[3:] if self.cfg.lobe_gain == 1 else [self.cfg.lobe_gain * r
-                                                          for r in rho[3:]]
+            g, k = self.cfg.lobe_gain, 3 + lobe.LOGITS
+            raw = rho[3:] if g == 1 else rho[3:k] + [g * r for r in rho[k:]]
             rho = [a + b for a, b in zip(rho[:3], lobe.reflectance(raw, wi, wo))]
         if self.visibility is None:
             return rho

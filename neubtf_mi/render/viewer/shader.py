@@ -457,10 +457,10 @@ vec2 nb_lookup_uv(vec2 uv, vec3 wo, float lod, bool parallax) {{
     n_out = layout.layers["decoder"][-1][1]
     lobe = ""
     if cfg.get("lobe"):
-        # raw outputs 3..8 (times ModelConfig.lobe_gain): tilt x, y; roughness logit;
-        # Fresnel logits R, G, B
+        # raw outputs 3..8: tilt x, y; roughness logit, Fresnel logits R, G, B (the
+        # logits times ModelConfig.lobe_gain)
         g = _f(cfg.get("lobe_gain", 1.0))
-        lobe = (f"    rho += nb_lobe({g} * y[0].w, {g} * y[1].x, {g} * y[1].y, "
+        lobe = (f"    rho += nb_lobe(y[0].w, y[1].x, {g} * y[1].y, "
                 f"{g} * vec3(y[1].z, y[1].w, y[2].x), wi, wo);\n")
     out.append(f"""
 // NeuralBTF._rho: the decoder at uv' (times the visibility module's sigmoid).

@@ -47,16 +47,19 @@ if old:
     print(f"old code (3c3c615^) c2 2k at its defaults: {old['psnr_linear']:.3f} "
           f"({old['training']['loss']}); today's poster: {rec('c2-poster-2k')['psnr_linear']:.3f}")
 print()
-print("| data | steps | Sin (2 − 1), mse | Sin (2 − 1), poster |")
-print("|---|---|---|---|")
+print("| data | steps | seed | Sin (2 − 1), mse | Sin (2 − 1), poster |")
+print("|---|---|---|---|---|")
 for data, prefix in (("bricks", ""), ("photo", "photo-"), ("rocks", "rocks-")):
     for steps in ("2k", "5k"):
-        r = {(c, loss): rec(f"{prefix}c{c}-{loss}-{steps}") for c in (1, 2)
-             for loss in ("mse", "poster")}
-        if not all(r.values()):
-            continue
-        g = {loss: r[2, loss]["psnr_linear"] - r[1, loss]["psnr_linear"] for loss in ("mse", "poster")}
-        print(f"| {data} | {r[1, 'mse']['training']['steps']} | {g['mse']:+.2f} | {g['poster']:+.2f} |")
+        for seed in ("", "-seed1", "-seed2"):
+            r = {(c, loss): rec(f"{prefix}c{c}-{loss}-{steps}{seed}") for c in (1, 2)
+                 for loss in ("mse", "poster")}
+            if not all(r.values()):
+                continue
+            g = {loss: r[2, loss]["psnr_linear"] - r[1, loss]["psnr_linear"]
+                 for loss in ("mse", "poster")}
+            print(f"| {data} | {r[1, 'mse']['training']['steps']} "
+                  f"| {r[1, 'mse']['training']['seed']} | {g['mse']:+.2f} | {g['poster']:+.2f} |")
 print()
 print("| data | steps | config | seeds | mse mean | poster mean | mse − poster |")
 print("|---|---|---|---|---|---|---|")

@@ -157,37 +157,55 @@ MARKERS = {"neural": "o", "table-1x": "v", "table-4x": "^", "table-16x": "s",
 
 
 def plot(rows: list[dict], path) -> Path:
-    """One panel per material class: relative RMSE (median over the configurations,
-    bar to the worst) against bytes in memory (log), a marker per family (a hollow
-    circle: a neural recipe other than the default)."""
+    """One panel per material class: the worst relative RMSE over the configurations
+    (the marker; a thin bar down to the median) against bytes in memory (log-log), a
+    colour per material, a marker per family (a hollow circle: a neural recipe other
+    than the default), each material's tables joined by a line (1x, 4x, 16x, full)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
 
     from ..atomic import atomic_savefig
     from ..evaluate.baselines import rmse_at_equal_bytes
     summary = rmse_at_equal_bytes(rows)
     kind_of = {r["material"]: r.get("kind", "") for r in rows}
     kinds = list(dict.fromkeys(kind_of[s["material"]] for s in summary))
-    fig, axes = plt.subplots(1, len(kinds), figsize=(5.5 * len(kinds), 4.2), squeeze=False)
+    fig, axes = plt.subplots(1, len(kinds), figsize=(5.2 * len(kinds), 4.6), squeeze=False)
     materials = list(dict.fromkeys(s["material"] for s in summary))
     colours = {m: f"C{i}" for i, m in enumerate(materials)}
+
+    def marker(family):
+        other = family.startswith("neural-")
+        return MARKERS["neural" if other else family], other
     for ax, kind in zip(axes[0], kinds):
-        for s in summary:
-            if kind_of[s["material"]] != kind:
-                continue
-            neural_other = s["family"].startswith("neural-")
-            ax.errorbar([s["memory_bytes"]], [s["median"]],
-                        yerr=[[0], [s["worst"] - s["median"]]],
-                        fmt=MARKERS["neural" if neural_other else s["family"]],
-                        mfc="none" if neural_other else None,
-                        color=colours[s["material"]], capsize=3,
-                        label=f"{s['material']} {s['family']}")
+        for m in (m for m in materials if kind_of[m] == kind):
+            mine = [s for s in summary if s["material"] == m]
+            tables = sorted((s for s in mine if s["family"].startswith("table")),
+                            key=lambda s: s["memory_bytes"])
+            ax.plot([s["memory_bytes"] for s in tables], [s["worst"] for s in tables],
+                    color=colours[m], lw=0.8, alpha=0.6)
+            for s in mine:
+                fmt, hollow = marker(s["family"])
+                ax.errorbar([s["memory_bytes"]], [s["worst"]],
+                            yerr=[[s["worst"] - s["median"]], [0]], fmt=fmt, ms=6,
+                            mfc="none" if hollow else colours[m], color=colours[m],
+                            elinewidth=0.6, capsize=0)
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel("bytes in memory")
-        ax.set_ylabel("relative RMSE vs micro-geometry (median, bar: worst)")
+        ax.set_ylabel("relative RMSE vs micro-geometry (worst; bar: median)")
         ax.set_title(kind)
-        ax.legend(fontsize=6, ncol=2)
         ax.grid(True, which="both", alpha=0.3)
-    return atomic_savefig(fig, path)
+        ax.legend(handles=[Line2D([], [], color=colours[m], lw=2, label=m)
+                           for m in materials if kind_of[m] == kind],
+                  fontsize=7, loc="best")
+    families = list(dict.fromkeys(s["family"] for s in summary))
+    handles = []
+    for f in families:
+        fmt, hollow = marker(f)
+        handles.append(Line2D([], [], ls="none", marker=fmt, color="k",
+                              mfc="none" if hollow else "k", label=f))
+    fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8,
+               frameon=False)
+    return atomic_savefig(fig, path, rect=(0, 0.06, 1, 1))

@@ -127,3 +127,23 @@ def test_bench_times_every_family_on_the_plane(table_data, tmp_path, capsys):
     (tmp_path / "notes.txt").write_text("x")
     with pytest.raises(ValueError, match="notes.txt: not a material"):
         material_kind(tmp_path / "notes.txt")
+
+
+def test_the_suite_pbr_fit_is_reused_only_for_its_options(table_data, tmp_path, monkeypatch):
+    """jobs/baselines.pbr_material: fitted once, reused while fit.json records the same
+    options, fitted again under another BSDF (a conductor's: roughconductor)."""
+    import dataclasses
+    from neubtf_mi.jobs import baselines as jobs_baselines
+    from neubtf_mi.jobs import fidelity
+    monkeypatch.setattr(jobs_baselines, "PBR_STEPS", 5)
+    bricks = {m.name: m for m in fidelity.MATERIALS}["bricks-diffuse"]
+    log = []
+    path = jobs_baselines.pbr_material(bricks, table_data, tmp_path, log=log.append)
+    assert path == tmp_path / "pbr" / "bricks-diffuse" and log[0].startswith("fitting")
+    assert jobs_baselines.pbr_material(bricks, table_data, tmp_path, log=log.append) == path
+    assert len([line for line in log if line.startswith("fitting")]) == 1
+    conductor = dataclasses.replace(bricks, bsdf="roughconductor")
+    jobs_baselines.pbr_material(conductor, table_data, tmp_path, log=log.append)
+    assert len([line for line in log if line.startswith("fitting")]) == 2
+    assert json.loads((path / "fit.json").read_text())["bsdf"] == "roughconductor"
+    assert (path / "roughness_alpha.exr").is_file()

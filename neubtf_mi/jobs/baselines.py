@@ -69,14 +69,17 @@ def table_dataset(material, out, options, log=print) -> Path:
 
 
 def pbr_material(material, data, out, log=print) -> Path:
-    """``<out>/pbr/<material>``: ``fit-pbr`` of the default dataset (fitted once)."""
+    """``<out>/pbr/<material>``: ``fit-pbr`` of the default dataset (fitted once: reused
+    while its ``fit.json`` records these options)."""
     from ..data.dataset import load_dataset
     from ..train.pbr_fit import PBROptions, fit_pbr
     path = Path(out) / "pbr" / material.name
-    if (path / "material.xml").is_file():
+    options = PBROptions(bsdf=PBR_BSDF.get(material.kind, "roughplastic"), steps=PBR_STEPS)
+    record = path / "fit.json"
+    if (path / "material.xml").is_file() and record.is_file() and \
+            json.loads(record.read_text()).get("options") == options.to_dict():
         return path
     log(f"fitting {path}")
-    options = PBROptions(bsdf=PBR_BSDF.get(material.kind, "roughplastic"), steps=PBR_STEPS)
     result = fit_pbr(load_dataset(data), options, output=path)
     log(f"  held-out rel. RMSE {result.info['heldout_rel_rmse']:.4f}, "
         f"{result.info['seconds']:.0f} s")

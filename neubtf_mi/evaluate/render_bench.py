@@ -136,7 +136,7 @@ def material_kind(path) -> str:
     ``ValueError`` naming the file."""
     from ..data.btf_table import is_table_file
     path = Path(path)
-    if path.is_dir() and (path / "material.xml").is_file() or path.suffix == ".xml":
+    if (path / "material.xml").is_file() or path.suffix == ".xml" and path.is_file():
         return "pbr"
     if path.suffix == ".npz" and path.is_file():
         return "table" if is_table_file(path) else "neural"

@@ -74,7 +74,7 @@ def main(argv=None) -> int:
         changes["train.steps"] = 200
     if args.steps is not None:
         changes["train.steps"] = args.steps
-    recipes = [r.with_changes(changes, name=r.name) if changes else r for r in recipes]
+    recipes = [r.with_changes(changes) for r in recipes]
     if args.spp is not None:
         options = dataclasses.replace(options, spp=args.spp)
     if not args.trained_only:

@@ -69,7 +69,7 @@ def main(argv=None) -> int:
             noise = None
             for c in configs:
                 r = recipe.with_config(c)
-                weights = _weights_of(out / "weights", f"{name}-{recipe.name}", r)
+                weights = _weights_of(out / "weights", f"{name}-{recipe.name}", r, data)
                 seconds = "—"
                 if not weights.is_file():
                     res = train(data, r, output=weights, eval_every=r.train.steps,
@@ -89,21 +89,25 @@ def main(argv=None) -> int:
     return 0
 
 
-def _weights_of(folder, stem: str, recipe):
-    """``<stem>-<config>.npz``, reused only if it was trained with ``recipe`` (its
-    recorded recipe); a recipe changed by ``--set`` gets ``<stem>-<digest>-<config>.npz``,
-    the digest of its sections."""
+def _weights_of(folder, stem: str, recipe, data):
+    """``<stem>-<config>.npz``, reused only if it is a finished run of ``recipe`` on
+    ``data`` (:func:`neubtf_mi.jobs.job.matches_run`: its configuration and training
+    options); another recipe (``--set``) gets ``<stem>-<digest>-<config>.npz``, the
+    digest of its sections."""
     import hashlib
     import json
 
-    from neubtf_mi.model.weights import info
-    from neubtf_mi.train.recipe import Recipe
+    from neubtf_mi.data import load_dataset
+    from neubtf_mi.jobs.job import matches_run
     path = folder / f"{stem}-{recipe.model.config}.npz"
-    if not path.is_file() or Recipe.recorded(info(path)["info"], path) == recipe:
-        return path
-    sections = {k: v for k, v in recipe.to_dict().items() if k not in ("name", "description")}
-    digest = hashlib.sha1(json.dumps(sections, sort_keys=True).encode()).hexdigest()[:8]
-    return folder / f"{stem}-{digest}-{recipe.model.config}.npz"
+    if path.is_file():
+        cfg = recipe.model_config(load_dataset(data))
+        if not matches_run(path, recipe.options(cfg), cfg):
+            sections = {k: v for k, v in recipe.to_dict().items()
+                        if k not in ("name", "description")}
+            digest = hashlib.sha1(json.dumps(sections, sort_keys=True).encode()).hexdigest()
+            path = folder / f"{stem}-{digest[:8]}-{recipe.model.config}.npz"
+    return path
 
 
 if __name__ == "__main__":

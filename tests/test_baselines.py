@@ -69,7 +69,7 @@ def test_the_suite_table_and_plot(tmp_path):
     from neubtf_mi.jobs import baselines as jobs_baselines
     rows = [{"material": "m", "kind": "glossy", "family": f, "setup": s, "file_bytes": b + 10,
              "memory_bytes": b, "rel_rmse": e * (2 if s == "mirror" else 1),
-             "rel_rmse_pixel": 2 * e, "ratio": 1.0, "floor": 0.01, "render_seconds": 1.5,
+             "rel_rmse_pixel": 2 * e, "ratio": 1.0, "floor": 0.01,
              "render_over_diffuse": {"wavefront": 2.0 * b / 1000, "symbolic": 1.25}}
             for f, b, e in (("neural", 1000, 0.05), ("table-4x", 4000, 0.07), ("pbr", 500, 0.2))
             for s in ("default", "mirror")]

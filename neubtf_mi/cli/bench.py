@@ -8,6 +8,7 @@ import json
 from pathlib import Path
 
 from ..render.passes import MODES
+from . import positive_int
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -17,11 +18,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="instead of a scene: time each material on the validation plane "
                         "beside a grey diffuse (a neubtf weights .npz, a btftable .npz from "
                         "`neubtf factorise`, or a `neubtf fit-pbr` folder)")
-    p.add_argument("--spp", type=int, default=16, help="samples per pixel")
-    p.add_argument("--res", type=int, default=None,
+    p.add_argument("--spp", type=positive_int, default=16, help="samples per pixel")
+    p.add_argument("--res", type=positive_int, default=None,
                    help="image size (the scene's 'res' parameter; default 256, and 128 for "
                         "--materials)")
-    p.add_argument("--repeats", type=int, default=3, help="timed renders per measurement")
+    p.add_argument("--repeats", type=positive_int, default=3, help="timed renders per measurement")
     p.add_argument("--modes", nargs="+", choices=MODES, default=list(MODES),
                    help=f"execution modes to measure (default: {' '.join(MODES)})")
     p.add_argument("--json", type=Path, default=None, help="also write the results as JSON")
@@ -31,10 +32,6 @@ def run(args) -> int:
     from ..atomic import atomic_write_text
     from ..evaluate import render_bench as rb
 
-    for name in ("spp", "res", "repeats"):
-        value = getattr(args, name)
-        if value is not None and value < 1:
-            raise ValueError(f"--{name} must be a positive integer, got {value}")
     if args.materials:
         materials = {str(p): rb.material_bsdf(p) for p in args.materials}
         r = rb.bench_materials(materials, spp=args.spp, res=args.res or 128,

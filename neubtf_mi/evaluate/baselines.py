@@ -17,7 +17,6 @@ same camera, sun, seeds, box filter and reference renders (kept in the suite's
 from __future__ import annotations
 
 import os
-import time
 from pathlib import Path
 
 import numpy as np
@@ -38,11 +37,9 @@ def validate_bsdf(bsdf: dict, data, setup, references=None, mode: str = "symboli
                             seeds=(render_seed(setup, 0), render_seed(setup, 1)))
     scene = _scene(setup, _surface(setup, bsdf, np.zeros(geometry.height.shape), False),
                    bounces)
-    t0 = time.perf_counter()
     image = render_image(scene, setup, render_seed(setup, 3), mode)
     return {"result": compare(image, refs["reference"], setup),
-            "noise_floor": compare(refs["reference_seed2"], refs["reference"], setup),
-            "render_seconds": round(time.perf_counter() - t0, 2)}
+            "noise_floor": compare(refs["reference_seed2"], refs["reference"], setup)}
 
 
 def _files(paths) -> int:
@@ -136,16 +133,21 @@ def baseline_rows(material: str, data, materials: dict, setups: dict, out, *,
             numbers = validate_bsdf(bsdf, data, setup, Path(out) / "references",
                                     mode="wavefront" if kind == "neural" else "symbolic")
             r = numbers["result"]
-            rows.append({"material": material, "family": family, "setup": name,
-                         "file_bytes": size["file"], "memory_bytes": size["memory"],
-                         "rel_rmse": r["rel_rmse"], "rel_rmse_pixel": r["rel_rmse_pixel"],
-                         "ratio": r["ratio"],
-                         "floor": numbers["noise_floor"]["rel_rmse"],
-                         "render_seconds": numbers["render_seconds"]})
+            rows.append(table_row(material, family, name, size, r, numbers["noise_floor"]))
             log(f"[{material} {family} @ {name}] rel. RMSE {r['rel_rmse']:.4f} "
                 f"(pixel {r['rel_rmse_pixel']:.4f}), ratio {r['ratio']:.3f}; "
                 f"{size['memory']:,} B in memory")
     return rows
+
+
+def table_row(material: str, family: str, setup: str, size: dict, result: dict,
+              floor: dict) -> dict:
+    """One row of the equal-bytes table: ``size`` as :func:`storage`'s, ``result`` and
+    ``floor`` as :func:`~neubtf_mi.evaluate.validate.compare`'s."""
+    return {"material": material, "family": family, "setup": setup,
+            "file_bytes": size["file"], "memory_bytes": size["memory"],
+            "rel_rmse": result["rel_rmse"], "rel_rmse_pixel": result["rel_rmse_pixel"],
+            "ratio": result["ratio"], "floor": floor["rel_rmse"]}
 
 
 def rmse_at_equal_bytes(rows: list[dict]) -> list[dict]:

@@ -20,12 +20,11 @@ compiles the kernels; Dr.Jit caches them, so later renders measure execution).
 from __future__ import annotations
 
 import re
-import statistics
 from pathlib import Path
 
 import drjit as dr
 
-from ..timing import median_time, random_queries, wall_times
+from ..timing import median_time, random_queries
 from ..render.driver import render
 from ..render.passes import execution_mode
 from ..render.xml import load_file, load_string, resolving_from, rewrite
@@ -181,8 +180,7 @@ def bench_materials(materials: dict, spp: int = 16, res: int = 128, repeats: int
 
     def seconds(bsdf, mode):
         scene = _scene(setup, _surface(setup, bsdf, np.zeros((1, 1)), False), 0)
-        return statistics.median(wall_times(lambda: render_image(scene, setup, 1, mode),
-                                            repeats))
+        return median_time(lambda: render_image(scene, setup, 1, mode), repeats)
     diffuse = {"type": "diffuse", "reflectance": {"type": "rgb", "value": [0.5] * 3}}
     results = {"spp": spp, "res": res, "view": list(BENCH_VIEW), "light": list(BENCH_LIGHT),
                "modes": {}}

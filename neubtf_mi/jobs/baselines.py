@@ -4,8 +4,8 @@ For a suite material (:data:`neubtf_mi.jobs.fidelity.MATERIALS`) with its defaul
 dataset and trained neural weights (what :func:`~neubtf_mi.jobs.fidelity.run_suite`
 leaves under ``<out>/data`` and ``<out>/weights``), :func:`baseline_cases` makes and
 validates, on the suite's configurations and with its render settings and shared
-reference renders (the neural planes too, as the suite renders them: the same numbers,
-timed beside the others):
+reference renders (the neural families' numbers are the suite's own validation cases;
+all are timed side by side):
 
 * ``neural`` (the suite's ``default`` recipe) and ``neural-<recipe>`` (any other
   recipe the suite trained, e.g. configuration 5's);
@@ -91,9 +91,11 @@ def baseline_cases(material, data, neural: dict, options, out, setups: dict,
     """The baseline rows of ``material`` (module doc); ``data``: its default dataset;
     ``neural``: ``{family: weights file}`` (the tables are sized on the first);
     ``options``: the suite's ``SuiteOptions``; ``setups``: ``{name: (view, light)}``.
-    A family's rows are kept in ``<out>/cases/baselines-<material>-<family>.json``,
-    reused while its file and the setups and options are unchanged; the render times
-    in ``<out>/cases/speed-<material>.json``, while every family's file is."""
+    A neural family's rows are the suite's cases of its weights (rendered here only
+    when missing); every other family's are kept in
+    ``<out>/cases/baselines-<material>-<family>.json``, reused while its file and the
+    setups and options are unchanged; the render times in
+    ``<out>/cases/speed-<material>.json``, while every family's file is."""
     from ..variant import ensure_variant
     ensure_variant()                    # before render_bench: it defines the plugins
     from ..evaluate.baselines import baseline_rows, make_tables, storage
@@ -111,7 +113,12 @@ def baseline_cases(material, data, neural: dict, options, out, setups: dict,
               "options": json.loads(json.dumps(options.to_dict()))}
     cases = out / "cases"
     rows = []
+    for family, weights in neural.items():      # the suite's own validation of it
+        rows += _neural_rows(material, family, Path(weights), data, options, out, setups,
+                             log)
     for family, file in files.items():
+        if family in neural:
+            continue
         stamp = {"file": file, **common}
         cached = cases / f"baselines-{material.name}-{family}.json"
         kept = kept_numbers(cached, stamp)
@@ -128,6 +135,24 @@ def baseline_cases(material, data, neural: dict, options, out, setups: dict,
         r["kind"] = material.kind
         r["render_over_diffuse"] = {m: v["materials"][r["family"]]["over_diffuse"]
                                     for m, v in speed["modes"].items()}
+    return rows
+
+
+def _neural_rows(material, family: str, weights: Path, data, options, out, setups: dict,
+                 log=print) -> list[dict]:
+    """A neural family's rows: the suite's validation cases of ``weights`` (its
+    ``<out>/weights/<material>-<recipe>.npz``, so the cases ``<material>-<recipe>-<setup>``
+    that :func:`~neubtf_mi.jobs.fidelity.run_suite` renders and keeps), not rendered
+    again."""
+    from ..evaluate.baselines import storage, table_row
+    from .fidelity import validate_case
+    size = storage("neural", weights)
+    rows = []
+    for name, view_light in setups.items():
+        numbers = validate_case(weights, data, view_light, options, out,
+                                f"{weights.stem}-{name}", log)
+        rows.append(table_row(material.name, family, name, size, numbers["neural"],
+                              numbers["noise_floor"]))
     return rows
 
 

@@ -24,11 +24,15 @@ def _dirs(n, seed, zmin=0.1):
     return np.stack([r * np.cos(phi), r * np.sin(phi), z], 1).astype(np.float32)
 
 
-def _raw(n, tilt=(0.0, 0.0), alpha=0.25, f0_logit=30.0):
-    a = (alpha - lobe.ALPHA_MIN) / (1 - lobe.ALPHA_MIN)
-    return ([mi.Float(np.full(n, tilt[0], np.float32)), mi.Float(np.full(n, tilt[1], np.float32)),
-             mi.Float(np.full(n, math.log(a / (1 - a)), np.float32))]
-            + [mi.Float(np.full(n, f0_logit, np.float32))] * 3)
+def _logit(p):
+    return math.log(p / (1 - p))
+
+
+def _raw(n, tilt=(0.0, 0.0), alpha=0.25, tint_logit=30.0, coat=0.5, eta=1.5):
+    """The lobe's raw outputs; at the default tint (1) the Fresnel term is 1."""
+    values = [*tilt, _logit((alpha - lobe.ALPHA_MIN) / (1 - lobe.ALPHA_MIN))]
+    values += [tint_logit] * 3 + [_logit(coat), _logit((eta - 1) / lobe.ETA_SPAN)]
+    return [mi.Float(np.full(n, v, np.float32)) for v in values]
 
 
 def _mitsuba_conductor(alpha, normal, wi, wo):
@@ -74,19 +78,36 @@ def test_a_tilted_lobe_is_the_lobe_in_its_frame_and_stays_bounded():
     assert np.all(np.asarray(rho[0].numpy()) <= brdf / lobe.KAPPA + 1e-4)
 
 
-def test_fresnel_is_schlicks_and_the_model_starts_at_a_plastic():
-    n = 3
-    h_dot = np.array([1.0, 0.5, 0.1])
-    # pairs whose half vector is the normal at angle acos(h_dot) to both directions
-    s = np.sqrt(1 - h_dot ** 2)
-    wi = np.stack([s, 0 * s, h_dot], 1).astype(np.float32)
-    wo = np.stack([-s, 0 * s, h_dot], 1).astype(np.float32)
-    f0 = 0.3
-    spec = lobe.reflectance(_raw(n, f0_logit=math.log(f0 / (1 - f0))), mi.Vector3f(*wi.T),
-                            mi.Vector3f(*wo.T))
-    white = lobe.reflectance(_raw(n), mi.Vector3f(*wi.T), mi.Vector3f(*wo.T))
-    ratio = np.asarray(spec[0].numpy()) / np.asarray(white[0].numpy())
-    np.testing.assert_allclose(ratio, f0 + (1 - f0) * (1 - h_dot) ** 5, rtol=1e-4)
+def test_the_fresnel_term_is_a_plastics_at_no_tint_and_a_mirrors_at_full_tint():
+    """t = 0, w = 1: Mitsuba's roughplastic's specular term (a dielectric's Fresnel, not
+    Schlick's); t = 1: the untinted mirror (F = 1); in between F = t + (1 - t) w F_d."""
+    n = 4096
+    wi, wo = _dirs(n, 5, zmin=0.05), _dirs(n, 6, zmin=0.05)
+    wi_, wo_ = mi.Vector3f(*wi.T), mi.Vector3f(*wo.T)
+    plastic = mi.load_dict({"type": "roughplastic", "distribution": "ggx", "alpha": 0.25,
+                            "int_ior": 1.49, "ext_ior": 1.0, "sample_visible": False,
+                            "diffuse_reflectance": {"type": "rgb", "value": 0.0}})
+    si = dr.zeros(mi.SurfaceInteraction3f, n)
+    si.sh_frame = mi.Frame3f(mi.Vector3f(0, 0, 1))
+    si.wi = wo_
+    ref = np.asarray(plastic.eval(mi.BSDFContext(), si, wi_).numpy())[0]
+    coat = lobe.reflectance(_raw(n, tint_logit=-30.0, coat=1 - 1e-7, eta=1.49), wi_, wo_)
+    ours = np.asarray(coat[0].numpy()) * wi[:, 2]
+    assert np.sqrt(np.mean((ours - ref) ** 2)) < 1e-4 * ref.mean()
+    # Schlick's approximation of the same plastic is off by more than the check allows
+    h = (wi + wo) / np.linalg.norm(wi + wo, axis=1, keepdims=True)
+    f_d = lambda eta: np.asarray(lobe.fresnel_dielectric(mi.Float(np.sum(h * wi, 1)),
+                                                         eta).numpy())
+    f0 = (0.49 / 2.49) ** 2
+    schlick = ours / f_d(1.49) * (f0 + (1 - f0) * (1 - np.sum(h * wi, 1)) ** 5)
+    assert np.sqrt(np.mean((schlick - ref) ** 2)) > 1e-2 * ref.mean()
+    mirror = np.asarray(lobe.reflectance(_raw(n), wi_, wo_)[0].numpy())
+    half = np.asarray(lobe.reflectance(_raw(n, tint_logit=_logit(0.3), coat=0.6, eta=2.2),
+                                       wi_, wo_)[0].numpy())
+    np.testing.assert_allclose(half / mirror, 0.3 + 0.7 * 0.6 * f_d(2.2), rtol=1e-4)
+
+
+def test_the_model_starts_at_a_plastics_lobe():
     model = NeuralBTF.create(poster_config(5, resolution=8, parallax=False, seed=1))
     bias = model.decoder.layers()[-1][1][3:]
     # the initial layer's own small biases, shifted to the lobe's starting parameters

@@ -2,8 +2,9 @@
 
 The decoder of configuration 5 (``ModelConfig.lobe``) outputs, besides its neural
 ``rho``, the parameters of one microfacet lobe per query (:data:`OUTPUTS` raw values):
-a tilt ``(t_x, t_y)`` of the shading normal, a roughness logit and an RGB Fresnel
-logit. The lobe is added to the neural ``rho``, so the network only has to produce
+a tilt ``(t_x, t_y)`` of the shading normal, a roughness logit and the Fresnel
+term's logits: an RGB tint ``t``, a coat weight ``w`` and a coat's index of refraction
+``eta``. The lobe is added to the neural ``rho``, so the network only has to produce
 smooth parameters of a lobe, not the lobe's narrow shape itself (docs/fidelity.md,
 "Known answers").
 
@@ -17,7 +18,14 @@ vector of ``wi`` and ``wo``, ``c_i = n . wi``, ``c_o = n . wo``:
   Smith's separable masking-shadowing of GGX (Walter et al. 2007, eq. 34), as
   Mitsuba 3's ``MicrofacetDistribution::G`` has it, so that the lobe is the specular
   term of Mitsuba's ``roughplastic`` and ``roughconductor`` (the generator's bases);
-* ``F = F0 + (1 - F0) (1 - h . wi)^5`` (Schlick 1994).
+* ``F = t + (1 - t) w F_d(h . wi, eta)``, ``F_d`` the unpolarised Fresnel reflectance
+  of a dielectric of relative index ``eta`` (Mitsuba 3's ``fresnel``; Born and Wolf,
+  "Principles of Optics", 1.5.3). A plastic's specular term is ``F_d`` exactly
+  (``t = 0, w = 1``; Mitsuba's ``roughplastic``), a tinted mirror's is the constant
+  ``t`` (``roughconductor`` with ``material = none``), and a metal's Schlick-like rise
+  at grazing angles lies between. Schlick's ``F0 + (1 - F0) (1 - h . wi)^5`` is not a
+  dielectric's: on the flat plastic known answers its error is a narrow function of the
+  highlight that the neural term then has to cancel (experiments/fresnel).
 
 A BTF value is ``rho * cos(theta_i)`` with the patch's ``cos(theta_i) = wi.z``
 (docs/radiometry.md). A lobe in a tilted frame has the foreshortening ``c_i`` of its
@@ -38,16 +46,21 @@ import math
 import drjit as dr
 import mitsuba as mi
 
-#: Raw decoder outputs of the lobe: tilt x, y; roughness logit; Fresnel logits R, G, B.
-OUTPUTS = 6
+#: Raw decoder outputs of the lobe: tilt x, y; the roughness logit; the Fresnel
+#: term's tint logits R, G, B, coat weight logit and index-of-refraction logit.
+OUTPUTS = 8
 #: Index of the first logit among them (``ModelConfig.lobe_gain`` scales the logits).
 LOGITS = 2
 #: The roughness ``alpha = ALPHA_MIN + (1 - ALPHA_MIN) sigmoid(a)``.
 ALPHA_MIN = 0.02
-#: Initial roughness and Fresnel reflectance (a plastic's ``F0``): the last layer's
+#: The coat's ``eta = 1 + ETA_SPAN sigmoid(e)``.
+ETA_SPAN = 2.0
+#: Initial roughness, tint, coat weight and index (a plastic's lobe): the last layer's
 #: biases start at their logits (:func:`initial_biases`).
 ALPHA_INIT = 0.3
-F0_INIT = 0.04
+TINT_INIT = 0.005
+COAT_INIT = 0.95
+ETA_INIT = 1.5
 #: Cosines below which a direction counts as below the facet's horizon.
 COS_EPS = 1e-4
 #: ``rho`` is at most ``1 / KAPPA`` times the lobe's in-frame BRDF (module doc).
@@ -60,9 +73,10 @@ def _logit(p: float) -> float:
 
 def initial_biases() -> list[float]:
     """Biases added to the lobe's outputs at initialisation: no tilt, ``ALPHA_INIT``,
-    ``F0_INIT``."""
+    ``TINT_INIT``, ``COAT_INIT``, ``ETA_INIT``."""
     a = _logit((ALPHA_INIT - ALPHA_MIN) / (1.0 - ALPHA_MIN))
-    return [0.0, 0.0, a] + [_logit(F0_INIT)] * 3
+    return ([0.0, 0.0, a] + [_logit(TINT_INIT)] * 3
+            + [_logit(COAT_INIT), _logit((ETA_INIT - 1.0) / ETA_SPAN)])
 
 
 def _sigmoid(x):
@@ -81,6 +95,16 @@ def ggx(cos_h, alpha2):
     return alpha2 / (dr.pi * t * t)
 
 
+def fresnel_dielectric(cos, eta):
+    """Mitsuba's ``fresnel(cos, eta)`` from outside (``0 <= cos <= 1``, ``eta > 1``): the
+    mean of the s- and p-polarised reflectances of a dielectric interface."""
+    # Snell: cos_t^2 = 1 - sin_i^2 / eta^2 > 0 for eta > 1 (no total internal reflection)
+    cos_t = dr.sqrt(dr.maximum(1.0 - (1.0 - cos * cos) * dr.rcp(eta * eta), 0.0))
+    r_s = (cos - eta * cos_t) * dr.rcp(cos + eta * cos_t)
+    r_p = (eta * cos - cos_t) * dr.rcp(eta * cos + cos_t)
+    return 0.5 * (r_s * r_s + r_p * r_p)
+
+
 def reflectance(raw: list, wi, wo) -> list:
     """The lobe's ``rho`` (3 channels) from the decoder's :data:`OUTPUTS` raw values and
     the unit directions ``wi`` (light), ``wo`` (view) in the patch frame (module doc)."""
@@ -93,12 +117,12 @@ def reflectance(raw: list, wi, wo) -> list:
     visible = (c_i > COS_EPS) & (c_o > COS_EPS)
     g2 = smith_g1(c_i, alpha2) * smith_g1(c_o, alpha2)
     d = ggx(dr.dot(n, h), alpha2)
-    m = 1.0 - dr.clip(dr.dot(h, wi), 0.0, 1.0)
-    m5 = dr.square(dr.square(m)) * m
+    eta = 1.0 + ETA_SPAN * _sigmoid(raw[7])
+    coat = _sigmoid(raw[6]) * fresnel_dielectric(dr.clip(dr.dot(h, wi), 0.0, 1.0), eta)
     scale = d * g2 / (4.0 * dr.maximum(c_o, COS_EPS) * dr.maximum(wi.z, KAPPA * c_i))
     scale = dr.select(visible, scale, 0.0)
     out = []
     for logit in raw[3:6]:
-        f0 = _sigmoid(logit)
-        out.append(dr.fma(1.0 - f0, m5, f0) * scale)
+        t = _sigmoid(logit)
+        out.append(dr.fma(1.0 - t, coat, t) * scale)
     return out

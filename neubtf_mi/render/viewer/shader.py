@@ -86,7 +86,7 @@ def visibility_module(config: dict) -> str | None:
 
 
 #: Raw decoder outputs of the analytic lobe (``model/lobe.py``'s ``OUTPUTS``).
-LOBE_OUTPUTS = 6
+LOBE_OUTPUTS = 8
 
 
 def _f(x: float) -> str:
@@ -457,11 +457,12 @@ vec2 nb_lookup_uv(vec2 uv, vec3 wo, float lod, bool parallax) {{
     n_out = layout.layers["decoder"][-1][1]
     lobe = ""
     if cfg.get("lobe"):
-        # raw outputs 3..8: tilt x, y; roughness logit, Fresnel logits R, G, B (the
-        # logits times ModelConfig.lobe_gain)
+        # raw outputs 3..10: tilt x, y; the roughness logit, tint logits R, G, B, coat
+        # weight and index logits (the logits times ModelConfig.lobe_gain)
         g = _f(cfg.get("lobe_gain", 1.0))
         lobe = (f"    rho += nb_lobe(y[0].w, y[1].x, {g} * y[1].y, "
-                f"{g} * vec3(y[1].z, y[1].w, y[2].x), wi, wo);\n")
+                f"{g} * vec3(y[1].z, y[1].w, y[2].x), {g} * y[2].y, {g} * y[2].z, "
+                "wi, wo);\n")
     out.append(f"""
 // NeuralBTF._rho: the decoder at uv' (times the visibility module's sigmoid).
 vec3 nb_rho(vec2 uv, vec3 wi, vec3 wo, float lod, bool parallax) {{
@@ -505,12 +506,18 @@ def _lobe_glsl() -> str:
         raise ShaderError(f"the analytic lobe has {lobe.OUTPUTS} outputs; the viewer's "
                           f"shader reads {LOBE_OUTPUTS}")
     return f"""
-// lobe.smith_g1, lobe.ggx, lobe.reflectance
+// lobe.smith_g1, lobe.fresnel_dielectric, lobe.ggx, lobe.reflectance
+float nb_fresnel_dielectric(float c, float eta) {{
+    float ct = sqrt(max(1.0 - (1.0 - c * c) / (eta * eta), 0.0));
+    float rs = (c - eta * ct) / (c + eta * ct);
+    float rp = (eta * c - ct) / (eta * c + ct);
+    return 0.5 * (rs * rs + rp * rp);
+}}
 float nb_smith_g1(float c, float alpha2) {{
     float c2 = max(c * c, {_f(lobe.COS_EPS * lobe.COS_EPS)});
     return 2.0 / (1.0 + sqrt(1.0 + alpha2 * (1.0 - c2) / c2));
 }}
-vec3 nb_lobe(float tx, float ty, float a, vec3 fresnel, vec3 wi, vec3 wo) {{
+vec3 nb_lobe(float tx, float ty, float a, vec3 tint, float w, float e, vec3 wi, vec3 wo) {{
     vec3 n = normalize(vec3(tx, ty, 1.0));
     float alpha = {_f(lobe.ALPHA_MIN)} + {_f(1.0 - lobe.ALPHA_MIN)} * (1.0 / (1.0 + exp(-a)));
     float alpha2 = alpha * alpha;
@@ -520,12 +527,12 @@ vec3 nb_lobe(float tx, float ty, float a, vec3 fresnel, vec3 wi, vec3 wo) {{
     float ch = dot(n, h);
     float t = ch * ch * (alpha2 - 1.0) + 1.0;
     float d = alpha2 / ({_f(math.pi)} * t * t);
-    float m = 1.0 - clamp(dot(h, wi), 0.0, 1.0);
-    float m5 = (m * m) * (m * m) * m;
+    float eta = 1.0 + {_f(lobe.ETA_SPAN)} * (1.0 / (1.0 + exp(-e)));
+    float coat = (1.0 / (1.0 + exp(-w))) * nb_fresnel_dielectric(clamp(dot(h, wi), 0.0, 1.0), eta);
     float scale = d * g2 / (4.0 * max(co, {_f(lobe.COS_EPS)}) * max(wi.z, {_f(lobe.KAPPA)} * ci));
     if (!(ci > {_f(lobe.COS_EPS)} && co > {_f(lobe.COS_EPS)})) scale = 0.0;
-    vec3 f0 = 1.0 / (1.0 + exp(-fresnel));
-    return ((1.0 - f0) * m5 + f0) * scale;
+    vec3 k = 1.0 / (1.0 + exp(-tint));
+    return ((1.0 - k) * coat + k) * scale;
 }}
 """
 

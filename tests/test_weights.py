@@ -64,6 +64,19 @@ def test_bad_files_fail_with_a_message_naming_the_file(small_model, tmp_path, ch
     assert "bad.npz" in str(exc.value)
 
 
+def test_a_file_of_another_lobe_is_refused_naming_the_lobe(tmp_path):
+    """A configuration-5 file whose decoder has another number of lobe outputs (an older
+    lobe's) is refused with the reason, not loaded into the wrong parameters."""
+    from neubtf_mi.model import NeuralBTF, lobe, poster_config
+    model = NeuralBTF.create(poster_config(5, resolution=8, parallax=False, seed=1))
+    path = weights.save(model, tmp_path / "lobe.npz")
+    last = f"decoder.mlp.{model.cfg.depth}"
+    _rewrite(path, lambda a, h: a.update({f"{last}.weight": a[f"{last}.weight"][:-2],
+                                          f"{last}.bias": a[f"{last}.bias"][:-2]}))
+    with pytest.raises(WeightsError, match=f"lobe.npz.*lobe has {lobe.OUTPUTS} outputs"):
+        weights.load(path)
+
+
 def test_missing_and_non_npz_files(tmp_path):
     with pytest.raises(WeightsError, match="no such weights file"):
         weights.load(tmp_path / "absent.npz")

@@ -51,7 +51,7 @@ from pathlib import Path
 import numpy as np
 
 from ..atomic import atomic_savez, read_format_npz
-from . import mlp
+from . import lobe, mlp
 from .config import ModelConfig
 from .importance_sampler import ImportanceSampler, SamplerConfig
 from .neural_btf import NeuralBTF
@@ -142,8 +142,12 @@ def read(path) -> tuple[dict, dict[str, np.ndarray]]:
         if a.dtype != np.float32:
             raise WeightsError(f"{path}: array {key!r} has dtype {a.dtype}, expected float32")
         if a.shape != shape:
+            hint = ""
+            if cfg.lobe and key == f"decoder.mlp.{cfg.depth}.weight":
+                hint = (f": configuration 5's analytic lobe has {lobe.OUTPUTS} outputs "
+                        "(model/lobe.py); a file written for another lobe must be retrained")
             raise WeightsError(f"{path}: array {key!r} has shape {a.shape}, expected {shape} "
-                               f"for its configuration")
+                               f"for its configuration{hint}")
         if not np.all(np.isfinite(a)):
             raise WeightsError(f"{path}: array {key!r} contains NaN or Inf values")
     header["config"] = cfg

@@ -19,8 +19,8 @@ vector of ``wi`` and ``wo``, ``c_i = n . wi``, ``c_o = n . wo``:
   Mitsuba 3's ``MicrofacetDistribution::G`` has it, so that the lobe is the specular
   term of Mitsuba's ``roughplastic`` and ``roughconductor`` (the generator's bases);
 * ``F = t + (1 - t) w F_d(h . wi, eta)``, ``F_d`` the unpolarised Fresnel reflectance
-  of a dielectric of relative index ``eta`` (Mitsuba 3's ``fresnel``; Born and Wolf,
-  "Principles of Optics", 1.5.3). A plastic's specular term is ``F_d`` exactly
+  of a dielectric of relative index ``eta`` (Fresnel's equations, as Mitsuba 3's
+  ``fresnel`` has them). A plastic's specular term is ``F_d`` exactly
   (``t = 0, w = 1``; Mitsuba's ``roughplastic``), a tinted mirror's is the constant
   ``t`` (``roughconductor`` with ``material = none``), and a metal's Schlick-like rise
   at grazing angles lies between. Schlick's ``F0 + (1 - F0) (1 - h . wi)^5`` is not a

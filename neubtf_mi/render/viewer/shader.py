@@ -457,12 +457,14 @@ vec2 nb_lookup_uv(vec2 uv, vec3 wo, float lod, bool parallax) {{
     n_out = layout.layers["decoder"][-1][1]
     lobe = ""
     if cfg.get("lobe"):
-        # raw outputs 3..10: tilt x, y; the roughness logit, tint logits R, G, B, coat
-        # weight and index logits (the logits times ModelConfig.lobe_gain)
+        # the decoder's outputs 3.. are lobe.reflectance's raw values, its logits
+        # (from lobe.LOGITS on) times ModelConfig.lobe_gain, as NeuralBTF._rho has them
+        from ...model import lobe as analytic
         g = _f(cfg.get("lobe_gain", 1.0))
-        lobe = (f"    rho += nb_lobe(y[0].w, y[1].x, {g} * y[1].y, "
-                f"{g} * vec3(y[1].z, y[1].w, y[2].x), {g} * y[2].y, {g} * y[2].z, "
-                "wi, wo);\n")
+        raw = [f"y[{k // 4}].{'xyzw'[k % 4]}" for k in range(3, 3 + analytic.OUTPUTS)]
+        raw = raw[:analytic.LOGITS] + [f"{g} * {r}" for r in raw[analytic.LOGITS:]]
+        lobe = (f"    rho += nb_lobe({', '.join(raw[:3])}, vec3({', '.join(raw[3:6])}), "
+                f"{', '.join(raw[6:])}, wi, wo);\n")
     out.append(f"""
 // NeuralBTF._rho: the decoder at uv' (times the visibility module's sigmoid).
 vec3 nb_rho(vec2 uv, vec3 wi, vec3 wo, float lod, bool parallax) {{

@@ -1,11 +1,12 @@
 """Known answers: each configuration against the exact BTF of its own training pairs.
 
 The patches of neubtf_mi/evaluate/known_answers.py (a flat rough plastic or conductor:
-one BRDF at every texel; planar facets with and without shadows) are generated with
-the generator's defaults, trained with each recipe at each configuration, and held
-against the same pairs rendered again at 256 samples per texel, per band of light
-elevation: relative RMSE (RMSE / mean of the exact BTF), the targets' own noise, and
-the mean ratio. Datasets and weights are kept under ``--out`` and reused.
+one BRDF at every texel; planar facets with and without shadows, and without parallax)
+are generated with the generator's defaults, trained with each recipe at each
+configuration, and held against the same pairs rendered again at 256 samples per
+texel, per band of light elevation: relative RMSE (RMSE / mean of the exact BTF), the
+targets' own noise, and the mean ratio. Datasets and weights are kept under ``--out``
+and reused.
 
     python benchmarks/known_answers.py --configs 4,5
     python benchmarks/known_answers.py --answers flat-plastic-0.2 --configs 1,2,3,4,5
@@ -43,7 +44,7 @@ def main(argv=None) -> int:
     if args.list:
         for k in KNOWN_ANSWERS:
             print(f"{k.name}: {k.relief}, {k.bsdf} (alpha {k.roughness:g}), "
-                  f"shadows {k.shadows}")
+                  f"shadows {k.shadows}, parallax {k.parallax}")
         return 0
     neubtf_mi.set_variant()
     dr.set_thread_count(args.threads)

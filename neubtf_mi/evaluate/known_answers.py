@@ -4,9 +4,15 @@
   interreflections): every texel holds the same BRDF, the base BSDF itself, and its
   data carry almost no Monte Carlo noise;
 * ``facets-*``: a triangle wave along x (planar facets tilted by +-:data:`FACET_DEGREES`,
-  :data:`FACET_PERIOD` texels a period), without shadows or interreflections: each
-  texel's BTF is the base BSDF in its facet's frame;
-* ``facets-*-shadows``: the same facets with their cast shadows.
+  :data:`FACET_PERIOD` texels a period), without shadows or interreflections: seen
+  along the normal each texel's BTF is the base BSDF in its facet's frame; an oblique
+  view also sees the neighbouring texels' facets (parallax and masking), so the offset
+  network has to be right too;
+* ``facets-*-shadows``: the same facets with their cast shadows;
+* ``facets-*-no-parallax``: the same facets rendered without parallax (the generator's
+  ``parallax`` off: each texel shades the point below it, a flat plane with the facets'
+  normals): at every view each texel's BTF is exactly the base BSDF in its facet's frame
+  (:func:`analytic_btf`), black where the view is below the facet's horizon.
 
 Each is generated with the generator's defaults (:data:`SPP` samples per texel, one
 level, :data:`SEED`); :func:`fit_table` holds a trained network against the exact BTF
@@ -36,13 +42,14 @@ FACET_PERIOD = 16
 
 @dataclass(frozen=True)
 class KnownAnswer:
-    """A known-answer patch: its relief (``flat`` or ``facets``), base BSDF, roughness
-    and whether the facets cast shadows."""
+    """A known-answer patch: its relief (``flat`` or ``facets``), base BSDF, roughness,
+    whether the facets cast shadows and whether the relief is seen with parallax."""
     name: str
     relief: str
     bsdf: str
     roughness: float = 0.3
     shadows: bool = False
+    parallax: bool = True
 
     def maps(self, resolution: int = RESOLUTION):
         """``(height [H, W] in [0, 1], albedo [H, W, 3], height_scale)``."""
@@ -64,8 +71,64 @@ KNOWN_ANSWERS = (
     KnownAnswer("facets-diffuse", "facets", "diffuse"),
     KnownAnswer("facets-plastic-0.2", "facets", "roughplastic", 0.2),
     KnownAnswer("facets-plastic-0.2-shadows", "facets", "roughplastic", 0.2, shadows=True),
+    KnownAnswer("facets-plastic-0.2-no-parallax", "facets", "roughplastic", 0.2,
+                parallax=False),
 )
 BY_NAME = {k.name: k for k in KNOWN_ANSWERS}
+
+
+def facet_tilts(resolution: int = RESOLUTION) -> tuple[np.ndarray, np.ndarray]:
+    """Per texel column of a ``facets`` answer: its facet's tilt about y in degrees
+    (negative on the rising half of the wave, whose normal leans towards -x) and whether
+    it is a kink's column, half facet and half flat: the mesh's vertices sit at texel
+    centres (data/geometry.py), so the quad between the two centres at a crest or a
+    trough is flat."""
+    x = np.arange(resolution) % FACET_PERIOD
+    half = FACET_PERIOD // 2
+    return (np.where(x < half, -FACET_DEGREES, FACET_DEGREES),
+            np.isin(x % half, (0, half - 1)))
+
+
+def analytic_btf(answer: KnownAnswer, wi, wo, column, albedo: float = ALBEDO) -> np.ndarray:
+    """The exact BTF ``[N]`` (its grey albedo: one channel) of ``answer`` at texel columns
+    ``column`` for unit directions ``wi``, ``wo`` (``[N, 3]``, the patch frame): the base
+    BSDF in the texel's facet frame times the facet's cosine (a kink's column: the mean
+    of its facet and the flat), for the answers where that is the whole BTF: the flat
+    ones and facets without parallax or shadows. ``albedo`` 0: a plastic's specular
+    term alone. Needs a Mitsuba variant set."""
+    import drjit as dr
+    import mitsuba as mi
+
+    from ..data.geometry import ALBEDO_MARKER, base_bsdf
+    if answer.shadows or (answer.relief != "flat" and answer.parallax):
+        raise ValueError(f"{answer.name}: its BTF is not the base BSDF in each facet's "
+                         "frame (it has shadows or parallax); only the 256-spp render "
+                         "is exact (oracle.exact_btf)")
+    wi, wo = np.asarray(wi, np.float64), np.asarray(wo, np.float64)
+    column = np.asarray(column)
+    record = {k: {"type": "rgb", "value": float(albedo)} if v == ALBEDO_MARKER else v
+              for k, v in base_bsdf(answer.bsdf, answer.roughness).items()}
+    bsdf = mi.load_dict(record)
+
+    def in_facet_frame(tilt_deg):
+        t = np.radians(tilt_deg)
+        c, s = np.cos(t), np.sin(t)
+        # the rotation about y taking the facet's normal (sin t, 0, cos t) to z
+        rot = lambda v: np.stack([c * v[:, 0] - s * v[:, 2], v[:, 1],
+                                  s * v[:, 0] + c * v[:, 2]], 1)
+        fi, fo = rot(wi), rot(wo)
+        si = dr.zeros(mi.SurfaceInteraction3f, len(wi))
+        si.sh_frame = mi.Frame3f(mi.Vector3f(0, 0, 1))
+        si.wi = mi.Vector3f(*fo.T)
+        f = np.asarray(bsdf.eval(mi.BSDFContext(), si, mi.Vector3f(*fi.T)).numpy())[0]
+        return f * ((fi[:, 2] > 0) & (fo[:, 2] > 0))      # eval includes the cosine
+
+    flat = in_facet_frame(np.zeros(len(wi)))
+    if answer.relief == "flat":
+        return flat
+    tilt, kink = facet_tilts(FACET_PERIOD)
+    facet = in_facet_frame(tilt[column % FACET_PERIOD])
+    return np.where(kink[column % FACET_PERIOD], 0.5 * (facet + flat), facet)
 
 
 def generate_known_answer(answer: KnownAnswer, out, resolution: int = RESOLUTION,
@@ -77,7 +140,7 @@ def generate_known_answer(answer: KnownAnswer, out, resolution: int = RESOLUTION
     relief = answer.relief != "flat"
     return generate(height, albedo, out, height_scale=scale, bsdf=answer.bsdf,
                     roughness=answer.roughness, resolution=resolution, lods=1, spp=spp,
-                    seed=SEED, parallax=relief, shadows=answer.shadows,
+                    seed=SEED, parallax=relief and answer.parallax, shadows=answer.shadows,
                     interreflections=0, progress=progress,
                     meta={"material": answer.name, "producer": {"known_answer": answer.name}},
                     **changes)

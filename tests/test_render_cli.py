@@ -110,6 +110,25 @@ def test_bench_reports_ratios():
     assert m["queries"] > 0 and m["neubtf_over_diffuse"] > 0
 
 
+def test_bench_sets_the_scenes_parameters(tmp_path, capsys):
+    """``neubtf bench SCENE -D material=...``: the material reaches the scene (a missing
+    one is named by the plugin), the parameters are recorded; the image size is given
+    once, and -D has no scene to go to with --materials."""
+    out = tmp_path / "b.json"
+    bricks = str(ROOT / "scenes" / "materials" / "bricks.npz")
+    assert main(["bench", str(PREVIEW), "-D", f"material={bricks}", "--res", "8", "--spp",
+                 "1", "--repeats", "1", "--modes", "wavefront", "--json", str(out)]) == 0
+    assert json.loads(out.read_text())["params"] == {"material": bricks, "res": "8"}
+    capsys.readouterr()
+    assert main(["bench", str(PREVIEW), "-D", f"material={tmp_path / 'none.npz'}", "--res",
+                 "8", "--spp", "1", "--repeats", "1", "--modes", "wavefront"]) == 1
+    assert "none.npz" in capsys.readouterr().err
+    assert main(["bench", str(PREVIEW), "-D", "res=8", "--res", "16"]) == 1
+    assert "give the image size once" in capsys.readouterr().err
+    assert main(["bench", "--materials", bricks, "-D", "res=8"]) == 1
+    assert "--materials" in capsys.readouterr().err
+
+
 def test_help_runs_without_a_variant():
     out = subprocess.run([sys.executable, "-m", "neubtf_mi.cli", "--help"], capture_output=True,
                          text=True, timeout=120)

@@ -85,6 +85,19 @@ def positive_int(text: str) -> int:
     return value
 
 
+def add_scene_defines(p: argparse.ArgumentParser) -> None:
+    """``-D NAME=VALUE`` (repeatable, into ``args.defines``): a scene parameter."""
+    def define(text: str):
+        if "=" not in text:
+            raise argparse.ArgumentTypeError(f"-D takes NAME=VALUE, got {text!r}")
+        name, value = text.split("=", 1)
+        return name.strip(), value
+    p.add_argument("-D", dest="defines", type=define, action="append", default=[],
+                   metavar="NAME=VALUE",
+                   help="set a scene parameter declared with <default name=...> "
+                        "(e.g. -D res=256 -D material=materials/bumps.npz)")
+
+
 #: Top-level options followed by a value (``--threads 2``, ``--variant cuda_ad_rgb``).
 TAKES_VALUE = ("--threads", "--variant")
 

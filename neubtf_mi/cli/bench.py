@@ -1,5 +1,9 @@
 """``neubtf bench``: render time of a scene with neubtf, as ratios to diffuse; or of
-any materials (neural, tabulated, PBR) side by side on the validation plane."""
+any materials (neural, tabulated, PBR) side by side on the validation plane.
+
+    neubtf bench scenes/preview.xml -D material=materials/bricks.npz   # under neubtf_path
+    neubtf bench --materials A.npz B.npz                              # stock path, a plane
+"""
 
 from __future__ import annotations
 
@@ -8,7 +12,7 @@ import json
 from pathlib import Path
 
 from ..render.passes import MODES
-from . import positive_int
+from . import add_scene_defines, positive_int
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -26,12 +30,20 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--modes", nargs="+", choices=MODES, default=list(MODES),
                    help=f"execution modes to measure (default: {' '.join(MODES)})")
     p.add_argument("--json", type=Path, default=None, help="also write the results as JSON")
+    add_scene_defines(p)
 
 
 def run(args) -> int:
     from ..atomic import atomic_write_text
     from ..evaluate import render_bench as rb
 
+    defines = dict(args.defines)
+    if args.materials and defines:
+        raise ValueError("-D sets a parameter of the scene; with --materials there is none "
+                         "(the materials go on the validation plane)")
+    if "res" in defines and args.res is not None:
+        raise ValueError(f"--res {args.res} and -D res={defines['res']}: give the image size "
+                         "once")
     if args.materials:
         materials = {str(p): rb.material_bsdf(p) for p in args.materials}
         r = rb.bench_materials(materials, spp=args.spp, res=args.res or 128,
@@ -40,8 +52,9 @@ def run(args) -> int:
     else:
         if not args.scene.is_file():
             raise FileNotFoundError(f"scene file {args.scene} not found")
+        defines.setdefault("res", str(args.res or 256))
         r = rb.bench_render(args.scene, spp=args.spp, repeats=args.repeats, modes=args.modes,
-                            res=str(args.res or 256))
+                            **defines)
         text = rb.format_results(r)
     print(text)
     if args.json:

@@ -11,13 +11,7 @@ import sys
 from pathlib import Path
 
 from ..render.passes import DEFAULT_MAX_PATHS, MODES
-
-
-def _define(text: str):
-    if "=" not in text:
-        raise argparse.ArgumentTypeError(f"-D takes NAME=VALUE, got {text!r}")
-    name, value = text.split("=", 1)
-    return name.strip(), value
+from . import add_scene_defines
 
 
 def _not_positive(value: str) -> bool:
@@ -35,10 +29,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "both formats); another suffix is an error")
     p.add_argument("--spp", type=int, default=None,
                    help="samples per pixel (default: the scene's sampler)")
-    p.add_argument("-D", dest="defines", type=_define, action="append", default=[],
-                   metavar="NAME=VALUE",
-                   help="set a scene parameter declared with <default name=...> "
-                        "(e.g. -D res=256 -D material=materials/bumps.npz)")
+    add_scene_defines(p)
     p.add_argument("--mode", choices=MODES, default="wavefront",
                    help="Dr.Jit execution mode: 'wavefront' runs the network as "
                         "straight-line kernels (fast; memory bounded by --max-paths), "

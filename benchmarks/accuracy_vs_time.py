@@ -1,13 +1,16 @@
 """What accuracy costs in time: PSNR against training time and inference cost.
 
-Trains the poster's four configurations at several step budgets, plus a sweep
-of sizes (channels, levels, hidden width) of configuration 4, on the given
+Trains the poster's four configurations and configuration 5 at several step budgets,
+plus a sweep of sizes (channels, levels, hidden width) of configuration 4, on the given
 materials; writes ``docs/results/accuracy_vs_time.json`` (``--result``) and, with
-``--plot``, a two-panel PNG with the Pareto fronts marked. The runs are jobs of the job runner (``--ray`` runs them
-as Ray tasks); finished runs are reused (weights under ``--cache``).
+``--plot``, a two-panel PNG with the Pareto fronts marked. The runs are jobs of the job
+runner (``--ray`` runs them as Ray tasks); finished runs are reused (weights under
+``--cache``).
 
     python benchmarks/accuracy_vs_time.py --suite out/ablation/data \\
         --materials bricks,weave --threads 1 --plot docs/results/accuracy_vs_time.png
+    python benchmarks/accuracy_vs_time.py --suite out/ablation/data --configs 4,5 \\
+        --size-steps 0 --threads 1 --result -          # two configurations, same run
 """
 
 from __future__ import annotations
@@ -36,13 +39,15 @@ from neubtf_mi.jobs.runner import add_runner_arguments, run_jobs, runner_options
 from neubtf_mi.train.recipe import dataset_config  # noqa: E402
 
 
-def variants(steps_list, size_steps):
-    """(label, config, overrides, steps): configs 1-4 x budgets, then config-4 sizes."""
+def variants(configs, steps_list, size_steps):
+    """(label, config, overrides, steps): ``configs`` x budgets, then config-4 sizes
+    (none when ``size_steps`` is 0)."""
     out = [(f"{config_name(dataset_config_stub(c))}", c, {}, s)
-           for c in (1, 2, 3, 4) for s in steps_list]
-    for k, v in (("channels", 2), ("channels", 8), ("levels", 3), ("hidden", 16),
-                 ("hidden", 64), ("depth", 1)):
-        out.append((f"sincat {k}={v}", 4, {k: v}, size_steps))
+           for c in configs for s in steps_list]
+    if size_steps:
+        for k, v in (("channels", 2), ("channels", 8), ("levels", 3), ("hidden", 16),
+                     ("hidden", 64), ("depth", 1)):
+            out.append((f"sincat {k}={v}", 4, {k: v}, size_steps))
     return out
 
 
@@ -64,8 +69,10 @@ def main(argv=None) -> int:
     ap = _common.parser(__doc__, "accuracy_vs_time.json")
     ap.add_argument("--suite", required=True, help="folder of datasets (an ablation suite)")
     ap.add_argument("--materials", default="bricks,leather", help="datasets of the suite")
-    ap.add_argument("--steps", default="100,300,1000", help="budgets for configs 1-4")
-    ap.add_argument("--size-steps", type=int, default=300, help="budget of the size sweep")
+    ap.add_argument("--configs", default="1,2,3,4,5", help="configurations to train")
+    ap.add_argument("--steps", default="100,300,1000", help="budgets of each configuration")
+    ap.add_argument("--size-steps", type=int, default=300,
+                    help="budget of the size sweep of configuration 4 (0: no sweep)")
     ap.add_argument("--batch", type=int, default=ABLATION_RECIPE.train.batch_size,
                     help="queries per step")
     ap.add_argument("--plot", default=None, metavar="PNG", help="also draw the two panels")
@@ -80,7 +87,8 @@ def main(argv=None) -> int:
     suite = find_suite(args.suite, args.materials.split(","))
     steps_list = [int(s) for s in args.steps.split(",")]
     plan, jobs = [], []      # plan: (label, which, over, steps, opts, [job per material])
-    for label, which, over, steps in variants(steps_list, args.size_steps):
+    configs = [int(c) for c in args.configs.split(",")]
+    for label, which, over, steps in variants(configs, steps_list, args.size_steps):
         recipe = ABLATION_RECIPE.with_changes(
             {"model.config": which, "train.steps": steps, "train.batch_size": args.batch,
              **{f"model.{k}": v for k, v in over.items()}})
@@ -135,7 +143,8 @@ def main(argv=None) -> int:
     return 0
 
 
-COLORS = {"neumip": "tab:gray", "sin": "tab:blue", "cat": "tab:orange", "sincat": "tab:red"}
+COLORS = {"neumip": "tab:gray", "sin": "tab:blue", "cat": "tab:orange", "sincat": "tab:red",
+          "lobe": "tab:green"}
 
 
 def plot(records, front_t, front_q, path, materials):

@@ -15,6 +15,7 @@ runner (``--ray`` runs them as Ray tasks); finished runs are reused (weights und
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 from pathlib import Path
@@ -56,6 +57,17 @@ def dataset_config_stub(c):
     return poster_config(c)
 
 
+def _config_list(text: str) -> list[int]:
+    """argparse type of ``--configs``: ``"4,5"`` -> ``[4, 5]``."""
+    try:
+        configs = [int(c) for c in text.split(",")]
+    except ValueError:
+        configs = []
+    if not configs or any(c not in (1, 2, 3, 4, 5) for c in configs):
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers 1-5, got {text!r}")
+    return configs
+
+
 def pareto(points):
     """Indices of the points no other point beats in both cost (lower) and PSNR (higher)."""
     front = []
@@ -69,7 +81,8 @@ def main(argv=None) -> int:
     ap = _common.parser(__doc__, "accuracy_vs_time.json")
     ap.add_argument("--suite", required=True, help="folder of datasets (an ablation suite)")
     ap.add_argument("--materials", default="bricks,leather", help="datasets of the suite")
-    ap.add_argument("--configs", default="1,2,3,4,5", help="configurations to train")
+    ap.add_argument("--configs", type=_config_list, default="1,2,3,4,5",
+                    help="configurations to train (comma-separated numbers, 1-5)")
     ap.add_argument("--steps", default="100,300,1000", help="budgets of each configuration")
     ap.add_argument("--size-steps", type=int, default=300,
                     help="budget of the size sweep of configuration 4 (0: no sweep)")
@@ -87,8 +100,7 @@ def main(argv=None) -> int:
     suite = find_suite(args.suite, args.materials.split(","))
     steps_list = [int(s) for s in args.steps.split(",")]
     plan, jobs = [], []      # plan: (label, which, over, steps, opts, [job per material])
-    configs = [int(c) for c in args.configs.split(",")]
-    for label, which, over, steps in variants(configs, steps_list, args.size_steps):
+    for label, which, over, steps in variants(args.configs, steps_list, args.size_steps):
         recipe = ABLATION_RECIPE.with_changes(
             {"model.config": which, "train.steps": steps, "train.batch_size": args.batch,
              **{f"model.{k}": v for k, v in over.items()}})

@@ -1,15 +1,16 @@
 """Where a configuration-5 network misses the glossy facets' known answer.
 
-Reads a weights file trained on ``facets-plastic-0.2`` (neubtf_mi/evaluate/known_answers.py)
-and prints, for every column of a facet period, at the mirror configuration of the
-facets tilted towards -x (view along the patch normal, light 40 degrees towards -x): the
-lobe's decoded tilt (degrees about y; the exact facet is at -20 or +20), its spread over
-the column's 256 texels, and the network's BTF against the exact one (a kink's column,
-marked ½, is half facet, half flat). Then, over 48 random lights (up to 80 degrees) at the view along the normal, on the
-columns away from the kinks (where the view ray meets the texel's own facet), the
-network's error split into the column's mean error (``bias``: the same at every texel of
-the column) and the spread around it (``texel``: each texel's latent on its own), as
-relative RMSE per band of light elevation.
+Reads a weights file trained on ``facets-plastic-0.2``
+(neubtf_mi/evaluate/known_answers.py) and prints, for every column of a facet period, at
+the mirror configuration of the facets tilted towards -x (view along the patch normal,
+light 40 degrees towards -x): the lobe's decoded tilt (degrees about y; the exact facet
+is at -20 or +20), its spread over the column's 256 texels, and the network's BTF against
+the exact one (a kink's column, marked ½, is half facet, half flat). Then, over 48 random
+lights (up to 80 degrees) at the view along the normal, on the columns away from the
+kinks (where the view ray meets the texel's own facet), the network's error split into
+the column's mean error (``bias``: the same at every texel of the column) and the spread
+around it (``texel``: each texel's latent on its own), as relative RMSE per band of light
+elevation.
 
 With ``DATA``, the ``facets-plastic-0.2-no-parallax`` dataset the weights were trained on,
 it also splits the network's error on 24 of its training images (the columns away from
@@ -20,9 +21,10 @@ The exact BTF at the view along the normal is analytic (``known_answers.analytic
 the base BSDF in the texel's facet frame): a view along the normal sees the texel's own
 facet, with or without parallax.
 
-    python experiments/facet-lobe/diagnose.py out/known_answers/weights/facets-plastic-0.2-default-5.npz
-    python experiments/facet-lobe/diagnose.py \
-        out/known_answers/weights/facets-plastic-0.2-no-parallax-default-5.npz \
+    python experiments/facet-lobe/diagnose.py \\
+        out/known_answers/weights/facets-plastic-0.2-default-5.npz
+    python experiments/facet-lobe/diagnose.py \\
+        out/known_answers/weights/facets-plastic-0.2-no-parallax-default-5.npz \\
         out/known_answers/data/facets-plastic-0.2-no-parallax
 """
 
@@ -34,13 +36,12 @@ import sys
 import mitsuba as mi
 import numpy as np
 
-BANDS = ((0, 30), (30, 45), (45, 60), (60, 80))
-
 
 def main(weights: str, data: str | None = None) -> None:
     mi.set_variant("llvm_ad_rgb")
-    from neubtf_mi.evaluate.known_answers import (BY_NAME, FACET_DEGREES, FACET_PERIOD,
-                                                  RESOLUTION, analytic_btf, facet_tilts)
+    from neubtf_mi.evaluate.known_answers import (BANDS, BY_NAME, FACET_DEGREES,
+                                                  FACET_PERIOD, RESOLUTION, analytic_btf,
+                                                  facet_tilts)
     from neubtf_mi.model import mlp
     from neubtf_mi.model import weights as weights_io
     model = weights_io.load(weights)
@@ -110,7 +111,7 @@ def horizon_split(model, data: str, images: int = 24, near: float = 0.25) -> Non
     """The error on the training pairs of a facets answer without parallax, near the
     facets' horizon and away from it (module doc)."""
     from neubtf_mi.data.dataset import load_dataset
-    from neubtf_mi.evaluate.known_answers import BY_NAME, analytic_btf, facet_tilts
+    from neubtf_mi.evaluate.known_answers import BANDS, BY_NAME, analytic_btf, facet_tilts
     from neubtf_mi.train.batches import texel_queries
     from neubtf_mi.train.heldout import predict
     ds = load_dataset(data)

@@ -17,12 +17,10 @@ import math
 import mitsuba as mi
 import numpy as np
 
-BANDS = ((0, 30), (30, 45), (45, 60), (60, 80))
-
 
 def main() -> None:
     mi.set_variant("llvm_ad_rgb")
-    from neubtf_mi.evaluate.known_answers import BY_NAME, FACET_DEGREES, analytic_btf
+    from neubtf_mi.evaluate.known_answers import BANDS, BY_NAME, FACET_DEGREES, analytic_btf
     from neubtf_mi.model import lobe
     answer = BY_NAME["facets-plastic-0.2-no-parallax"]
     rng = np.random.default_rng(0)
@@ -46,7 +44,8 @@ def main() -> None:
            -30.0, -30.0, -30.0, 30.0, math.log(e / (1 - e))]
     raw = [mi.Float(np.full(n, v, np.float32)) for v in raw]
     theta = np.degrees(np.arccos(wi[:, 2]))
-    print("the lobe's residual / mean BTF, light θ " + " / ".join(f"{lo}–{hi}°" for lo, hi in BANDS))
+    print("the lobe's residual / mean BTF, light θ "
+          + " / ".join(f"{lo}–{hi}°" for lo, hi in BANDS))
     for kappa in (1.0, 0.5, 0.25):
         lobe.KAPPA = kappa
         value = np.asarray(lobe.reflectance(raw, mi.Vector3f(*wi.T), mi.Vector3f(*wo.T))[0]

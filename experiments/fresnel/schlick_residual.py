@@ -15,20 +15,10 @@ import json
 import sys
 from pathlib import Path
 
-import drjit as dr
 import mitsuba as mi
 import numpy as np
 
 BANDS = ((0, 30), (30, 45), (45, 60), (60, 80))
-
-
-def mitsuba_btf(record: dict, diffuse: float, wi, wo):
-    """The flat patch's BTF ``f cos(theta_i)`` by Mitsuba's own plugin (view = ``si.wi``)."""
-    bsdf = mi.load_dict({**record, "diffuse_reflectance": {"type": "rgb", "value": diffuse}})
-    si = dr.zeros(mi.SurfaceInteraction3f, len(wi))
-    si.sh_frame = mi.Frame3f(mi.Vector3f(0, 0, 1))
-    si.wi = mi.Vector3f(*wo.T)
-    return np.asarray(bsdf.eval(mi.BSDFContext(), si, mi.Vector3f(*wi.T)).numpy())[0]
 
 
 def main(data: str) -> None:
@@ -41,10 +31,11 @@ def main(data: str) -> None:
     wi, wo = (np.load(data / f"{k}.npy", mmap_mode="r")[:24].reshape(-1, 3).astype(np.float64)
               for k in ("wi", "wo"))
     wi, wo = (a / np.linalg.norm(a, axis=1, keepdims=True) for a in (wi, wo))
-    record = {"type": "roughplastic", "distribution": "ggx", "alpha": alpha,
-              "sample_visible": False}
-    total = mitsuba_btf(record, albedo, wi, wo)
-    specular = mitsuba_btf(record, 0.0, wi, wo)
+    # Mitsuba's own roughplastic (known_answers.analytic_btf: the flat answer's BSDF)
+    from neubtf_mi.evaluate.known_answers import BY_NAME, analytic_btf
+    answer, column = BY_NAME[data.name], np.zeros(len(wi), int)
+    total = analytic_btf(answer, wi, wo, column, albedo)
+    specular = analytic_btf(answer, wi, wo, column, 0.0)
     # the lobe with F = 1, then times each Fresnel term
     n = len(wi)
     a = (alpha - lobe.ALPHA_MIN) / (1 - lobe.ALPHA_MIN)

@@ -16,7 +16,7 @@ suite restarts where it stopped:
     python benchmarks/fidelity_suite.py --quick --out out/fid-quick --result -   # minutes
     python benchmarks/fidelity_suite.py --recipes default,experiments/loss/recipes/relative.toml
 
-Recipes (--recipes, comma-separated): the built-in names (default, poster) and recipe
+Recipes (--recipes, comma-separated): the built-in names (default, poster, lobe-relative) and recipe
 files (.toml, or a weights file's recorded recipe); ``--list`` shows the built-in ones
 and the experiments' files.
 """
@@ -32,7 +32,8 @@ def main(argv=None) -> int:
     ap = _common.parser(__doc__, "fidelity.md", threads=2)
     ap.add_argument("--out", default="out/fidelity", help="data, weights, renders and tables")
     ap.add_argument("--recipes", default="default",
-                    help="comma-separated recipes: default, poster, or .toml / .npz files")
+                    help="comma-separated recipes: built-in names (default, poster, "
+                         "lobe-relative) or .toml / .npz files")
     ap.add_argument("--materials", default=None,
                     help="comma-separated suite material names (default: all eight)")
     ap.add_argument("--setups", default=None,

@@ -19,7 +19,7 @@ from neubtf_mi.train.recipe import (BUILTIN, DataRecipe, ModelRecipe, Recipe, Re
 from helpers import make_dataset
 
 ROOT = Path(__file__).resolve().parents[1]
-DEFAULT, POSTER = BUILTIN["default"], BUILTIN["poster"]
+DEFAULT, POSTER, LOBE_RELATIVE = BUILTIN["default"], BUILTIN["poster"], BUILTIN["lobe-relative"]
 
 
 def parsed(command, *argv):
@@ -32,7 +32,7 @@ def test_a_recipe_round_trips_through_toml_and_its_dict(tmp_path):
                                 "data.lods": "all", "sampler.train": True,
                                 "sampler.bands": 2}, name="odd")
     assert odd.model.config == 2                     # a name is stored as its number
-    for r in (DEFAULT, POSTER, odd):
+    for r in (DEFAULT, POSTER, LOBE_RELATIVE, odd):
         path = tmp_path / f"{r.name}.toml"
         path.write_text(r.to_toml())
         back = Recipe.load(path)
@@ -88,6 +88,24 @@ def test_every_entry_point_builds_the_same_default_and_poster_recipes():
     grooves = shipped_materials.recipe_of("grooves")
     assert grooves.train == DEFAULT.train and grooves.data == DEFAULT.data
     assert grooves.model != DEFAULT.model and grooves.sampler.train
+
+
+def test_lobe_relative_is_the_measured_recipe_and_trains_configuration_5(tmp_path, capsys):
+    """The built-in ``lobe-relative`` is the file the suite measured (experiments/log-loss)
+    and `neubtf train --recipe lobe-relative` trains configuration 5 with the relative loss;
+    every command's help names every built-in recipe without importing it."""
+    from neubtf_mi.cli.recipe_options import BUILTIN_NAMES
+    assert BUILTIN_NAMES == ", ".join(BUILTIN)
+    measured = Recipe.load(ROOT / "experiments/log-loss/recipes/lobe-relative.toml")
+    assert LOBE_RELATIVE == measured and LOBE_RELATIVE.name == measured.name
+    assert LOBE_RELATIVE == DEFAULT.with_changes({"model.config": 5, "train.loss": "relative"})
+    data = make_dataset(tmp_path / "ds")
+    out = tmp_path / "lobe.npz"
+    assert main(["train", str(data), "-o", str(out), "--recipe", "lobe-relative", "--steps", "2",
+                 "--set", "train.batch_size=256", "--no-progress"]) == 0
+    info = weights.info(out)
+    assert info["config"]["lobe"] is True and info["info"]["training"]["loss"] == "relative"
+    assert Recipe.load(out).name == "lobe-relative"
 
 
 def test_the_options_build_on_the_recipe_in_order():

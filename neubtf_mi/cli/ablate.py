@@ -6,7 +6,7 @@ import sys
 
 from ..jobs.ablation import ABLATION_RECIPE, DEFAULT_SUITE
 from ..jobs.runner import add_runner_arguments, runner_options
-from .recipe_options import add_recipe_arguments, config_list, recipe_from_args
+from .recipe_options import RECIPE_HELP, add_recipe_arguments, config_list, recipe_from_args
 
 
 def add_arguments(parser) -> None:
@@ -28,8 +28,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--out", default="out/ablation",
                         help="output directory: ablation.md, ablation.json, weights/")
     add_recipe_arguments(parser, default=None, config="",
-                         recipe_help="default or poster, a .toml file or a weights file "
-                                     "(default: the poster's at the quick budget above)")
+                         recipe_help=f"{RECIPE_HELP} (default: the poster's at the quick budget above)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
     add_runner_arguments(parser)
 

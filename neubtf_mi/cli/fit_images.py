@@ -22,7 +22,7 @@ from pathlib import Path
 
 from ..train.options import FIT_CHOICES, IMAGE_LOSSES
 from . import add_loop_arguments, resume_mode, weights_output
-from .recipe_options import add_recipe_arguments, material_recipe, recipe_from_args
+from .recipe_options import RECIPE_HELP, add_recipe_arguments, material_recipe, recipe_from_args
 
 
 def add_arguments(parser) -> None:
@@ -46,9 +46,8 @@ def add_arguments(parser) -> None:
                         help="each image's alpha channel is its mask: pixels of alpha 0 do "
                              "not count in the loss")
     add_recipe_arguments(parser, default=None, config="", steps="image_fit.steps",
-                         recipe_help="the recipe whose image_fit section fits: default or "
-                                     "poster, a .toml file or a weights file (default: the "
-                                     "one MATERIAL records, else default); --set "
+                         recipe_help=f"the recipe whose image_fit section fits: {RECIPE_HELP} "
+                                     "(default: the one MATERIAL records, else default); --set "
                                      "image_fit.KEY=VALUE for lr, lr_final, spp, max_paths, "
                                      "images_per_step, loss (" + "/".join(IMAGE_LOSSES) +
                                      "), fit (" + "/".join(FIT_CHOICES) + "), integrator, "

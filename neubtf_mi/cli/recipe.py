@@ -2,16 +2,16 @@
 
 from __future__ import annotations
 
-from .recipe_options import SET_HELP
+from .recipe_options import BUILTIN_NAMES, RECIPE_HELP, SET_HELP
 
 
 def add_arguments(parser) -> None:
     parser.description = (
         "Print a training recipe as TOML (the file `neubtf train --recipe` reads): a built-in "
-        "one (default, poster), a .toml file or the recipe a weights file records, with "
+        f"one ({BUILTIN_NAMES}), a .toml file or the recipe a weights file records, with "
         "--set changes; -o writes it. --keys lists every key --set takes.")
     parser.add_argument("recipe", nargs="?", default="default", metavar="NAME|FILE",
-                        help="default or poster, a .toml file or a weights file")
+                        help=RECIPE_HELP)
     parser.add_argument("--set", dest="settings", action="append", default=[],
                         metavar="SECTION.KEY=VALUE", help=SET_HELP)
     parser.add_argument("-o", "--output", default=None, help="write the TOML file here")

@@ -3,6 +3,11 @@
 
 from __future__ import annotations
 
+# The built-in recipes' names (neubtf_mi.train.recipe.BUILTIN), spelled out so that
+# `--help` does not import Mitsuba (tests/test_recipe.py checks they agree).
+BUILTIN_NAMES = "default, poster, lobe-relative"
+RECIPE_HELP = f"a built-in recipe ({BUILTIN_NAMES}), a .toml file or a weights file"
+
 SET_HELP = ("change one field of the recipe, e.g. --set train.loss=poster --set "
             "model.channels=8 (repeatable; `neubtf recipe --keys` lists the keys)")
 
@@ -13,16 +18,17 @@ def add_recipe_arguments(parser, *, default: str | None = "default", config: str
     ``--steps`` (the field it sets) and ``--set`` on ``parser``."""
     g = parser.add_argument_group("the recipe (docs/training.md, \"Recipes\")")
     g.add_argument("--recipe", default=default, metavar="NAME|FILE",
-                   help=recipe_help or "default or poster, a .toml recipe file, or a weights "
-                                       "file (the recipe it records) (default: default)")
+                   help=recipe_help or f"{RECIPE_HELP} (the recipe it records) (default: "
+                                       "default)")
     if config == "one":
         g.add_argument("--config", default=None,
-                       help="poster configuration: 1/neumip, 2/sin, 3/cat, 4/sincat (default: "
+                       help="configuration: the poster's 1/neumip, 2/sin, 3/cat, 4/sincat, or "
+                            "5/lobe (default: "
                             "the recipe's)")
     elif config == "list":
         g.add_argument("--config", default=None,
-                       help="poster configuration(s), comma-separated: 1-4 or neumip, sin, cat, "
-                            "sincat (default: the recipe's)")
+                       help="configuration(s), comma-separated: 1-5 or neumip, sin, cat, sincat, "
+                            "lobe (default: the recipe's)")
     g.add_argument("--steps", type=int, default=None,
                    help=f"Adam steps ({steps}; default: the recipe's)")
     g.add_argument("--set", dest="settings", action="append", default=[],

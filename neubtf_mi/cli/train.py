@@ -7,14 +7,14 @@ import sys
 from pathlib import Path
 
 from . import add_loop_arguments, resume_mode, weights_output
-from .recipe_options import add_recipe_arguments, recipe_from_args
+from .recipe_options import BUILTIN_NAMES, add_recipe_arguments, recipe_from_args
 from .train_sampler import train_sampler_phase
 
 
 def add_arguments(parser) -> None:
     parser.description = (
         "Train a neural BTF on a dataset. What is trained is a recipe (model, training, "
-        "importance sampler): a built-in one (default, poster), a .toml file, or the recipe a "
+        f"importance sampler): a built-in one ({BUILTIN_NAMES}), a .toml file, or the recipe a "
         "weights file records; --config, --steps and --set change it. The output records "
         "the recipe, so `neubtf train DATA --recipe OUT.npz -o AGAIN.npz` trains it again.")
     parser.add_argument("data", help="dataset directory (neubtf generate / convert-ubo)")

@@ -21,7 +21,7 @@ import sys
 from pathlib import Path
 
 from . import add_loop_arguments, resume_mode, weights_output
-from .recipe_options import add_recipe_arguments, material_recipe, recipe_from_args
+from .recipe_options import RECIPE_HELP, add_recipe_arguments, material_recipe, recipe_from_args
 
 
 def image_gate(force: bool):
@@ -51,8 +51,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--overwrite", action="store_true",
                         help="replace an existing output other than MATERIAL")
     add_recipe_arguments(parser, default=None, config="", steps="sampler.steps",
-                         recipe_help="the recipe whose sampler section is trained: default or "
-                                     "poster, a .toml file or a weights file (default: the one "
+                         recipe_help=f"the recipe whose sampler section is trained: {RECIPE_HELP} "
+                                     "(default: the one "
                                      "MATERIAL records, else default)")
     add_loop_arguments(parser, every=100, evaluation="variance-gain measurements")
 

@@ -30,9 +30,11 @@ neural textures' resolution and the parallax module), of
 :class:`TrainOptions`' and ``image_fit``'s :class:`FitOptions`'. One seed, ``train.seed``, seeds the initial weights, the
 batches and the sampler.
 
-Two recipes are built in (:data:`BUILTIN`): ``default``, what ``neubtf train`` does,
-and ``poster``, the poster's configuration 4 with its loss and budget. Every other
-recipe is a file:
+Three recipes are built in (:data:`BUILTIN`): ``default``, what ``neubtf train``
+does; ``poster``, the poster's configuration 4 with its loss and budget; and
+``lobe-relative``, configuration 5 with the relative loss (the fidelity suite's lowest
+glossy and conductor errors, not the default: docs/fidelity.md). Every other recipe is
+a file:
 
 * TOML (``.toml``): sections for what differs from the defaults (TOML has no null:
   an omitted key is the default)::
@@ -331,6 +333,14 @@ BUILTIN = {
         "the poster's configuration 4 with its loss (MAE + 10 MSE) and budget "
         "(15,000 steps of 4 x 512^2 queries)"),
         train=TrainOptions(steps=15000, batch_size=4 * 512 * 512, lr=1e-3, loss="poster")),
+    # Over three seeds of the fidelity suite it lowers the glossy and conductor worst cases
+    # (0.247 / 0.956 per-case means against configuration 4's 0.287 / 1.308) but raises the
+    # photographed diffuse material's at a grazing light (0.232 against 0.208) and darkens
+    # it, so it is an option, not the default (experiments/diffuse-seeds).
+    "lobe-relative": Recipe(name="lobe-relative", description=(
+        "configuration 5 (an analytic GGX lobe) trained with the relative loss: for glossy "
+        "and conductor materials"),
+        model=ModelRecipe(config=5), train=TrainOptions(loss="relative")),
 }
 
 

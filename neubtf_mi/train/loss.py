@@ -20,7 +20,12 @@ three channels and ``sg`` a stop-gradient (RawNeRF's loss, Mildenhall et al. 202
 eq. 6): each residual weighs relative to the local radiance, so glints do not
 dominate the dim texels, and it stays unbiased, since the weight depends on the
 prediction alone: for a fixed query, the expected gradient ``2 w(p) E[p - t]``
-vanishes at ``p = E[t]``, the mean.
+vanishes at ``p = E[t]``, the mean. Per query only: a network that cannot fit every
+query trades residuals between queries by their weights, and a mean over many queries
+(a pixel, a render) is not kept. On the fidelity suite's photographed diffuse material
+under a grazing light, configuration 5 with this loss renders 6-10 % dark at
+``RELATIVE_EPS`` 0.05 and 0.2 alike, where MSE is within 1-5 % (experiments/diffuse-seeds,
+experiments/relative-eps).
 ``cosine``: ``10 d² / max(cos θ_l, COSINE_FLOOR)²``, the MSE of the reflectance factor
 ``ρ = B / cos θ_l`` rather than of the BTF value ``B`` (docs/radiometry.md: ``B``
 carries the light's foreshortening). Under plain MSE a residual at a light 75° from the
@@ -62,7 +67,9 @@ def mse_loss(pred, target, wi=None):
 
 
 #: Radiance added to the prediction in the ``relative`` loss's weight: below it a
-#: residual weighs as in plain MSE (a white diffuse texel under normal light is 1/pi).
+#: residual weighs as in plain MSE (a white diffuse texel under normal light is 1/pi;
+#: the fidelity suite's diffuse data average 0.03-0.04; 0.2 and 1 were measured in
+#: experiments/relative-eps).
 RELATIVE_EPS = 0.05
 
 

@@ -28,7 +28,8 @@ def parsed(command, *argv):
 
 def test_a_recipe_round_trips_through_toml_and_its_dict(tmp_path):
     odd = DEFAULT.with_changes({"model.config": "sin", "model.channels": 8, "train.lr": 3e-3,
-                                "train.loss": "relative", "data.per_texel": True,
+                                "train.loss": "relative", "train.relative_eps": 0.2,
+                                "data.per_texel": True,
                                 "data.lods": "all", "sampler.train": True,
                                 "sampler.bands": 2}, name="odd")
     assert odd.model.config == 2                     # a name is stored as its number
@@ -106,6 +107,14 @@ def test_lobe_relative_is_the_measured_recipe_and_trains_configuration_5(tmp_pat
     info = weights.info(out)
     assert info["config"]["lobe"] is True and info["info"]["training"]["loss"] == "relative"
     assert Recipe.load(out).name == "lobe-relative"
+    # The relative loss's constant is the recipe's, recorded and trained with.
+    eps1 = tmp_path / "eps1.npz"
+    assert main(["train", str(data), "-o", str(eps1), "--recipe", "lobe-relative", "--steps", "2",
+                 "--set", "train.batch_size=256", "--set", "train.relative_eps=1",
+                 "--no-progress"]) == 0
+    assert Recipe.load(eps1).train.relative_eps == 1.0
+    assert not np.array_equal(weights.read(eps1)[1]["decoder.mlp.0.weight"],
+                              weights.read(out)[1]["decoder.mlp.0.weight"])
 
 
 def test_the_options_build_on_the_recipe_in_order():

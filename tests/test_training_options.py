@@ -226,6 +226,26 @@ def test_the_cosine_loss_is_the_mse_of_the_reflectance_factor():
                                                                        rel=1e-5)
 
 
+def test_the_relative_loss_weighs_by_the_prediction_plus_its_constant():
+    """``relative``: ``10 d² / 3 / (|mean rgb of pred| + eps)²``, eps ``train.relative_eps``
+    (``loss_function``); other losses ignore it; a constant <= 0 is refused by name."""
+    from neubtf_mi.train.loss import LOSSES, RELATIVE_EPS, loss_function
+    from neubtf_mi.train.trainer import TrainOptions
+    pred = mi.Color3f([0.3, 2.0, 0.0], [0.3, 1.0, 0.02], [0.0, 3.0, 0.01])
+    ref = mi.Color3f([0.2, 1.0, 0.05], [0.1, 1.5, 0.0], [0.1, 2.0, 0.0])
+    p, r = np.array(pred), np.array(ref)
+    for eps in (RELATIVE_EPS, 0.2, 1.0):
+        want = np.mean(np.sum(10 * (p - r) ** 2, axis=0) / 3 / (np.abs(p.mean(0)) + eps) ** 2)
+        got = float(loss_function("relative", eps)(pred, ref, None)[0])
+        assert got == pytest.approx(want, rel=1e-5), eps
+    assert loss_function("relative")(pred, ref)[0] == LOSSES["relative"](pred, ref)[0]
+    assert loss_function("mse", 1.0) is LOSSES["mse"]
+    assert TrainOptions().relative_eps == RELATIVE_EPS
+    for bad in (0.0, -0.1, float("nan")):
+        with pytest.raises(ValueError, match="relative_eps"):
+            TrainOptions(relative_eps=bad)
+
+
 def test_unknown_loss_is_named():
     from neubtf_mi.train.trainer import TrainOptions
     with pytest.raises(ValueError, match="loss"):

@@ -15,7 +15,8 @@ miss the highlight, a few hit it hard: median < mean), so the MAE term pulls
 highlights dark. On the fidelity suite ``mse`` has the smaller worst mean bias in
 every class at an equal median (experiments/default-recipe); it is unbiased
 (tests/test_training_options.py).
-``relative``: ``10 d² / (sg(m) + RELATIVE_EPS)²``, ``m`` the mean of the prediction's
+``relative``: ``10 d² / (sg(m) + ε)²``, ε ``train.relative_eps`` (default
+:data:`RELATIVE_EPS`), ``m`` the mean of the prediction's
 three channels and ``sg`` a stop-gradient (RawNeRF's loss, Mildenhall et al. 2022,
 eq. 6): each residual weighs relative to the local radiance, so glints do not
 dominate the dim texels, and it stays unbiased, since the weight depends on the
@@ -24,7 +25,7 @@ vanishes at ``p = E[t]``, the mean. Per query only: a network that cannot fit ev
 query trades residuals between queries by their weights, and a mean over many queries
 (a pixel, a render) is not kept. On the fidelity suite's photographed diffuse material
 under a grazing light, configuration 5 with this loss renders 6-10 % dark at
-``RELATIVE_EPS`` 0.05 and 0.2 alike, where MSE is within 1-5 % (experiments/diffuse-seeds,
+ε 0.05 and 0.2 alike, where MSE is within 1-5 % (experiments/diffuse-seeds,
 experiments/relative-eps).
 ``cosine``: ``10 d² / max(cos θ_l, COSINE_FLOOR)²``, the MSE of the reflectance factor
 ``ρ = B / cos θ_l`` rather than of the BTF value ``B`` (docs/radiometry.md: ``B``
@@ -38,6 +39,8 @@ Every loss takes ``(pred, target, wi)``, ``wi`` the light direction of each samp
 
 
 from __future__ import annotations
+
+import functools
 
 import drjit as dr
 
@@ -66,17 +69,17 @@ def mse_loss(pred, target, wi=None):
     return dr.mean(dr.sum(MSE_WEIGHT * dr.square(d)) / 3.0)
 
 
-#: Radiance added to the prediction in the ``relative`` loss's weight: below it a
-#: residual weighs as in plain MSE (a white diffuse texel under normal light is 1/pi;
-#: the fidelity suite's diffuse data average 0.03-0.04; 0.2 and 1 were measured in
-#: experiments/relative-eps).
+#: Radiance added to the prediction in the ``relative`` loss's weight, the default of
+#: ``train.relative_eps``: below it a residual weighs as in plain MSE (a white diffuse
+#: texel under normal light is 1/pi; the fidelity suite's diffuse data average
+#: 0.03-0.04; 0.2 and 1 were measured in experiments/relative-eps).
 RELATIVE_EPS = 0.05
 
 
-def relative_loss(pred, target, wi=None):
-    """Mean over samples of ``10 |d|² / 3 / (sg(mean rgb of pred) + RELATIVE_EPS)²``."""
+def relative_loss(pred, target, wi=None, eps: float = RELATIVE_EPS):
+    """Mean over samples of ``10 |d|² / 3 / (sg(mean rgb of pred) + eps)²``."""
     d = pred - target
-    scale = dr.detach(dr.abs(pred.x + pred.y + pred.z)) / 3.0 + RELATIVE_EPS
+    scale = dr.detach(dr.abs(pred.x + pred.y + pred.z)) / 3.0 + eps
     return dr.mean(dr.sum(MSE_WEIGHT * dr.square(d)) / (3.0 * dr.square(scale)))
 
 
@@ -95,3 +98,10 @@ def cosine_loss(pred, target, wi):
 #: The losses by name: ``LOSSES[k]`` is the function ``<k>_loss`` of this module.
 LOSSES = {f.__name__.removesuffix("_loss"): f
           for f in (mse_loss, poster_loss, log_loss, relative_loss, cosine_loss)}
+
+
+def loss_function(name: str, relative_eps: float = RELATIVE_EPS):
+    """``LOSSES[name]`` with its constant: ``relative_eps`` for the ``relative`` loss."""
+    if name == "relative":
+        return functools.partial(relative_loss, eps=relative_eps)
+    return LOSSES[name]

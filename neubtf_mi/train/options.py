@@ -9,7 +9,7 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
-from .loss import LOSSES
+from .loss import LOSSES, RELATIVE_EPS
 
 SCHEDULES = ("constant", "cosine", "step")
 
@@ -96,6 +96,7 @@ class TrainOptions(Checked):
     uv_mode: str = "centre"       # UV_MODES
     blur_anneal: bool = False     # NeuMIP's texture blur annealing (train/anneal.py)
     loss: str = "mse"             # a name in train/loss.LOSSES (the mean of noisy targets)
+    relative_eps: float = RELATIVE_EPS   # the relative loss's constant (train/loss.py)
 
     WHAT = "training option"
 
@@ -108,6 +109,7 @@ class TrainOptions(Checked):
         self.fraction("lr_final")
         self.one_of("uv_mode", UV_MODES)
         self.one_of("loss", LOSSES)
+        self.positive("relative_eps")
 
     def for_config(self, cfg) -> "TrainOptions":
         """These options with ``lr`` set: :data:`DEFAULT_LR` of ``cfg`` when it is None."""

@@ -82,7 +82,7 @@ from .checkpoint import checkpoint_path, resume_state, save_checkpoint
 from ..metrics import psnr_pair
 from . import anneal, heldout
 from .fit import make_optimizer, train_step
-from .loss import LOSSES
+from .loss import loss_function
 from .batches import DatasetBatches, heldout_subset, single_lod
 from .options import TrainOptions
 from .recipe import ModelRecipe, Recipe
@@ -329,7 +329,7 @@ class BTFFit(Objective):
         self.recipe = recipe
         self.steps = options.steps
         self.opt = make_optimizer(model, options.lr) if opt is None else opt
-        self.loss_fn = LOSSES[options.loss]
+        self.loss_fn = loss_function(options.loss, options.relative_eps)
         self.blur_steps = anneal.schedule(options.steps) if options.blur_anneal else {}
         self.name = f"train {config_name(model.cfg)}"
         self.metrics = ("psnr",) if dataset is not None else ()

@@ -16,9 +16,9 @@ suite restarts where it stopped:
     python benchmarks/fidelity_suite.py --quick --out out/fid-quick --result -   # minutes
     python benchmarks/fidelity_suite.py --recipes default,experiments/loss/recipes/relative.toml
 
-Recipes (--recipes, comma-separated): the built-in names (default, poster, lobe-relative) and recipe
-files (.toml, or a weights file's recorded recipe); ``--list`` shows the built-in ones
-and the experiments' files.
+Recipes (--recipes, comma-separated): the built-in names and recipe files (.toml, or
+a weights file's recorded recipe); ``--list`` shows the built-in ones and the
+experiments' files.
 """
 
 from __future__ import annotations
@@ -26,14 +26,15 @@ from __future__ import annotations
 import sys
 
 import _common
+from neubtf_mi.cli.recipe_options import BUILTIN_NAMES
 
 
 def main(argv=None) -> int:
     ap = _common.parser(__doc__, "fidelity.md", threads=2)
     ap.add_argument("--out", default="out/fidelity", help="data, weights, renders and tables")
     ap.add_argument("--recipes", default="default",
-                    help="comma-separated recipes: built-in names (default, poster, "
-                         "lobe-relative) or .toml / .npz files")
+                    help=f"comma-separated recipes: built-in names ({BUILTIN_NAMES}) or "
+                         ".toml / .npz files")
     ap.add_argument("--materials", default=None,
                     help="comma-separated suite material names (default: all eight)")
     ap.add_argument("--setups", default=None,

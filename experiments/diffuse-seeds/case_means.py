@@ -13,15 +13,14 @@ import sys
 from collections import defaultdict
 from pathlib import Path
 
-CLASS = {"diffuse": "diffuse", "conductor": "conductor"}
+from neubtf_mi.jobs.fidelity import CLASSES, MATERIALS, base_recipe
 
-
-def material_class(material: str) -> str:
-    return next((c for key, c in CLASS.items() if key in material), "glossy")
+KIND = {m.name: m.kind for m in MATERIALS}
 
 
 def read_cases(paths):
-    """``{(recipe, seed): {(material, setup): (rel RMSE, ratio)}}`` of the files."""
+    """``{recipe: {(material, setup): rel RMSE}}`` of the files, ``recipe`` as
+    the files name it (``NAME-seedK`` one run of ``NAME``)."""
     runs = defaultdict(dict)
     for path in paths:
         for line in Path(path).read_text().splitlines():
@@ -29,9 +28,7 @@ def read_cases(paths):
             if len(cells) != 11 or not re.fullmatch(r"[\d.]+", cells[3]):
                 continue
             material, recipe, setup = cells[:3]
-            match = re.fullmatch(r"(.+)-seed(\d+)", recipe)
-            name, seed = (match[1], int(match[2])) if match else (recipe, 0)
-            runs[name, seed][material, setup] = (float(cells[3]), float(cells[5]))
+            runs[recipe][material, setup] = float(cells[3])
     return runs
 
 
@@ -39,12 +36,13 @@ def main(argv) -> int:
     if not argv:
         sys.exit(__doc__)
     runs = read_cases(argv)
-    recipes = sorted({name for name, _ in runs})
+    recipes = sorted({base_recipe(name) for name in runs})
     cases = sorted({case for run in runs.values() for case in run})
     means = {}
     for name in recipes:
         for case in cases:
-            values = [run[case][0] for (n, _), run in runs.items() if n == name and case in run]
+            values = [run[case] for n, run in runs.items()
+                      if base_recipe(n) == name and case in run]
             if values:
                 means[name, case] = (sum(values) / len(values), len(values))
     print("| material | setup | " + " | ".join(recipes) + " |")
@@ -54,11 +52,11 @@ def main(argv) -> int:
                if (n, (material, setup)) in means else "—" for n in recipes]
         print(f"| {material} | {setup} | " + " | ".join(row) + " |")
     print("\nworst per-case mean over seeds, by class:")
-    for cls in ("diffuse", "glossy", "conductor"):
+    for cls in CLASSES:
         cells = []
         for n in recipes:
             vals = [(m, c) for (r, c), m in means.items()
-                    if r == n and material_class(c[0]) == cls]
+                    if r == n and KIND[c[0]] == cls]
             if vals:
                 (worst, _), case = max(vals)
                 cells.append(f"{n} {worst:.3f} ({case[0]} @ {case[1]})")

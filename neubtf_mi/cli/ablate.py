@@ -28,7 +28,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--out", default="out/ablation",
                         help="output directory: ablation.md, ablation.json, weights/")
     add_recipe_arguments(parser, default=None, config="",
-                         recipe_help=f"{RECIPE_HELP} (default: the poster's at the quick budget above)")
+                         recipe_help=f"{RECIPE_HELP} (default: the poster's at the quick "
+                                     "budget above)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
     add_runner_arguments(parser)
 

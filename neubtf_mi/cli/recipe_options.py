@@ -18,13 +18,11 @@ def add_recipe_arguments(parser, *, default: str | None = "default", config: str
     ``--steps`` (the field it sets) and ``--set`` on ``parser``."""
     g = parser.add_argument_group("the recipe (docs/training.md, \"Recipes\")")
     g.add_argument("--recipe", default=default, metavar="NAME|FILE",
-                   help=recipe_help or f"{RECIPE_HELP} (the recipe it records) (default: "
-                                       "default)")
+                   help=recipe_help or f"{RECIPE_HELP} (the recipe it records) (default: default)")
     if config == "one":
         g.add_argument("--config", default=None,
                        help="configuration: the poster's 1/neumip, 2/sin, 3/cat, 4/sincat, or "
-                            "5/lobe (default: "
-                            "the recipe's)")
+                            "5/lobe (default: the recipe's)")
     elif config == "list":
         g.add_argument("--config", default=None,
                        help="configuration(s), comma-separated: 1-5 or neumip, sin, cat, sincat, "

@@ -52,8 +52,7 @@ def add_arguments(parser) -> None:
                         help="replace an existing output other than MATERIAL")
     add_recipe_arguments(parser, default=None, config="", steps="sampler.steps",
                          recipe_help=f"the recipe whose sampler section is trained: {RECIPE_HELP} "
-                                     "(default: the one "
-                                     "MATERIAL records, else default)")
+                                     "(default: the one MATERIAL records, else default)")
     add_loop_arguments(parser, every=100, evaluation="variance-gain measurements")
 
 

@@ -333,10 +333,10 @@ BUILTIN = {
         "the poster's configuration 4 with its loss (MAE + 10 MSE) and budget "
         "(15,000 steps of 4 x 512^2 queries)"),
         train=TrainOptions(steps=15000, batch_size=4 * 512 * 512, lr=1e-3, loss="poster")),
-    # Over three seeds of the fidelity suite it lowers the glossy and conductor worst cases
-    # (0.247 / 0.956 per-case means against configuration 4's 0.287 / 1.308) but raises the
-    # photographed diffuse material's at a grazing light (0.232 against 0.208) and darkens
-    # it, so it is an option, not the default (experiments/diffuse-seeds).
+    # On the fidelity suite it lowers the glossy and conductor worst cases (per-case means
+    # over two seeds 0.247 / 0.956 against configuration 4's 0.287 / 1.308) but raises the
+    # photographed diffuse material's at a grazing light (three seeds, 0.232 against 0.208)
+    # and darkens it, so it is an option, not the default (experiments/diffuse-seeds).
     "lobe-relative": Recipe(name="lobe-relative", description=(
         "configuration 5 (an analytic GGX lobe) trained with the relative loss: for glossy "
         "and conductor materials"),

@@ -3,9 +3,9 @@
 For each preset: generate its dataset with the generator's defaults (64² texels,
 256 pairs per level (1,024 for bumps, a glossy plastic; per texel for grooves, a
 conductor), every level 0-6 down to one texel, 8 spp; under out/shipped/data,
-skipped if present), then train configuration 4 with `neubtf train`'s default
-budget (the default recipe, or the preset's own recipe file
-``scripts/recipes/<preset>.toml``) and write scenes/materials/<preset>.npz:
+skipped if present), then train `neubtf train`'s default recipe (configuration 5, the
+relative loss, the default budget) or the preset's own recipe file
+``scripts/recipes/<preset>.toml`` and write scenes/materials/<preset>.npz:
 one job per preset on the job runner (neubtf_mi.jobs.runner), in this process or on
 Ray with --ray. A finished file of the same run is kept; a checkpoint makes an
 interrupted run resume.

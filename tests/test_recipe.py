@@ -39,7 +39,8 @@ def test_a_recipe_round_trips_through_toml_and_its_dict(tmp_path):
         back = Recipe.load(path)
         assert back == r and back.name == r.name
         assert Recipe.from_dict(r.to_dict()) == r
-    assert DEFAULT.to_toml().strip() == 'name = "default"\ndescription = "neubtf train\'s defaults"'
+    # The default recipe is every default: its file has labels and no section.
+    assert DEFAULT.to_toml().strip() == f'name = "default"\ndescription = "{DEFAULT.description}"'
     assert odd.data.generator_kwargs() == {"per_texel": True, "lods": None}
 
 
@@ -75,8 +76,10 @@ def test_every_entry_point_builds_the_same_default_and_poster_recipes():
     suite = recipe_from_args(parsed("train-suite", "SUITE", "--out", "o"), with_config=False)
     job = Job.make("DATA", "x.npz").recipe
     (suite_job,) = suite_jobs({"m": "DATA"}, "o")
-    for r in (cli, suite, job, suite_job.recipe, as_recipe(4), shipped_materials.recipe_of("bumps")):
+    for r in (cli, suite, job, suite_job.recipe, as_recipe("default"), as_recipe(5),
+              shipped_materials.recipe_of("bumps")):
         assert r == DEFAULT
+    assert as_recipe(4) == DEFAULT.with_config(4) != DEFAULT
     for r in (recipe_from_args(parsed("train", "D", "-o", "x.npz", "--recipe", "poster")),
               recipe_from_args(parsed("train-suite", "S", "--out", "o", "--recipe", "poster"),
                                with_config=False),
@@ -91,30 +94,36 @@ def test_every_entry_point_builds_the_same_default_and_poster_recipes():
     assert grooves.model != DEFAULT.model and grooves.sampler.train
 
 
-def test_lobe_relative_is_the_measured_recipe_and_trains_configuration_5(tmp_path, capsys):
-    """The built-in ``lobe-relative`` is the file the suite measured (experiments/log-loss)
-    and `neubtf train --recipe lobe-relative` trains configuration 5 with the relative loss;
-    every command's help names every built-in recipe without importing it."""
+def test_the_built_ins_are_the_measured_recipes_and_the_default_trains_configuration_5(
+        tmp_path, capsys):
+    """Each built-in is the file the fidelity suite measured it as (the default's numbers in
+    docs/training.md ran as experiments/relative-eps's eps-1 file, ``lobe-relative``'s as
+    experiments/log-loss's), `neubtf train` without a recipe trains configuration 5 with the
+    relative loss at 1 and `--recipe lobe-relative` at 0.05; every command's help names
+    every built-in recipe without importing it."""
     from neubtf_mi.cli.recipe_options import BUILTIN_NAMES
     assert BUILTIN_NAMES == ", ".join(BUILTIN)
-    measured = Recipe.load(ROOT / "experiments/log-loss/recipes/lobe-relative.toml")
-    assert LOBE_RELATIVE == measured and LOBE_RELATIVE.name == measured.name
-    assert LOBE_RELATIVE == DEFAULT.with_changes({"model.config": 5, "train.loss": "relative"})
+    for name, file in (("default", "relative-eps/recipes/lobe-relative-eps1.toml"),
+                       ("lobe-relative", "log-loss/recipes/lobe-relative.toml")):
+        assert BUILTIN[name] == Recipe.load(ROOT / "experiments" / file), name
+    assert LOBE_RELATIVE == DEFAULT.with_changes({"train.relative_eps": 0.05})
+    # mse: the default before configuration 5 (the `default` rows of older experiments).
+    assert BUILTIN["mse"] == DEFAULT.with_changes({"model.config": 4, "train.loss": "mse"})
+    assert POSTER.model.config == 4
     data = make_dataset(tmp_path / "ds")
-    out = tmp_path / "lobe.npz"
-    assert main(["train", str(data), "-o", str(out), "--recipe", "lobe-relative", "--steps", "2",
-                 "--set", "train.batch_size=256", "--no-progress"]) == 0
-    info = weights.info(out)
-    assert info["config"]["lobe"] is True and info["info"]["training"]["loss"] == "relative"
-    assert Recipe.load(out).name == "lobe-relative"
-    # The relative loss's constant is the recipe's, recorded and trained with.
-    eps1 = tmp_path / "eps1.npz"
-    assert main(["train", str(data), "-o", str(eps1), "--recipe", "lobe-relative", "--steps", "2",
-                 "--set", "train.batch_size=256", "--set", "train.relative_eps=1",
-                 "--no-progress"]) == 0
-    assert Recipe.load(eps1).train.relative_eps == 1.0
-    assert not np.array_equal(weights.read(eps1)[1]["decoder.mlp.0.weight"],
-                              weights.read(out)[1]["decoder.mlp.0.weight"])
+    trained = {}
+    for recipe in (None, "lobe-relative"):
+        out = tmp_path / f"{recipe}.npz"
+        assert main(["train", str(data), "-o", str(out), "--steps", "2",
+                     "--set", "train.batch_size=256", "--no-progress",
+                     *(["--recipe", recipe] if recipe else [])]) == 0
+        info = weights.info(out)
+        assert info["config"]["lobe"] is True and info["info"]["training"]["loss"] == "relative"
+        assert Recipe.load(out).name == (recipe or "default")
+        assert Recipe.load(out).train.relative_eps == (0.05 if recipe else 1.0)
+        trained[recipe] = weights.read(out)[1]["decoder.mlp.0.weight"]
+    # The relative loss's constant is trained with: the two differ in it alone.
+    assert not np.array_equal(trained[None], trained["lobe-relative"])
 
 
 def test_the_options_build_on_the_recipe_in_order():

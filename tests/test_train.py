@@ -152,7 +152,7 @@ def test_sigkill_then_rerun_resumes_exactly(data, tmp_path, one_thread):
     assert subprocess.run(cmd, capture_output=True).returncode == 0
     assert 0 < weights.info(out)["info"]["resumed_from"] < 400
     straight = tmp_path / "straight.npz"
-    train(data, 4, steps=400, batch_size=1024, seed=0, output=straight)
+    train(data, steps=400, batch_size=1024, seed=0, output=straight)   # the CLI's default recipe
     assert_same(straight, out, 0.0)
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 # The built-in recipes' names (neubtf_mi.train.recipe.BUILTIN), spelled out so that
 # `--help` does not import Mitsuba (tests/test_recipe.py checks they agree).
-BUILTIN_NAMES = "default, poster, lobe-relative"
+BUILTIN_NAMES = "default, poster, mse, lobe-relative"
 RECIPE_HELP = f"a built-in recipe ({BUILTIN_NAMES}), a .toml file or a weights file"
 
 SET_HELP = ("change one field of the recipe, e.g. --set train.loss=poster --set "

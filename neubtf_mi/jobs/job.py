@@ -40,11 +40,11 @@ class Job:
     material: str = ""              # label in tables; default: the dataset's directory name
 
     @classmethod
-    def make(cls, dataset, output, recipe=4, *, name=None, material=None, threads=None,
+    def make(cls, dataset, output, recipe="default", *, name=None, material=None, threads=None,
              eval_every=None, checkpoint_every=None, **train_changes) -> "Job":
         """A job with absolute paths and the driver's variant. ``recipe`` as for
         :func:`~neubtf_mi.train.trainer.train` (a :class:`Recipe`, a recipe name or file,
-        a poster configuration); ``train_changes``: fields of its ``train`` section
+        a configuration 1-5); ``train_changes``: fields of its ``train`` section
         (``steps=1000``)."""
         from ..train.trainer import as_recipe
         recipe = as_recipe(recipe, **train_changes)

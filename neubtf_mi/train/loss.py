@@ -1,5 +1,5 @@
-"""Training losses on linear RGB: ``10 × MSE`` (the default) and the poster's (and
-NeuMIP's) ``MAE + 10 × MSE``.
+"""Training losses on linear RGB: ``relative`` (the default), ``10 × MSE`` weighed by the
+local radiance, ``mse`` and the poster's (and NeuMIP's) ``MAE + 10 × MSE``.
 
 ``LOSSES`` names the choices of ``TrainOptions.loss``: ``poster`` (``neubtf
 ablate``'s, to reproduce the poster) and ``log``, the same ``MAE + 10 × MSE`` on
@@ -7,15 +7,15 @@ ablate``'s, to reproduce the poster) and ``log``, the same ``MAE + 10 × MSE`` o
 an HDR-aware variant, linear for dark values (``T(x) ~ x``) and compressing
 bright ones (``T(1.2) = 0.79``), so a few glints weigh less against the rest.
 ``T`` is smooth, monotone and defined for the raw network's negative outputs.
-``mse`` (the default): the ``10 × MSE`` term alone. Why: the targets are Monte Carlo
-estimates (a few spp per texel), and the minimiser of ``E|pred - target|`` is the
-*median* of the target's noise distribution, that of ``E(pred - target)²`` its mean,
-which is the value a BTF sample stands for. Glossy noise is heavy-tailed (most samples
-miss the highlight, a few hit it hard: median < mean), so the MAE term pulls
-highlights dark. On the fidelity suite ``mse`` has the smaller worst mean bias in
-every class at an equal median (experiments/default-recipe); it is unbiased
-(tests/test_training_options.py).
-``relative``: ``10 d² / (sg(m) + ε)²``, ε ``train.relative_eps`` (default
+``mse`` (the default before configuration 5, the ``mse`` recipe's): the ``10 × MSE``
+term alone. Why: the targets are Monte Carlo estimates (a few spp per texel), and the
+minimiser of ``E|pred - target|`` is the *median* of the target's noise distribution,
+that of ``E(pred - target)²`` its mean, which is the value a BTF sample stands for.
+Glossy noise is heavy-tailed (most samples miss the highlight, a few hit it hard:
+median < mean), so the MAE term pulls highlights dark. On the fidelity suite ``mse``
+has the smaller worst mean bias in every class at an equal median than the poster's
+(experiments/default-recipe); it is unbiased (tests/test_training_options.py).
+``relative`` (the default): ``10 d² / (sg(m) + ε)²``, ε ``train.relative_eps`` (default
 :data:`RELATIVE_EPS`), ``m`` the mean of the prediction's
 three channels and ``sg`` a stop-gradient (RawNeRF's loss, Mildenhall et al. 2022,
 eq. 6): each residual weighs relative to the local radiance, so glints do not
@@ -26,7 +26,11 @@ query trades residuals between queries by their weights, and a mean over many qu
 (a pixel, a render) is not kept. On the fidelity suite's photographed diffuse material
 under a grazing light, configuration 5 with this loss renders 6-10 % dark at
 ε 0.05 and 0.2 alike, where MSE is within 1-5 % (experiments/diffuse-seeds,
-experiments/relative-eps).
+experiments/relative-eps). The default ε 1 weighs a residual by ``1 / (1 + m)²``:
+within a factor 0.6 of MSE's weight up to ``m = 0.3`` (the suite's diffuse data average
+0.03-0.04), a quarter at ``m = 1``, and relative at the glints above it (0.04-0.08 % of a
+plastic's values), which keeps the photograph's mean (ratio 0.96-1.00) and part of the
+glossy and conductor gains.
 ``cosine``: ``10 d² / max(cos θ_l, COSINE_FLOOR)²``, the MSE of the reflectance factor
 ``ρ = B / cos θ_l`` rather than of the BTF value ``B`` (docs/radiometry.md: ``B``
 carries the light's foreshortening). Under plain MSE a residual at a light 75° from the
@@ -70,10 +74,11 @@ def mse_loss(pred, target, wi=None):
 
 
 #: Radiance added to the prediction in the ``relative`` loss's weight, the default of
-#: ``train.relative_eps``: below it a residual weighs as in plain MSE (a white diffuse
-#: texel under normal light is 1/pi; the fidelity suite's diffuse data average
-#: 0.03-0.04; 0.2 and 1 were measured in experiments/relative-eps).
-RELATIVE_EPS = 0.05
+#: ``train.relative_eps``: below it a residual weighs about as in plain MSE (a white
+#: diffuse texel under normal light is 1/pi; the fidelity suite's diffuse data average
+#: 0.03-0.04; 0.05, 0.2 and 1 were measured in experiments/relative-eps; 0.05 is the
+#: ``lobe-relative`` recipe's).
+RELATIVE_EPS = 1.0
 
 
 def relative_loss(pred, target, wi=None, eps: float = RELATIVE_EPS):

@@ -95,7 +95,7 @@ class TrainOptions(Checked):
     seed: int = 0
     uv_mode: str = "centre"       # UV_MODES
     blur_anneal: bool = False     # NeuMIP's texture blur annealing (train/anneal.py)
-    loss: str = "mse"             # a name in train/loss.LOSSES (the mean of noisy targets)
+    loss: str = "relative"        # a name in train/loss.LOSSES (unbiased per query)
     relative_eps: float = RELATIVE_EPS   # the relative loss's constant (train/loss.py)
 
     WHAT = "training option"

@@ -30,11 +30,12 @@ neural textures' resolution and the parallax module), of
 :class:`TrainOptions`' and ``image_fit``'s :class:`FitOptions`'. One seed, ``train.seed``, seeds the initial weights, the
 batches and the sampler.
 
-Three recipes are built in (:data:`BUILTIN`): ``default``, what ``neubtf train``
-does; ``poster``, the poster's configuration 4 with its loss and budget; and
-``lobe-relative``, configuration 5 with the relative loss (the fidelity suite's lowest
-glossy and conductor errors, not the default: docs/fidelity.md). Every other recipe is
-a file:
+Four recipes are built in (:data:`BUILTIN`): ``default``, what ``neubtf train``
+does (configuration 5, the relative loss at ``relative_eps`` 1); ``poster``, the
+poster's configuration 4 with its loss and budget; ``mse``, configuration 4 with the MSE
+loss (the default before configuration 5); and ``lobe-relative``, configuration 5 with
+the relative loss at 0.05 (the fidelity suite's lowest glossy and conductor errors, a
+worse photographed diffuse material: docs/fidelity.md). Every other recipe is a file:
 
 * TOML (``.toml``): sections for what differs from the defaults (TOML has no null:
   an omitted key is the default)::
@@ -100,10 +101,11 @@ class DataRecipe:
 
 @dataclass(frozen=True)
 class ModelRecipe:
-    """A poster configuration (1-4 or its name, stored as its number) and the fields of
+    """A configuration (1-5 or its name, stored as its number; the default 5, the
+    poster's configuration 4 with an analytic lobe) and the fields of
     :class:`~neubtf_mi.model.ModelConfig` changed from it (None: the configuration's;
     ``resolution`` and ``parallax`` None: the dataset's)."""
-    config: int | str = 4
+    config: int | str = 5
     resolution: int | None = None
     levels: int | None = None
     channels: int | None = None
@@ -178,8 +180,8 @@ class SamplerRecipe:
         return SamplerOptions(seed=seed, **set_fields(self, self._OPTIONS))
 
 
-def dataset_config(dataset, which=4, **overrides) -> ModelConfig:
-    """A poster configuration (1-4 or name) sized for ``dataset``.
+def dataset_config(dataset, which, **overrides) -> ModelConfig:
+    """A configuration (1-5 or its name, or a :class:`ModelConfig`) sized for ``dataset``.
 
     The neural texture resolution defaults to the dataset's texel resolution,
     and the offset (parallax) module is dropped when the data has no parallax.
@@ -328,19 +330,31 @@ def _toml(value) -> str:
 
 
 BUILTIN = {
-    "default": Recipe(name="default", description="neubtf train's defaults"),
+    # Configuration 5 with the relative loss at relative_eps 1 (MSE-like on diffuse texels,
+    # relative at the glints). Fidelity suite, per-case means over seeds, worst per class:
+    # diffuse 0.211 / glossy 0.266 / conductors 1.071 against the ``mse`` recipe's 0.208 /
+    # 0.287 / 1.308 (experiments/relative-eps): level on diffuse, ahead on the rest.
+    "default": Recipe(name="default", description=(
+        "neubtf train's defaults: configuration 5 (an analytic GGX lobe), the relative "
+        "loss at relative_eps 1")),
     "poster": Recipe(name="poster", description=(
         "the poster's configuration 4 with its loss (MAE + 10 MSE) and budget "
         "(15,000 steps of 4 x 512^2 queries)"),
+        model=ModelRecipe(config=4),
         train=TrainOptions(steps=15000, batch_size=4 * 512 * 512, lr=1e-3, loss="poster")),
-    # On the fidelity suite it lowers the glossy and conductor worst cases (per-case means
-    # over two seeds 0.247 / 0.956 against configuration 4's 0.287 / 1.308) but raises the
-    # photographed diffuse material's at a grazing light (three seeds, 0.232 against 0.208)
-    # and darkens it, so it is an option, not the default (experiments/diffuse-seeds).
+    # The default until configuration 5 (CHANGELOG): the ``mse`` and ``default`` rows of the
+    # experiments before relative-eps.
+    "mse": Recipe(name="mse", description=(
+        "the poster's configuration 4 with the MSE loss at the default budget (the "
+        "default before configuration 5)"),
+        model=ModelRecipe(config=4), train=TrainOptions(loss="mse")),
+    # The lowest glossy and conductor worst cases (per-case means over two seeds 0.247 /
+    # 0.956 against the default's 0.266 / 1.071) but a darker, worse photographed diffuse
+    # material at a grazing light (0.232 against 0.211; experiments/diffuse-seeds).
     "lobe-relative": Recipe(name="lobe-relative", description=(
-        "configuration 5 (an analytic GGX lobe) trained with the relative loss: for glossy "
-        "and conductor materials"),
-        model=ModelRecipe(config=5), train=TrainOptions(loss="relative")),
+        "configuration 5 (an analytic GGX lobe) trained with the relative loss at "
+        "relative_eps 0.05: for glossy and conductor materials"),
+        model=ModelRecipe(config=5), train=TrainOptions(loss="relative", relative_eps=0.05)),
 }
 
 

@@ -3,7 +3,8 @@
     from neubtf_mi.data import load_dataset
     from neubtf_mi.train.trainer import train
     ds = load_dataset("data/bricks")
-    result = train(ds, 4, steps=5000, output="bricks.npz")   # the default recipe, configuration 4
+    result = train(ds, steps=5000, output="bricks.npz")      # the default recipe (configuration 5)
+    result = train(ds, 4, output="bricks4.npz")              # the default recipe, configuration 4
     result = train(ds, "poster", output="poster.npz")          # a recipe (neubtf_mi.train.recipe)
     result.model, result.info["psnr_linear"]
 
@@ -375,17 +376,17 @@ class BTFFit(Objective):
                 "resumed_from": run.start or None}
 
 
-def train(dataset, recipe=4, steps: int | None = None, *, output=None, resume="auto",
+def train(dataset, recipe="default", steps: int | None = None, *, output=None, resume="auto",
           eval_every: int = 100, checkpoint_every: int = 100, eval_samples: int = 32768,
           progress: bool = False, callback=None, **train_changes) -> TrainResult:
     """Train a neural BTF on ``dataset`` (a :class:`BTFDataset` or a path): :class:`BTFFit`
     run by :func:`optimise`, the recipe recorded in the output.
 
     recipe
-        a :class:`~neubtf_mi.train.recipe.Recipe`, a built-in recipe name or a recipe
-        file (:meth:`Recipe.load`), a poster configuration (1-4 or its name: the
-        default recipe with it) or a :class:`ModelConfig` (the default recipe with that
-        model, every field explicit); see :func:`as_recipe`.
+        a :class:`~neubtf_mi.train.recipe.Recipe`, a built-in recipe name (by default
+        ``"default"``) or a recipe file (:meth:`Recipe.load`), a configuration (1-5 or its
+        name: the default recipe with it) or a :class:`ModelConfig` (the default recipe
+        with that model, every field explicit); see :func:`as_recipe`.
     steps, train_changes
         fields of the recipe's ``train`` section (:class:`TrainOptions`), e.g. ``lr=1e-3``.
     output, resume, checkpoint_every, callback

@@ -234,7 +234,7 @@ def test_the_relative_loss_weighs_by_the_prediction_plus_its_constant():
     pred = mi.Color3f([0.3, 2.0, 0.0], [0.3, 1.0, 0.02], [0.0, 3.0, 0.01])
     ref = mi.Color3f([0.2, 1.0, 0.05], [0.1, 1.5, 0.0], [0.1, 2.0, 0.0])
     p, r = np.array(pred), np.array(ref)
-    for eps in (RELATIVE_EPS, 0.2, 1.0):
+    for eps in (0.05, 0.2, RELATIVE_EPS):     # lobe-relative's, the experiment's, the default
         want = np.mean(np.sum(10 * (p - r) ** 2, axis=0) / 3 / (np.abs(p.mean(0)) + eps) ** 2)
         got = float(loss_function("relative", eps)(pred, ref, None)[0])
         assert got == pytest.approx(want, rel=1e-5), eps
